@@ -1,0 +1,240 @@
+"""Newton-Euler quadcopter dynamics (SPEC §4) with the effects of SPEC §5.
+
+`step(model, state, command, dt)` is the one entry point: pure, batched over the
+leading axis, RK4 with the command held over the step (zero-order hold), optional
+sub-steps, floor contact after each sub-step.
+
+Speed: the physics is written once, over *component rows* — a list with one entry
+per state variable. A batch passes contiguous numpy rows [N] (few, long array
+operations); a single vehicle passes plain Python floats, because at batch size one
+numpy's per-call overhead (~0.5 µs) would cost ten times the arithmetic itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.effects import Effects
+from sim.rotations import rotation_entries, yaw_only
+from sim.state import LAGGED_DIM, MOTOR, POS, QUAT, RATE, RIGID_DIM, VEL
+from sim.vehicle import Vehicle
+
+# Rotor positions in FRD per motor (SPEC §2), in units of the arm length l.
+ROTOR_X = (1.0, -1.0, 1.0, -1.0)
+ROTOR_Y = (1.0, -1.0, -1.0, 1.0)
+
+# Effects whose forces change within a step, so they are re-evaluated at each RK4 stage.
+_STAGE_EFFECTS = ("drag", "motor_lag", "ground_effect", "com_offset", "external_force", "battery_sag")
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A vehicle compiled for simulation: its constants as plain floats, no state."""
+
+    vehicle: Vehicle
+    dim: int
+    """State length: 13, or 17 with motor lag."""
+    inertia: tuple[float, float, float]
+    """True diagonal inertia (nominal, or the `inertia` effect's)."""
+    cmd_min: float
+    cmd_max: float
+    rotor_scale: tuple[float, float, float, float]
+    """Constant per-rotor thrust and torque factor (thrust_gain × motor_imbalance)."""
+    roll_per_thrust: tuple[float, float, float, float]
+    """ṗ per newton of each rotor's thrust: −y_i / Ixx."""
+    pitch_per_thrust: tuple[float, float, float, float]
+    """q̇ per newton of each rotor's thrust: x_i / Iyy."""
+    yaw_per_thrust: tuple[float, float, float, float]
+    """ṙ per newton of each rotor's thrust: spin_i κ / Izz, κ the torque per thrust."""
+    gyro: tuple[float, float, float]
+    """Coefficients of −I⁻¹(ω × Iω): ((Iy−Iz)/Ix, (Iz−Ix)/Iy, (Ix−Iy)/Iz)."""
+    stage_dependent: bool
+    """Whether the applied forces change within a step (effects), or stay held."""
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Vehicle) -> "Model":
+        fx: Effects = vehicle.effects
+        inertia = list(vehicle.inertia_kgm2)
+        if fx.inertia is not None:
+            for axis, true in enumerate((fx.inertia.ixx, fx.inertia.iyy, fx.inertia.izz)):
+                inertia[axis] = inertia[axis] if true is None else true
+        ixx, iyy, izz = inertia
+        scale = [1.0] * 4
+        if fx.thrust_gain is not None:
+            scale = [s * fx.thrust_gain.k for s in scale]
+        if fx.motor_imbalance is not None:
+            scale[fx.motor_imbalance.motor - 1] *= fx.motor_imbalance.k
+        arm = vehicle.arm_m
+        kappa = vehicle.actuator.torque_per_thrust()
+        return cls(
+            vehicle=vehicle,
+            dim=LAGGED_DIM if fx.motor_lag is not None else RIGID_DIM,
+            inertia=(ixx, iyy, izz),
+            cmd_min=float(vehicle.actuator.min),
+            cmd_max=float(vehicle.actuator.max),
+            rotor_scale=tuple(scale),
+            roll_per_thrust=tuple(-arm * y / ixx for y in ROTOR_Y),
+            pitch_per_thrust=tuple(arm * x / iyy for x in ROTOR_X),
+            yaw_per_thrust=tuple(kappa * s / izz for s in vehicle.spin),
+            gyro=((iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz),
+            stage_dependent=any(getattr(fx, name) is not None for name in _STAGE_EFFECTS),
+        )
+
+
+def rigid_body_derivative(model: Model, x: list, acc: list) -> list:
+    """ẋ of SPEC §4 over component rows, given the applied accelerations.
+
+    acc = [specific force u̇, v̇, ẇ from rotors and effects, angular acceleration ṗ, q̇, ṙ
+    from torques, then motor-state derivatives if any].
+    """
+    _, _, _, u, v, w, qw, qx, qy, qz, p, q, r = x[:13]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_entries(qw, qx, qy, qz)
+    g = model.vehicle.gravity_mps2
+    kx, ky, kz = model.gyro
+    return [
+        r00 * u + r01 * v + r02 * w,
+        r10 * u + r11 * v + r12 * w,
+        r20 * u + r21 * v + r22 * w,
+        r * v - q * w + g * r20 + acc[0],
+        p * w - r * u + g * r21 + acc[1],
+        q * u - p * v + g * r22 + acc[2],
+        -0.5 * (qx * p + qy * q + qz * r),
+        0.5 * (qw * p + qy * r - qz * q),
+        0.5 * (qw * q + qz * p - qx * r),
+        0.5 * (qw * r + qx * q - qy * p),
+        kx * q * r + acc[3],
+        ky * p * r + acc[4],
+        kz * p * q + acc[5],
+    ] + acc[6:]
+
+
+def rotor_thrusts(model: Model, x: list, cmd: list, t: float, vbat) -> tuple[list, list]:
+    """Per-rotor thrust, and the thrust whose reaction torque yaws the vehicle.
+
+    The two differ only near the ground, where ground effect raises thrust, not torque.
+    """
+    fx = model.vehicle.effects
+    actual = x[MOTOR] if fx.motor_lag is not None else cmd
+    thrust_of = model.vehicle.actuator.thrust
+    thrust = [thrust_of(m) * s for m, s in zip(actual, model.rotor_scale)]
+    if fx.battery_sag is not None:
+        if fx.battery_sag.s_per_s is not None:
+            sag = 1.0 - fx.battery_sag.s_per_s * t
+        elif vbat is None:
+            raise ValueError("battery_sag with v_ref needs the battery voltage: step(..., vbat=...)")
+        else:
+            sag = (vbat / fx.battery_sag.v_ref) ** 2
+        thrust = [f * sag for f in thrust]
+    if fx.ground_effect is None:
+        return thrust, thrust
+    radius = fx.ground_effect.rotor_radius_m
+    qw, qx, qy, qz = x[QUAT]
+    r20, r21 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx)   # world z of body x and y
+    arm = model.vehicle.arm_m
+    lift = []
+    for f, rx, ry in zip(thrust, ROTOR_X, ROTOR_Y):
+        height = np.maximum(-(x[2] + arm * (rx * r20 + ry * r21)), radius / 2)
+        lift.append(f / (1.0 - (radius / (4.0 * height)) ** 2))
+    return lift, thrust
+
+
+def applied_accelerations(model: Model, x: list, cmd: list, t: float, vbat) -> list:
+    """Rotor forces and torques, the effects, and the motor-lag derivatives, as ẋ terms."""
+    fx = model.vehicle.effects
+    lift, reaction = rotor_thrusts(model, x, cmd, t, vbat)
+    mass = model.vehicle.mass_kg
+    total = lift[0] + lift[1] + lift[2] + lift[3]
+    force = [0.0, 0.0, -total]
+    if fx.drag is not None:
+        d = fx.drag
+        for axis, (lin, quad) in enumerate(((d.d_xy, d.c_xy), (d.d_xy, d.c_xy), (d.d_z, d.c_z))):
+            vel = x[VEL.start + axis]
+            force[axis] = force[axis] - lin * vel - quad * abs(vel) * vel
+    if fx.external_force is not None:
+        e = fx.external_force
+        rot = rotation_entries(*x[QUAT])
+        for axis in range(3):   # body force = Rᵀ f_world
+            force[axis] = force[axis] + rot[axis] * e.fx_n + rot[3 + axis] * e.fy_n + rot[6 + axis] * e.fz_n
+    acc = [f / mass for f in force]
+    for coeffs, of in ((model.roll_per_thrust, lift), (model.pitch_per_thrust, lift),
+                       (model.yaw_per_thrust, reaction)):
+        acc.append(coeffs[0] * of[0] + coeffs[1] * of[1] + coeffs[2] * of[2] + coeffs[3] * of[3])
+    if fx.com_offset is not None:
+        ixx, iyy, _ = model.inertia
+        acc[3] = acc[3] + fx.com_offset.dy_m * total / ixx
+        acc[4] = acc[4] - fx.com_offset.dx_m * total / iyy
+    if fx.motor_lag is not None:
+        tau = fx.motor_lag.tau_s
+        acc += [(c - o) / tau for c, o in zip(cmd, x[MOTOR])]
+    return acc
+
+
+def _rk4(model: Model, x: list, cmd: list, h: float, t: float, vbat) -> list:
+    """One RK4 step over component rows, the quaternion renormalised after it."""
+    if model.stage_dependent:
+        def f(xs, ts):
+            return rigid_body_derivative(model, xs, applied_accelerations(model, xs, cmd, ts, vbat))
+    else:
+        held = applied_accelerations(model, x, cmd, t, vbat)
+
+        def f(xs, ts):
+            return rigid_body_derivative(model, xs, held)
+    half = 0.5 * h
+    k1 = f(x, t)
+    k2 = f([a + half * b for a, b in zip(x, k1)], t + half)
+    k3 = f([a + half * b for a, b in zip(x, k2)], t + half)
+    k4 = f([a + h * b for a, b in zip(x, k3)], t + h)
+    sixth = h / 6.0
+    x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    qw, qx, qy, qz = x[QUAT]
+    inv = (qw * qw + qx * qx + qy * qy + qz * qz) ** -0.5
+    x[QUAT] = [qw * inv, qx * inv, qy * inv, qz * inv]
+    return x
+
+
+def floor_contact(state: np.ndarray) -> np.ndarray:
+    """The floor z = 0 carries the vehicle: no penetration, no bounce, no sliding.
+
+    A vehicle that ends a sub-step below the floor is put back on it, level (on its legs)
+    with its heading kept, at rest; one whose thrust exceeds its weight leaves it freely.
+    Modifies and returns `state` [N, dim].
+    """
+    below = state[:, 2] > 0.0
+    if below.any():
+        state[below, 2] = 0.0
+        state[below, VEL] = 0.0
+        state[below, RATE] = 0.0
+        state[below, QUAT] = yaw_only(state[below, QUAT])
+    return state
+
+
+def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
+         t: float = 0.0, substeps: int = 1, vbat: np.ndarray | float | None = None) -> np.ndarray:
+    """Advance a batch of vehicles by dt with the commands held (zero-order hold).
+
+    state:   [N, model.dim] (layout in sim.state); one vehicle is a batch of one.
+    command: [N, 4] in the actuator's unit, clipped to its range.
+    t:       time since the start of the flight [s] (battery sag).
+    vbat:    battery voltage [N] or scalar [V] (battery sag with `v_ref`).
+    Returns a new state array; the input is not modified.
+    """
+    state = np.asarray(state, dtype=float)
+    if state.ndim != 2 or state.shape[1] != model.dim:
+        raise ValueError(f"state must have shape [N, {model.dim}], got {state.shape}")
+    cmd = np.clip(command, model.cmd_min, model.cmd_max)
+    single = state.shape[0] == 1
+    if single:
+        rows, cmd_rows = state[0].tolist(), cmd[0].tolist()
+        vbat = None if vbat is None else float(np.ravel(vbat)[0])
+    else:
+        rows, cmd_rows = list(np.ascontiguousarray(state.T)), list(np.ascontiguousarray(cmd.T))
+    h = dt / substeps
+    for i in range(substeps):
+        rows = _rk4(model, rows, cmd_rows, h, t + i * h, vbat)
+        below = rows[2] > 0.0
+        if below if single else below.any():
+            out = floor_contact(np.array([rows]) if single else np.stack(rows, axis=1))
+            rows = out[0].tolist() if single else list(out.T.copy())
+    return np.array([rows]) if single else np.stack(rows, axis=1)

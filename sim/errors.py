@@ -1,0 +1,54 @@
+"""One error type for bad configuration files, and the small checks that raise it.
+
+Shared by every YAML reader (vehicle, effects, later the runtime configuration), so
+that a message always reads `FILE: KEY = VALUE: REASON`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Mapping
+
+
+class ConfigError(ValueError):
+    """A configuration file holds a bad value; the message names the file and the key."""
+
+    def __init__(self, source: str, key: str, value: Any, reason: str):
+        self.source, self.key, self.value, self.reason = source, key, value, reason
+        shown = "" if value is None else f" = {value!r}"
+        super().__init__(f"{source}: {key}{shown}: {reason}")
+
+
+def check_keys(data: Mapping[str, Any], allowed: Iterable[str], required: Iterable[str],
+               source: str, prefix: str = "") -> None:
+    """Reject unknown keys and missing required keys, naming the first offender."""
+    allowed = tuple(allowed)
+    for key in data:
+        if key not in allowed:
+            raise ConfigError(source, prefix + str(key), None,
+                              f"unknown key (allowed: {', '.join(allowed)})")
+    for key in required:
+        if key not in data:
+            raise ConfigError(source, prefix + key, None, "missing required key")
+
+
+def real(data: Mapping[str, Any], key: str, source: str, prefix: str = "") -> float:
+    """A finite number (bools are not numbers here)."""
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(source, prefix + key, value, "must be a finite number")
+    return float(value)
+
+
+def positive(data: Mapping[str, Any], key: str, source: str, prefix: str = "") -> float:
+    value = real(data, key, source, prefix)
+    if value <= 0:
+        raise ConfigError(source, prefix + key, value, "must be positive")
+    return value
+
+
+def non_negative(data: Mapping[str, Any], key: str, source: str, prefix: str = "") -> float:
+    value = real(data, key, source, prefix)
+    if value < 0:
+        raise ConfigError(source, prefix + key, value, "must not be negative")
+    return value
