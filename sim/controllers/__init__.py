@@ -1,0 +1,1 @@
+"""Classical controllers: the reference the learned policy is compared with."""

@@ -1,0 +1,164 @@
+"""The flight log (SPEC §10): one CSV format for measured and simulated flights.
+
+A header row, one row per control tick, required columns first; a JSON sidecar
+`<log>.json` beside it with the vehicle, configuration and start time. Rows are
+flushed as they are written, so a killed writer leaves every finished row on disk.
+numpy and the standard library only: the onboard runtime writes logs with this too.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+REQUIRED = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4")
+OPTIONAL = ("w1", "w2", "w3", "w4", "vbat", "gx", "gy", "gz", "ax", "ay", "az")
+POSITION = ("x", "y", "z")
+QUATERNION = ("qw", "qx", "qy", "qz")
+MOTORS = ("m1", "m2", "m3", "m4")
+
+
+class FlightLogError(ValueError):
+    """A log that cannot be used; the message names the file and what is wrong."""
+
+
+def sidecar_path(log_path: str | Path) -> Path:
+    return Path(log_path).with_suffix(".json")
+
+
+def ordered_columns(names: Iterable[str]) -> list[str]:
+    """Required columns first (SPEC order), then the optional ones, then the rest as given."""
+    names = list(names)
+    missing = [c for c in REQUIRED if c not in names]
+    if missing:
+        raise FlightLogError(f"a flight log needs the columns {', '.join(missing)}")
+    known = [c for c in REQUIRED + OPTIONAL if c in names]
+    return known + [c for c in names if c not in known]
+
+
+class FlightLogWriter:
+    """Streams rows to `path` (flushed per row) and writes the sidecar at once."""
+
+    def __init__(self, path: str | Path, columns: Sequence[str], sidecar: dict[str, Any]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.columns = ordered_columns(columns)
+        sidecar_path(self.path).write_text(json.dumps(sidecar, indent=2, default=_jsonable) + "\n")
+        self._file = open(self.path, "w", newline="")
+        self._file.write(",".join(self.columns) + "\n")
+        self._file.flush()
+
+    def write_rows(self, rows: np.ndarray) -> None:
+        """Rows [K, len(columns)] in `columns` order."""
+        buffer = io.StringIO()
+        np.savetxt(buffer, np.atleast_2d(rows), delimiter=",", fmt="%.10g")
+        self._file.write(buffer.getvalue())
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> "FlightLogWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_log(path: str | Path, columns: dict[str, np.ndarray], sidecar: dict[str, Any]) -> Path:
+    """Write a whole flight: `columns` maps each column name to an array of length K."""
+    with FlightLogWriter(path, list(columns), sidecar) as writer:
+        writer.write_rows(np.column_stack([np.asarray(columns[c], dtype=float) for c in writer.columns]))
+    return Path(path)
+
+
+@dataclass(frozen=True)
+class FlightLog:
+    """A flight read from disk; `columns` holds every column, known or not."""
+
+    path: Path
+    columns: dict[str, np.ndarray]
+    sidecar: dict[str, Any]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t"]
+
+    def stack(self, names: Sequence[str]) -> np.ndarray:
+        return np.column_stack([self.columns[n] for n in names])
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.stack(POSITION)
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.stack(QUATERNION)
+
+    @property
+    def motors(self) -> np.ndarray:
+        return self.stack(MOTORS)
+
+
+def read_log(path: str | Path) -> FlightLog:
+    """Read and check a SPEC §10 log: required columns, numbers, strictly increasing t."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            rows = list(reader)
+    except OSError as exc:
+        raise FlightLogError(f"{path}: cannot be read: {exc.strerror}") from exc
+    if not header:
+        raise FlightLogError(f"{path}: empty file, expected a header row")
+    header = [h.strip() for h in header]
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        raise FlightLogError(f"{path}: missing required column(s) {', '.join(missing)}")
+    if len(rows) < 2:
+        raise FlightLogError(f"{path}: {len(rows)} data row(s); a flight needs at least 2")
+    try:
+        data = np.array([[float(v) if v.strip() else math.nan for v in row] for row in rows])
+    except ValueError as exc:
+        raise FlightLogError(f"{path}: a value is not a number ({exc})") from exc
+    if data.ndim != 2 or data.shape[1] != len(header):
+        bad = next(i for i, row in enumerate(rows) if len(row) != len(header))
+        raise FlightLogError(f"{path}: row {bad + 2} has {len(rows[bad])} values, header has {len(header)}")
+    columns = {name: data[:, i] for i, name in enumerate(header)}
+    t = columns["t"]
+    for name in REQUIRED:
+        bad = np.flatnonzero(~np.isfinite(columns[name]))
+        if bad.size:
+            raise FlightLogError(f"{path}: column {name} is not finite at row {bad[0] + 2}")
+    steps = np.diff(t)
+    if (steps <= 0).any():
+        k = int(np.flatnonzero(steps <= 0)[0])
+        raise FlightLogError(f"{path}: time is not increasing at row {k + 3} "
+                             f"(t = {t[k + 1]!r} after {t[k]!r})")
+    side = sidecar_path(path)
+    sidecar = json.loads(side.read_text()) if side.exists() else {}
+    return FlightLog(path, columns, sidecar)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -1,0 +1,88 @@
+"""Plots of flights, in the style of the thesis' figures (x/y/z, attitude, motors)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sim import rotations
+from sim.state import POS, QUAT
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_flight(flight, path, title: str = "") -> Path:
+    """Position against target, attitude, motor commands and distance to target."""
+    plt = _pyplot()
+    t = flight.t
+    pos = flight.state[:, POS]
+    euler = np.rad2deg(rotations.to_euler(flight.state[:, QUAT]))
+    fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
+    for i, (name, color) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
+        axes[0].plot(t, pos[:, i], color=color, label=name)
+        axes[0].plot(t, flight.target[:, i], color=color, linestyle="--", linewidth=0.8)
+    axes[0].set_ylabel("position NED [m]")
+    axes[0].legend(loc="upper right", ncol=3, title="dashed: target")
+    for i, name in enumerate(("roll φ", "pitch θ", "yaw ψ")):
+        axes[1].plot(t, euler[:, i], label=name)
+    axes[1].set_ylabel("attitude [deg]")
+    axes[1].legend(loc="upper right", ncol=3)
+    for i in range(4):
+        axes[2].plot(t, flight.command[:, i], linewidth=0.8, label=f"m{i + 1}")
+    axes[2].set_ylabel("motor command")
+    axes[2].legend(loc="upper right", ncol=4)
+    distance = np.linalg.norm(flight.target - pos, axis=1)
+    axes[3].semilogy(t, np.maximum(distance, 1e-5), color="k")
+    seg = flight.trajectory.segment_s
+    for i, err in enumerate(flight.steady_state_errors()):
+        if err == err:
+            axes[3].plot([(i + 1) * seg - 1, (i + 1) * seg], [err, err], color="C3", linewidth=3)
+    axes[3].set_ylabel("distance to target [m]\n(red: steady-state error)")
+    axes[3].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_replay(measured, simulated, path, title: str = "") -> Path:
+    """Measured against replayed position and attitude (the model-versus-flight view)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    for ax, names, unit, scale in ((axes[0], ("x", "y", "z"), "m", 1.0),):
+        for i, name in enumerate(names):
+            ax.plot(measured.t, measured[name] * scale, color=f"C{i}", label=f"{name} measured")
+            ax.plot(simulated["t"], simulated[name] * scale, color=f"C{i}", linestyle="--",
+                    label=f"{name} model")
+        ax.set_ylabel(f"position NED [{unit}]")
+        ax.legend(loc="upper right", ncol=3, fontsize=8)
+    meas = np.rad2deg(rotations.to_euler(measured.quaternion))
+    sim = np.rad2deg(rotations.to_euler(np.column_stack([simulated[c] for c in ("qw", "qx", "qy", "qz")])))
+    for i, name in enumerate(("φ", "θ", "ψ")):
+        axes[1].plot(measured.t, meas[:, i], color=f"C{i}", label=f"{name} measured")
+        axes[1].plot(simulated["t"], sim[:, i], color=f"C{i}", linestyle="--", label=f"{name} model")
+    axes[1].set_ylabel("attitude [deg]")
+    axes[1].set_xlabel("time [s]")
+    axes[1].legend(loc="upper right", ncol=3, fontsize=8)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,74 @@
+"""Fly a closed-loop simulated flight along an evaluation trajectory and log it.
+
+The flight starts level and at rest on the floor point (0, 0, -0.02) of SPEC §7, a new
+waypoint every 20 s; the log is a SPEC §10 CSV with a JSON sidecar, and the
+steady-state error of every waypoint (mean distance over its last second) is printed.
+
+example:
+  quad simulate --vehicle sim/vehicles/thesis.yaml --trajectory square_z \\
+      --controller pid --out flight.csv --plot flight.png
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict
+
+from sim.controllers.pid import PIDConfig, PIDController
+from sim.dynamics import Model
+from sim.flight import MocapNoise, fly, save_flight
+from sim.trajectories import TRAJECTORIES, get_trajectory
+from sim.vehicle import load_vehicle
+
+CONTROLLERS = {"pid": "cascaded PD position/attitude controller (thesis §3.5), gains for the period"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--vehicle", required=True, metavar="V.yaml",
+                        help="vehicle file (SPEC §3), e.g. sim/vehicles/thesis.yaml; its effects are simulated")
+    parser.add_argument("--trajectory", required=True, choices=list(TRAJECTORIES),
+                        help="evaluation trajectory of SPEC §7")
+    parser.add_argument("--controller", default="pid", choices=list(CONTROLLERS),
+                        help="controller to fly with (default: pid)")
+    parser.add_argument("--out", required=True, metavar="LOG.csv",
+                        help="flight log to write; the sidecar LOG.json goes beside it")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the measurement noise (default: 0)")
+    parser.add_argument("--mocap-noise", action="store_true",
+                        help="add motion-capture noise to the measured pose (σ 0.5 mm, 0.2°)")
+    parser.add_argument("--period", type=float, default=0.02, metavar="S",
+                        help="control period in seconds, commands held over it (default: 0.02)")
+    parser.add_argument("--substeps", type=int, default=1, metavar="N",
+                        help="RK4 sub-steps per control period (default: 1)")
+    parser.add_argument("--plot", metavar="PNG", help="also write a plot of the flight")
+
+
+def print_errors(flight) -> None:
+    errors = flight.steady_state_errors()
+    print(f"{'waypoint':>8}  {'x':>6} {'y':>6} {'z':>6}  {'steady-state error [m]':>22}")
+    for i, (wp, err) in enumerate(zip(flight.trajectory.waypoints, errors)):
+        shown = "not reached" if err != err else f"{err:.4f}"
+        print(f"{i + 1:>8}  {wp[0]:6.2f} {wp[1]:6.2f} {wp[2]:6.2f}  {shown:>22}")
+    worst = max((e for e in errors if e == e), default=float("nan"))
+    status = "completed" if flight.completed else "ENDED EARLY (attitude or geofence limit)"
+    print(f"max steady-state error {worst:.4f} m; flight {status}; "
+          f"{len(flight.t)} ticks simulated in {flight.wall_s:.2f} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.period <= 0 or args.substeps < 1:
+        raise ValueError(f"--period must be positive and --substeps at least 1 "
+                         f"(got {args.period}, {args.substeps})")
+    vehicle = load_vehicle(args.vehicle)
+    model = Model.from_vehicle(vehicle)
+    controller = PIDController(vehicle, PIDConfig(period_s=args.period))
+    flight = fly(model, controller, get_trajectory(args.trajectory), period_s=args.period,
+                 substeps=args.substeps, seed=args.seed,
+                 mocap_noise=MocapNoise() if args.mocap_noise else None)
+    path = save_flight(flight, args.out, model, args.controller,
+                       {"pid_config": asdict(controller.config)})
+    print(f"{vehicle.name} on {args.trajectory} with {args.controller}: log written to {path}")
+    print_errors(flight)
+    if args.plot:
+        from tools.plots import plot_flight
+        print(f"plot written to {plot_flight(flight, args.plot, title=f'{vehicle.name}: {args.trajectory}, {args.controller}')}")
+    return 0 if flight.completed else 1
