@@ -26,6 +26,9 @@ ROTOR_X = (1.0, -1.0, 1.0, -1.0)
 ROTOR_Y = (1.0, -1.0, -1.0, 1.0)
 
 # Effects whose forces change within a step, so they are re-evaluated at each RK4 stage.
+_CHUNK = 4096
+"""Largest batch stepped at once; bigger ones go in chunks (measured fastest here)."""
+
 _STAGE_EFFECTS = ("drag", "motor_lag", "ground_effect", "com_offset", "external_force", "battery_sag")
 
 
@@ -171,7 +174,14 @@ def applied_accelerations(model: Model, x: list, cmd: list, t: float, vbat) -> l
     return acc
 
 
-def _rk4(model: Model, x: list, cmd: list, h: float, t: float, vbat) -> list:
+def _axpy(x, k, h: float):
+    """x + h·k over component rows: a list of floats, or one [dim, N] array."""
+    if isinstance(x, list):
+        return [a + h * b for a, b in zip(x, k)]
+    return x + h * np.array(k)
+
+
+def _rk4(model: Model, x, cmd, h: float, t: float, vbat):
     """One RK4 step over component rows, the quaternion renormalised after it."""
     if model.stage_dependent:
         def f(xs, ts):
@@ -183,11 +193,14 @@ def _rk4(model: Model, x: list, cmd: list, h: float, t: float, vbat) -> list:
             return rigid_body_derivative(model, xs, held)
     half = 0.5 * h
     k1 = f(x, t)
-    k2 = f([a + half * b for a, b in zip(x, k1)], t + half)
-    k3 = f([a + half * b for a, b in zip(x, k2)], t + half)
-    k4 = f([a + h * b for a, b in zip(x, k3)], t + h)
-    sixth = h / 6.0
-    x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    k2 = f(_axpy(x, k1, half), t + half)
+    k3 = f(_axpy(x, k2, half), t + half)
+    k4 = f(_axpy(x, k3, h), t + h)
+    if isinstance(x, list):
+        slope = [b1 + 2.0 * (b2 + b3) + b4 for b1, b2, b3, b4 in zip(k1, k2, k3, k4)]
+    else:
+        slope = np.array(k1) + 2.0 * (np.array(k2) + np.array(k3)) + np.array(k4)
+    x = _axpy(x, slope, h / 6.0)
     qw, qx, qy, qz = x[QUAT]
     inv = (qw * qw + qx * qx + qy * qy + qz * qz) ** -0.5
     x[QUAT] = [qw * inv, qx * inv, qy * inv, qz * inv]
@@ -224,17 +237,21 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
     if state.ndim != 2 or state.shape[1] != model.dim:
         raise ValueError(f"state must have shape [N, {model.dim}], got {state.shape}")
     cmd = np.clip(command, model.cmd_min, model.cmd_max)
+    if state.shape[0] > _CHUNK:   # keep the temporaries in cache
+        return np.concatenate([
+            step(model, state[i:i + _CHUNK], cmd[i:i + _CHUNK], dt, t=t, substeps=substeps,
+                 vbat=vbat if np.ndim(vbat) == 0 else vbat[i:i + _CHUNK])
+            for i in range(0, state.shape[0], _CHUNK)])
     single = state.shape[0] == 1
     if single:
-        rows, cmd_rows = state[0].tolist(), cmd[0].tolist()
+        x, cmd_rows = state[0].tolist(), cmd[0].tolist()
         vbat = None if vbat is None else float(np.ravel(vbat)[0])
     else:
-        rows, cmd_rows = list(np.ascontiguousarray(state.T)), list(np.ascontiguousarray(cmd.T))
+        x, cmd_rows = np.ascontiguousarray(state.T), np.ascontiguousarray(cmd.T)
     h = dt / substeps
     for i in range(substeps):
-        rows = _rk4(model, rows, cmd_rows, h, t + i * h, vbat)
-        below = rows[2] > 0.0
-        if below if single else below.any():
-            out = floor_contact(np.array([rows]) if single else np.stack(rows, axis=1))
-            rows = out[0].tolist() if single else list(out.T.copy())
-    return np.array([rows]) if single else np.stack(rows, axis=1)
+        x = _rk4(model, x, cmd_rows, h, t + i * h, vbat)
+        if (x[2] > 0.0) if single else (x[2] > 0.0).any():
+            x = floor_contact(np.array([x]) if single else x.T.copy())
+            x = x[0].tolist() if single else np.ascontiguousarray(x.T)
+    return np.array([x]) if single else np.ascontiguousarray(x.T)
