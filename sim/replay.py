@@ -53,6 +53,55 @@ def state_from_measurement(model: Model, log: FlightLog, k: int) -> np.ndarray:
     return state
 
 
+def _pose_residuals(model: Model, log: FlightLog, k: int, starts: np.ndarray, rows: int,
+                    base_dt: float) -> np.ndarray:
+    """Residuals [B, 6·rows] of B candidate states at row k flown over the next `rows` rows.
+
+    Position in units of 1 mm, attitude (small rotation vector) in units of 0.2°: the
+    scale of motion-capture noise, so both count alike.
+    """
+    t, cmd = log.t, log.motors
+    meas_pos, meas_quat = log.position, rotations.normalize(log.quaternion)
+    x = starts
+    out = []
+    for j in range(k + 1, k + 1 + rows):
+        dt = t[j] - t[j - 1]
+        x = step(model, x, np.repeat(cmd[j - 1:j], len(x), axis=0), dt, t=t[j - 1] - t[0],
+                 substeps=max(1, math.ceil(dt / base_dt - 1e-6)))
+        turn = rotations.multiply(rotations.conjugate(meas_quat[j]), x[:, QUAT])
+        out.append((x[:, POS] - meas_pos[j]) / 1e-3)
+        out.append(2.0 * turn[:, 1:] * np.sign(turn[:, :1]) / np.deg2rad(0.2))
+    return np.concatenate(out, axis=1)
+
+
+def refine_velocities(model: Model, log: FlightLog, k: int, state: np.ndarray,
+                      window_s: float = 0.2, iterations: int = 3) -> np.ndarray:
+    """Improve the differentiated u v w p q r at row k by fitting the model to the next poses.
+
+    Differentiation alone is biased where the angular acceleration jumps (a new command,
+    a new waypoint); a few Gauss-Newton steps on the six velocities, flying the logged
+    commands over `window_s`, remove most of it. Returns the refined state [1, dim].
+    """
+    t = log.t
+    rows = int(np.searchsorted(t, t[k] + window_s + 1e-9) - 1 - k)
+    if rows < 2:
+        return state
+    base_dt = float(np.median(np.diff(t[k:k + rows + 1])))
+    free = list(range(VEL.start, VEL.stop)) + list(range(RATE.start, RATE.stop))
+    eps = 1e-4
+    x = state.copy()
+    for _ in range(iterations):
+        trials = np.repeat(x, len(free) + 1, axis=0)
+        trials[np.arange(1, len(free) + 1), free] += eps
+        res = _pose_residuals(model, log, k, trials, rows, base_dt)
+        jac = (res[1:] - res[0]).T / eps
+        delta, *_ = np.linalg.lstsq(jac, -res[0], rcond=None)
+        x[0, free] += delta
+        if np.abs(delta).max() < 1e-6:
+            break
+    return x
+
+
 def check_actuator_units(model: Model, log: FlightLog) -> None:
     """Refuse a log whose commands cannot be in this vehicle's actuator unit."""
     cmd = log.motors
@@ -66,11 +115,13 @@ def check_actuator_units(model: Model, log: FlightLog) -> None:
 
 
 def replay(model: Model, log: FlightLog, horizon_s: float | None = None,
-           max_step_s: float | None = None) -> dict[str, np.ndarray]:
+           max_step_s: float | None = None, fit_window_s: float = 0.2) -> dict[str, np.ndarray]:
     """Simulated flight, one row per log row, in the log's schema (+ `restart`, u v w p q r).
 
     Each row's command is held until the next row's time (zero-order hold); a long gap
     is integrated in sub-steps no longer than `max_step_s` (default: the median period).
+    `refine` fits each start's velocities to the poses of the next 0.2 s (see
+    `refine_velocities`) instead of trusting differentiation alone.
     """
     if horizon_s is not None and horizon_s <= 0:
         raise ValueError(f"--horizon must be positive, got {horizon_s}")
@@ -80,12 +131,16 @@ def replay(model: Model, log: FlightLog, horizon_s: float | None = None,
     base = float(np.median(np.diff(t))) if max_step_s is None else max_step_s
     out = np.zeros((len(t), model.dim))
     restart = np.zeros(len(t))
-    x = state_from_measurement(model, log, 0)
+    def start_at(k: int) -> np.ndarray:
+        x0 = state_from_measurement(model, log, k)
+        return refine_velocities(model, log, k, x0, fit_window_s) if fit_window_s > 0 else x0
+
+    x = start_at(0)
     next_restart = math.inf if horizon_s is None else t[0] + horizon_s
     restart[0] = 1
     for k in range(len(t)):
         if t[k] >= next_restart - 1e-9:
-            x = state_from_measurement(model, log, k)
+            x = start_at(k)
             restart[k] = 1
             next_restart = t[k] + horizon_s
         out[k] = x[0]

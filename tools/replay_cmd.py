@@ -4,7 +4,8 @@ The model starts from the log's first measured state (pose as measured, velociti
 rates differentiated from the first samples) and is driven by the logged commands, each
 held until the next row. With --horizon S it re-starts from the measurement every S
 seconds, which keeps an unstable vehicle's open-loop drift short enough to compare.
-The simulated flight is written in the same SPEC §10 schema, plus a `restart` column.
+Each start's velocities and rates are differentiated from the pose, then fitted so that
+the model matches the next --fit-window seconds of poses. The simulated flight is written in the same SPEC §10 schema, plus a `restart` column.
 
 example:
   quad replay flight.csv --vehicle sim/vehicles/thesis.yaml --out replay.csv --horizon 1
@@ -29,13 +30,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="SIM.csv", help="simulated flight to write")
     parser.add_argument("--horizon", type=float, metavar="S",
                         help="re-start from the measured state every S seconds (default: never)")
+    parser.add_argument("--fit-window", type=float, default=0.2, metavar="S",
+                        help="fit each start's velocities and rates to the next S seconds of poses "
+                             "(default: 0.2; 0: differentiate the pose only)")
     parser.add_argument("--plot", metavar="PNG", help="also plot measured against simulated")
 
 
 def run(args: argparse.Namespace) -> int:
     log = read_log(args.log)
     vehicle = load_vehicle(args.vehicle)
-    simulated = replay(Model.from_vehicle(vehicle), log, horizon_s=args.horizon)
+    simulated = replay(Model.from_vehicle(vehicle), log, horizon_s=args.horizon,
+                       fit_window_s=args.fit_window)
     sidecar = {"kind": "replay", "source_log": str(args.log), "vehicle": vehicle.to_mapping(),
                "vehicle_file": vehicle.source, "vehicle_sha256": vehicle.sha256(),
                "horizon_s": args.horizon}

@@ -17,8 +17,6 @@ DT = 0.02
 # SPEC §2: where each motor sits (FRD, in units of l), named as the SPEC names them.
 MOTOR_PLACE = {1: ("front", "right"), 2: ("rear", "left"), 3: ("front", "left"),
                4: ("rear", "right")}
-RX = np.array([1.0, -1.0, 1.0, -1.0])   # x_i / l
-RY = np.array([1.0, -1.0, -1.0, 1.0])   # y_i / l
 
 
 def spec_torque(vehicle, thrusts):
@@ -295,7 +293,8 @@ def batch_start(model, n=7, seed=3):
     state[-1, VEL] = state[-1, RATE] = 0.0
     if model.dim == LAGGED_DIM:
         state[:, 13:] = rng.uniform(300.0, 700.0, (n, 4))
-    commands = rng.uniform(100.0, 750.0, (n, 4))
+    commands = rng.uniform(540.0, 680.0, (n, 4))   # around hover: most stay in the air
+    commands[-1] = 100.0                           # the one on the floor stays there
     return state, commands
 
 

@@ -13,8 +13,13 @@ import yaml
 
 from sim.effects import Effects
 from sim.errors import ConfigError
-from sim.vehicle import (RadSActuator, ThrustPolyActuator, bundled_vehicle, load_vehicle,
-                         parse_vehicle, save_vehicle)
+from sim.vehicle import (
+    RadSActuator,
+    ThrustPolyActuator,
+    bundled_vehicle,
+    load_vehicle,
+    save_vehicle,
+)
 
 SPEC_EXAMPLE = """\
 name: thesis-quad
@@ -245,3 +250,17 @@ def test_with_effect_validates_its_parameters(thesis):
     assert effects.motor_lag.tau_s == 0.03
     with pytest.raises(ConfigError, match="tau_s"):
         thesis.effects.with_effect("motor_lag", tau_s=-0.03)
+
+
+@pytest.mark.xfail(raises=KeyError, strict=True,
+                   reason="sim/vehicle.py _parse_actuator: missing actuator keys raise KeyError, "
+                          "not ConfigError")
+@pytest.mark.parametrize("key", ["thrust_poly", "torque_per_thrust_m", "min"])
+def test_a_thrust_poly_actuator_missing_a_key_is_rejected_naming_it(tmp_path, crazyflie, key):
+    data = crazyflie.to_mapping()
+    del data["actuator"][key]
+    path = tmp_path / "incomplete.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=f"actuator.{key}") as caught:
+        load_vehicle(path)
+    assert str(path) in str(caught.value)
