@@ -44,7 +44,8 @@ def measure(model: Model, batch: int, steps: int, runs: int) -> list[float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", metavar="OUT", help="also write the figures as flat JSON")
     parser.add_argument("--runs", type=int, default=5, help="timed runs per case (default: 5)")
     args = parser.parse_args()

@@ -18,17 +18,17 @@ import numpy as np
 
 from sim.effects import Effects
 from sim.rotations import rotation_entries, yaw_only
-from sim.state import LAGGED_DIM, MOTOR, POS, QUAT, RATE, RIGID_DIM, VEL
+from sim.state import LAGGED_DIM, MOTOR, QUAT, RATE, RIGID_DIM, VEL
 from sim.vehicle import Vehicle
 
 # Rotor positions in FRD per motor (SPEC §2), in units of the arm length l.
 ROTOR_X = (1.0, -1.0, 1.0, -1.0)
 ROTOR_Y = (1.0, -1.0, -1.0, 1.0)
 
-# Effects whose forces change within a step, so they are re-evaluated at each RK4 stage.
 _CHUNK = 4096
 """Largest batch stepped at once; bigger ones go in chunks (measured fastest here)."""
 
+# Effects whose forces change within a step, so they are re-evaluated at each RK4 stage.
 _STAGE_EFFECTS = ("drag", "motor_lag", "ground_effect", "com_offset", "external_force", "battery_sag")
 
 
@@ -57,7 +57,7 @@ class Model:
     """Whether the applied forces change within a step (effects), or stay held."""
 
     @classmethod
-    def from_vehicle(cls, vehicle: Vehicle) -> "Model":
+    def from_vehicle(cls, vehicle: Vehicle) -> Model:
         fx: Effects = vehicle.effects
         inertia = list(vehicle.inertia_kgm2)
         if fx.inertia is not None:
@@ -237,6 +237,9 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
     if state.ndim != 2 or state.shape[1] != model.dim:
         raise ValueError(f"state must have shape [N, {model.dim}], got {state.shape}")
     cmd = np.clip(command, model.cmd_min, model.cmd_max)
+    if cmd.shape != (state.shape[0], 4):
+        raise ValueError(f"command must have shape [{state.shape[0]}, 4] like the state's batch, "
+                         f"got {cmd.shape}")
     if state.shape[0] > _CHUNK:   # keep the temporaries in cache
         return np.concatenate([
             step(model, state[i:i + _CHUNK], cmd[i:i + _CHUNK], dt, t=t, substeps=substeps,

@@ -8,8 +8,9 @@ simulator injects them, the discrepancy tool fits them, vehicle.yaml stores them
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 from sim.errors import ConfigError, check_keys, non_negative, positive, real
 
@@ -134,7 +135,7 @@ class Effects:
             out[name] = {k: v for k, v in params.items() if v is not None}
         return out
 
-    def with_effect(self, name: str, **params: Any) -> "Effects":
+    def with_effect(self, name: str, **params: Any) -> Effects:
         """A copy with effect `name` added or replaced (parameters validated)."""
         return dataclasses.replace(self, **{name: parse_effect(name, params, "<with_effect>")})
 

@@ -7,7 +7,11 @@ that a message always reads `FILE: KEY = VALUE: REASON`.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Mapping
+import re
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import yaml
 
 
 class ConfigError(ValueError):
@@ -52,3 +56,17 @@ def non_negative(data: Mapping[str, Any], key: str, source: str, prefix: str = "
     if value < 0:
         raise ConfigError(source, prefix + key, value, "must not be negative")
     return value
+
+
+class YamlLoader(yaml.SafeLoader):
+    """SafeLoader that reads `5e-2` as a number, as YAML 1.2 does (1.1 wants `5.0e-2`)."""
+
+
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                   |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                   |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                   |[-+]?\.(?:inf|Inf|INF)
+                   |\.(?:nan|NaN|NAN))$""", re.VERBOSE),
+    list("-+0123456789."))

@@ -12,9 +12,10 @@ import csv
 import io
 import json
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class FlightLogWriter:
     def close(self) -> None:
         self._file.close()
 
-    def __enter__(self) -> "FlightLogWriter":
+    def __enter__(self) -> FlightLogWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -8,15 +8,16 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import yaml
 
 from sim.effects import Effects, parse_effects
-from sim.errors import ConfigError, check_keys, positive, real
+from sim.errors import ConfigError, YamlLoader, check_keys, positive, real
 
 VEHICLE_KEYS = ("name", "mass_kg", "arm_m", "inertia_kgm2", "gravity_mps2", "spin", "actuator")
 
@@ -140,7 +141,8 @@ def _parse_actuator(data: Any, source: str) -> Actuator:
     kind = data.get("kind")
     common = ("kind", "min", "max")
     if kind == "rad_s":
-        check_keys(data, common + ("thrust_coeff", "torque_coeff"), (), source, "actuator.")
+        keys = common + ("thrust_coeff", "torque_coeff")
+        check_keys(data, keys, keys, source, "actuator.")
         actuator: Actuator = RadSActuator(
             thrust_coeff=positive(data, "thrust_coeff", source, "actuator."),
             torque_coeff=positive(data, "torque_coeff", source, "actuator."),
@@ -150,11 +152,13 @@ def _parse_actuator(data: Any, source: str) -> Actuator:
         if actuator.min < 0:
             raise ConfigError(source, "actuator.min", actuator.min, "a rotor speed cannot be negative")
     elif kind == "thrust_poly":
-        check_keys(data, common + ("thrust_poly", "torque_per_thrust_m"), (), source, "actuator.")
+        keys = common + ("thrust_poly", "torque_per_thrust_m")
+        check_keys(data, keys, keys, source, "actuator.")
         poly = data["thrust_poly"]
         if (not isinstance(poly, (list, tuple)) or len(poly) != 3
                 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in poly)):
-            raise ConfigError(source, "actuator.thrust_poly", poly, "must be three finite numbers [c0, c1, c2]")
+            raise ConfigError(source, "actuator.thrust_poly", poly,
+                              "must be three finite numbers [c0, c1, c2]")
         actuator = ThrustPolyActuator(
             thrust_poly=tuple(float(c) for c in poly),
             torque_per_thrust_m=positive(data, "torque_per_thrust_m", source, "actuator."),
@@ -169,7 +173,8 @@ def _parse_actuator(data: Any, source: str) -> Actuator:
     else:
         raise ConfigError(source, "actuator.kind", kind, "must be 'rad_s' or 'thrust_poly'")
     if actuator.min >= actuator.max:
-        raise ConfigError(source, "actuator.min", actuator.min, f"must be below actuator.max ({actuator.max})")
+        raise ConfigError(source, "actuator.min", actuator.min,
+                          f"must be below actuator.max ({actuator.max})")
     return actuator
 
 
@@ -211,7 +216,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
     except OSError as exc:
         raise ConfigError(str(path), "<file>", None, f"cannot be read: {exc.strerror}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=YamlLoader)
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), "<file>", None, f"is not valid YAML: {exc}") from exc
     return parse_vehicle(data, str(path))

@@ -43,7 +43,7 @@ def plot_flight(flight, path, title: str = "") -> Path:
     axes[3].semilogy(t, np.maximum(distance, 1e-5), color="k")
     seg = flight.trajectory.segment_s
     for i, err in enumerate(flight.steady_state_errors()):
-        if err == err:
+        if not np.isnan(err):
             axes[3].plot([(i + 1) * seg - 1, (i + 1) * seg], [err, err], color="C3", linewidth=3)
     axes[3].set_ylabel("distance to target [m]\n(red: steady-state error)")
     axes[3].set_xlabel("time [s]")
@@ -62,13 +62,11 @@ def plot_replay(measured, simulated, path, title: str = "") -> Path:
     """Measured against replayed position and attitude (the model-versus-flight view)."""
     plt = _pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
-    for ax, names, unit, scale in ((axes[0], ("x", "y", "z"), "m", 1.0),):
-        for i, name in enumerate(names):
-            ax.plot(measured.t, measured[name] * scale, color=f"C{i}", label=f"{name} measured")
-            ax.plot(simulated["t"], simulated[name] * scale, color=f"C{i}", linestyle="--",
-                    label=f"{name} model")
-        ax.set_ylabel(f"position NED [{unit}]")
-        ax.legend(loc="upper right", ncol=3, fontsize=8)
+    for i, name in enumerate(("x", "y", "z")):
+        axes[0].plot(measured.t, measured[name], color=f"C{i}", label=f"{name} measured")
+        axes[0].plot(simulated["t"], simulated[name], color=f"C{i}", linestyle="--", label=f"{name} model")
+    axes[0].set_ylabel("position NED [m]")
+    axes[0].legend(loc="upper right", ncol=3, fontsize=8)
     meas = np.rad2deg(rotations.to_euler(measured.quaternion))
     sim = np.rad2deg(rotations.to_euler(np.column_stack([simulated[c] for c in ("qw", "qx", "qy", "qz")])))
     for i, name in enumerate(("φ", "θ", "ψ")):

@@ -5,7 +5,8 @@ rates differentiated from the first samples) and is driven by the logged command
 held until the next row. With --horizon S it re-starts from the measurement every S
 seconds, which keeps an unstable vehicle's open-loop drift short enough to compare.
 Each start's velocities and rates are differentiated from the pose, then fitted so that
-the model matches the next --fit-window seconds of poses. The simulated flight is written in the same SPEC §10 schema, plus a `restart` column.
+the model matches the next --fit-window seconds of poses. The simulated flight is
+written in the same SPEC §10 schema, plus a `restart` column.
 
 example:
   quad replay flight.csv --vehicle sim/vehicles/thesis.yaml --out replay.csv --horizon 1
@@ -52,5 +53,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"position error: rms {np.sqrt(np.mean(error**2)):.4f} m, max {error.max():.4f} m")
     if args.plot:
         from tools.plots import plot_replay
-        print(f"plot written to {plot_replay(log, simulated, args.plot, title=f'{log.path.name}: measured vs {vehicle.name}')}")
+        title = f"{log.path.name}: measured vs {vehicle.name}"
+        print(f"plot written to {plot_replay(log, simulated, args.plot, title=title)}")
     return 0

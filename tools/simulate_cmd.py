@@ -12,6 +12,7 @@ example:
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import asdict
 
 from sim.controllers.pid import PIDConfig, PIDController
@@ -25,7 +26,8 @@ CONTROLLERS = {"pid": "cascaded PD position/attitude controller (thesis §3.5), 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", required=True, metavar="V.yaml",
-                        help="vehicle file (SPEC §3), e.g. sim/vehicles/thesis.yaml; its effects are simulated")
+                        help="vehicle file (SPEC §3), e.g. sim/vehicles/thesis.yaml; its effects are "
+                             "simulated")
     parser.add_argument("--trajectory", required=True, choices=list(TRAJECTORIES),
                         help="evaluation trajectory of SPEC §7")
     parser.add_argument("--controller", default="pid", choices=list(CONTROLLERS),
@@ -46,9 +48,9 @@ def print_errors(flight) -> None:
     errors = flight.steady_state_errors()
     print(f"{'waypoint':>8}  {'x':>6} {'y':>6} {'z':>6}  {'steady-state error [m]':>22}")
     for i, (wp, err) in enumerate(zip(flight.trajectory.waypoints, errors)):
-        shown = "not reached" if err != err else f"{err:.4f}"
+        shown = "not reached" if math.isnan(err) else f"{err:.4f}"
         print(f"{i + 1:>8}  {wp[0]:6.2f} {wp[1]:6.2f} {wp[2]:6.2f}  {shown:>22}")
-    worst = max((e for e in errors if e == e), default=float("nan"))
+    worst = max((e for e in errors if not math.isnan(e)), default=math.nan)
     status = "completed" if flight.completed else "ENDED EARLY (attitude or geofence limit)"
     print(f"max steady-state error {worst:.4f} m; flight {status}; "
           f"{len(flight.t)} ticks simulated in {flight.wall_s:.2f} s")
@@ -70,5 +72,6 @@ def run(args: argparse.Namespace) -> int:
     print_errors(flight)
     if args.plot:
         from tools.plots import plot_flight
-        print(f"plot written to {plot_flight(flight, args.plot, title=f'{vehicle.name}: {args.trajectory}, {args.controller}')}")
+        title = f"{vehicle.name}: {args.trajectory}, {args.controller}"
+        print(f"plot written to {plot_flight(flight, args.plot, title=title)}")
     return 0 if flight.completed else 1

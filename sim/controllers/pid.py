@@ -56,7 +56,7 @@ class Gains:
     att_kd: np.ndarray
 
     @classmethod
-    def derive(cls, config: PIDConfig) -> "Gains":
+    def derive(cls, config: PIDConfig) -> Gains:
         t = config.period_s
         pos_kp, pos_kd = discrete_pd_gains(t, config.position_omega, config.position_zeta)
         att_kp, att_kd = discrete_pd_gains(t, config.attitude_omega, config.attitude_zeta)

@@ -318,6 +318,27 @@ def test_a_batch_stepped_together_equals_each_vehicle_stepped_alone(variant, eff
     assert touched.any() and not touched.all()   # the floor path ran, for some rows only
 
 
+@pytest.mark.parametrize("n", [4097, 4099], ids=["last chunk of one", "last chunk of three"])
+def test_a_batch_larger_than_one_chunk_equals_each_vehicle_stepped_alone(variant, n):
+    """Big batches are stepped in chunks; every row, at the seams too, is still its own."""
+    model = Model.from_vehicle(variant(effects={"battery_sag": {"v_ref": 16.8},
+                                                "drag": {"d_xy": 0.2}}))
+    rng = np.random.default_rng(n)
+    state = initial_state(n, position=(0.0, 0.0, -3.0))
+    state[:, VEL] = rng.uniform(-1.0, 1.0, (n, 3))
+    state[:, RATE] = rng.uniform(-1.0, 1.0, (n, 3))
+    commands = rng.uniform(450.0, 700.0, (n, 4))
+    vbat = rng.uniform(14.0, 16.8, n)
+    batch = state
+    for k in range(3):
+        batch = step(model, batch, commands, DT, t=k * DT, vbat=vbat)
+    for i in (0, 4095, 4096, n - 1):
+        single = state[i:i + 1]
+        for k in range(3):
+            single = step(model, single, commands[i:i + 1], DT, t=k * DT, vbat=vbat[i])
+        np.testing.assert_allclose(batch[i:i + 1], single, rtol=1e-12, atol=1e-12)
+
+
 def test_a_batch_of_identical_vehicles_stays_identical(thesis):
     model = Model.from_vehicle(thesis)
     state = initial_state(5, position=(0, 0, -3), rates=(0.3, -0.2, 0.1))
@@ -328,14 +349,16 @@ def test_a_batch_of_identical_vehicles_stays_identical(thesis):
 
 # --- the step function's contract ---------------------------------------------------------------
 
-@pytest.mark.parametrize("n", [1, 3], ids=["single", "batch"])
-def test_step_does_not_modify_its_inputs_and_keeps_no_state(thesis, n):
+@pytest.mark.parametrize("n, order", [(1, "C"), (3, "C"), (3, "F")],
+                         ids=["single", "batch", "batch, Fortran order"])
+def test_step_does_not_modify_its_inputs_and_keeps_no_state(thesis, n, order):
     model = Model.from_vehicle(thesis)
     state = initial_state(n, position=(0, 0, -1), velocity=(1, 0, 0), rates=(0.1, 0.2, 0.3))
+    state = np.asarray(state, order=order)   # F order: state.T is a view, not a copy
     cmd = np.full((n, 4), 650.0)
     state_copy, cmd_copy = state.copy(), cmd.copy()
-    first = step(model, state, cmd, DT)
-    second = step(model, state, cmd, DT)
+    first = step(model, state, cmd, DT, substeps=2)
+    second = step(model, state, cmd, DT, substeps=2)
     np.testing.assert_array_equal(state, state_copy)
     np.testing.assert_array_equal(cmd, cmd_copy)
     np.testing.assert_array_equal(first, second)
@@ -357,6 +380,15 @@ def test_step_rejects_a_state_of_the_wrong_shape(thesis, variant):
     lagged = Model.from_vehicle(variant(effects={"motor_lag": {"tau_s": 0.05}}))
     with pytest.raises(ValueError, match="17"):
         step(lagged, initial_state(), np.zeros((1, 4)), DT)
+
+
+def test_step_rejects_a_command_that_does_not_match_the_batch(thesis):
+    model = Model.from_vehicle(thesis)
+    hover = thesis.hover_command()
+    with pytest.raises(ValueError, match="command must have shape"):
+        step(model, initial_state(1), np.full(4, hover), DT)
+    with pytest.raises(ValueError, match=r"\[3, 4\]"):
+        step(model, initial_state(3), np.full((1, 4), hover), DT)
 
 
 def test_the_world_velocity_is_the_body_velocity_rotated_into_ned():

@@ -151,20 +151,13 @@ def _delete(path: str):
     return change
 
 
-# sim/vehicle.py `_parse_actuator` calls `check_keys(..., required=())`, so a missing actuator
-# key escapes as a bare KeyError (no file, no ConfigError) instead of "missing required key".
-MISSING_ACTUATOR_KEY = pytest.mark.xfail(
-    raises=KeyError, strict=True,
-    reason="sim/vehicle.py _parse_actuator: missing actuator keys raise KeyError, not ConfigError")
-
 BAD_FILES = [
     ("unknown top-level key", _set("colour", "red"), "colour"),
     ("unknown actuator key", _set("actuator.pwm_us", 1500), "actuator.pwm_us"),
     ("missing mass", _delete("mass_kg"), "mass_kg"),
     ("missing spin", _delete("spin"), "spin"),
-    ("missing thrust coefficient", _delete("actuator.thrust_coeff"), "actuator.thrust_coeff",
-     MISSING_ACTUATOR_KEY),
-    ("missing max", _delete("actuator.max"), "actuator.max", MISSING_ACTUATOR_KEY),
+    ("missing thrust coefficient", _delete("actuator.thrust_coeff"), "actuator.thrust_coeff"),
+    ("missing max", _delete("actuator.max"), "actuator.max"),
     ("negative mass", _set("mass_kg", -2.545), "mass_kg"),
     ("mass as text", _set("mass_kg", "heavy"), "mass_kg"),
     ("zero arm", _set("arm_m", 0.0), "arm_m"),
@@ -204,7 +197,7 @@ BAD_FILES = [
 
 
 @pytest.mark.parametrize("change, key", [
-    pytest.param(change, key, id=name, marks=marks) for name, change, key, *marks in BAD_FILES])
+    pytest.param(change, key, id=name) for name, change, key in BAD_FILES])
 def test_a_bad_vehicle_file_is_rejected_naming_the_key_and_the_file(tmp_path, change, key):
     data = copy.deepcopy(_thesis_data())
     change(data)
@@ -252,9 +245,6 @@ def test_with_effect_validates_its_parameters(thesis):
         thesis.effects.with_effect("motor_lag", tau_s=-0.03)
 
 
-@pytest.mark.xfail(raises=KeyError, strict=True,
-                   reason="sim/vehicle.py _parse_actuator: missing actuator keys raise KeyError, "
-                          "not ConfigError")
 @pytest.mark.parametrize("key", ["thrust_poly", "torque_per_thrust_m", "min"])
 def test_a_thrust_poly_actuator_missing_a_key_is_rejected_naming_it(tmp_path, crazyflie, key):
     data = crazyflie.to_mapping()
@@ -264,3 +254,11 @@ def test_a_thrust_poly_actuator_missing_a_key_is_rejected_naming_it(tmp_path, cr
     with pytest.raises(ConfigError, match=f"actuator.{key}") as caught:
         load_vehicle(path)
     assert str(path) in str(caught.value)
+
+
+def test_numbers_in_exponent_notation_without_a_dot_are_read_as_numbers(tmp_path):
+    path = tmp_path / "lagged.yaml"
+    text = bundled_vehicle("thesis").read_text()
+    text = text.replace("effects: {}", "effects:\n  motor_lag: {tau_s: 5e-2}")
+    path.write_text(text)
+    assert load_vehicle(path).effects.motor_lag.tau_s == 0.05
