@@ -87,6 +87,8 @@ class FlightLog:
     path: Path
     columns: dict[str, np.ndarray]
     sidecar: dict[str, Any]
+    truncated_last_row: bool = False
+    """The file ended in a partial row (a writer killed mid-line), which was left out."""
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -130,15 +132,18 @@ def read_log(path: str | Path) -> FlightLog:
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise FlightLogError(f"{path}: missing required column(s) {', '.join(missing)}")
+    dropped_last = bool(rows) and len(rows[-1]) != len(header)
+    if dropped_last:   # a writer killed mid-line leaves a partial last row: not data
+        rows = rows[:-1]
+    for i, row in enumerate(rows):
+        if len(row) != len(header):
+            raise FlightLogError(f"{path}: row {i + 2} has {len(row)} values, header has {len(header)}")
     if len(rows) < 2:
         raise FlightLogError(f"{path}: {len(rows)} data row(s); a flight needs at least 2")
     try:
         data = np.array([[float(v) if v.strip() else math.nan for v in row] for row in rows])
     except ValueError as exc:
         raise FlightLogError(f"{path}: a value is not a number ({exc})") from exc
-    if data.ndim != 2 or data.shape[1] != len(header):
-        bad = next(i for i, row in enumerate(rows) if len(row) != len(header))
-        raise FlightLogError(f"{path}: row {bad + 2} has {len(rows[bad])} values, header has {len(header)}")
     columns = {name: data[:, i] for i, name in enumerate(header)}
     t = columns["t"]
     for name in REQUIRED:
@@ -149,10 +154,10 @@ def read_log(path: str | Path) -> FlightLog:
     if (steps <= 0).any():
         k = int(np.flatnonzero(steps <= 0)[0])
         raise FlightLogError(f"{path}: time is not increasing at row {k + 3} "
-                             f"(t = {t[k + 1]!r} after {t[k]!r})")
+                             f"(t = {float(t[k + 1])!r} after {float(t[k])!r})")
     side = sidecar_path(path)
     sidecar = json.loads(side.read_text()) if side.exists() else {}
-    return FlightLog(path, columns, sidecar)
+    return FlightLog(path, columns, sidecar, truncated_last_row=dropped_last)
 
 
 def _jsonable(value: Any) -> Any:

@@ -103,15 +103,31 @@ def refine_velocities(model: Model, log: FlightLog, k: int, state: np.ndarray,
 
 
 def check_actuator_units(model: Model, log: FlightLog) -> None:
-    """Refuse a log whose commands cannot be in this vehicle's actuator unit."""
+    """Refuse a log whose commands cannot be in this vehicle's actuator unit.
+
+    Three tests, any of which refuses: the sidecar names another actuator kind; the
+    commands leave the vehicle's command range; or, read in the vehicle's unit, they
+    never come near carrying its weight (rad/s read as PWM gives ~1 % of it).
+    """
+    vehicle = model.vehicle
+    act = vehicle.actuator
     cmd = log.motors
+    where = (f"{log.path}: the vehicle '{vehicle.name}' ({vehicle.source}) takes {act.kind} commands "
+             f"in {model.cmd_min:.4g}..{model.cmd_max:.4g}")
+    logged_kind = log.sidecar.get("vehicle", {}).get("actuator", {}).get("kind")
+    if logged_kind is not None and logged_kind != act.kind:
+        raise ValueError(f"{where}, but the log's sidecar says {logged_kind}: the units do not match")
     span = model.cmd_max - model.cmd_min
     outside = (cmd < model.cmd_min - 0.05 * span) | (cmd > model.cmd_max + 0.05 * span)
     if outside.mean() > 0.01:
-        raise ValueError(
-            f"{log.path}: motor commands span {cmd.min():.4g}..{cmd.max():.4g} but the vehicle "
-            f"'{model.vehicle.name}' ({model.vehicle.source}) takes {model.vehicle.actuator.kind} "
-            f"commands in {model.cmd_min:.4g}..{model.cmd_max:.4g}: does the vehicle match the log's units?")
+        raise ValueError(f"{where}, but the log's commands span {cmd.min():.4g}..{cmd.max():.4g}: "
+                         "does the vehicle match the log's units?")
+    weight = vehicle.mass_kg * vehicle.gravity_mps2
+    lift = act.thrust(np.clip(cmd, model.cmd_min, model.cmd_max)).sum(axis=1)
+    strongest = float(np.percentile(lift, 90))
+    if not 0.25 * weight <= strongest <= 4.0 * weight:
+        raise ValueError(f"{where}; read in those units the log's commands give {strongest / weight:.3g} "
+                         "times its weight in thrust: does the vehicle match the log's units?")
 
 
 def replay(model: Model, log: FlightLog, horizon_s: float | None = None,
@@ -120,8 +136,8 @@ def replay(model: Model, log: FlightLog, horizon_s: float | None = None,
 
     Each row's command is held until the next row's time (zero-order hold); a long gap
     is integrated in sub-steps no longer than `max_step_s` (default: the median period).
-    `refine` fits each start's velocities to the poses of the next 0.2 s (see
-    `refine_velocities`) instead of trusting differentiation alone.
+    Each start's velocities are fitted to the poses of the next `fit_window_s` (see
+    `refine_velocities`); 0 trusts differentiation alone.
     """
     if horizon_s is not None and horizon_s <= 0:
         raise ValueError(f"--horizon must be positive, got {horizon_s}")

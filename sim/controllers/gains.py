@@ -2,7 +2,7 @@
 
 The thesis tuned its PD gains in continuous time (§5.3). At a 50 Hz zero-order hold
 its attitude gains (Kp 160, Kd 40 N m per rad, rad/s on Ixx = 0.054 kg m²) put a
-closed-loop pole at z ≈ −13: the derivative term alone, Kd·T/I ≈ 15, exceeds the
+closed-loop pole at z ≈ −14.3: the derivative term alone, Kd·T/I ≈ 15, exceeds the
 limit of 2 that a sampled rate loop tolerates. Here each axis is modelled as what the
 controller really drives — a double integrator under a held acceleration — and the
 gains are solved so that its two discrete poles land where a chosen natural frequency

@@ -35,11 +35,13 @@ class PIDConfig:
     yaw_omega: float = 3.0
     """Yaw is slow: the reaction torques give it about a tenth of the roll authority."""
     yaw_zeta: float = 1.0
-    position_ki: float = 0.3
+    position_ki: float = 0.5
     """Integral gain [1/s³] against constant force errors (mass, thrust gain, wind)."""
     integral_zone_m: float = 0.3
-    """Integrate only this close to the target, so steps of a metre do not wind it up."""
-    integral_limit_mps2: float = 1.0
+    """Integrate this close to the target, so steps of a metre do not wind it up ..."""
+    integral_settled_mps: float = 0.1
+    """... or wherever the vehicle has settled (a force error holds it off the target)."""
+    integral_limit_mps2: float = 2.0
     """Largest acceleration the integral may command."""
     max_tilt_rad: float = 0.5
     max_horizontal_acc_mps2: float = 4.0
@@ -117,7 +119,8 @@ class PIDController:
         velocity = np.einsum("nij,nj->ni", rot, state[:, 3:6])
         if self.integral is None:
             self.integral = np.zeros_like(error)
-        near = np.linalg.norm(error, axis=1, keepdims=True) < cfg.integral_zone_m
+        near = ((np.linalg.norm(error, axis=1, keepdims=True) < cfg.integral_zone_m)
+                | (np.linalg.norm(velocity, axis=1, keepdims=True) < cfg.integral_settled_mps))
         limit = cfg.integral_limit_mps2 / max(cfg.position_ki, 1e-12)
         self.integral = np.where(near, np.clip(self.integral + error * cfg.period_s, -limit, limit),
                                  self.integral)
