@@ -4,6 +4,10 @@ Nominal thesis vehicle, dt = 0.02 s, one RK4 step per call, hover commands with 
 small random spread; batch sizes 1, 1024 and 16384. Each figure is the median of
 several timed runs after a warm-up. Run with no arguments; `--json OUT` also writes
 the figures as one flat JSON object (SPEC §14).
+
+Side by side, where RotorPy is installed (the `dev` extra): RotorPy 3.0.0's single-vehicle
+`Multirotor.step` (its own hummingbird parameters and defaults: scipy `solve_ivp`, RK45)
+on the same machine in the same run, as `rotorpy_single_steps_per_s`.
 """
 
 from __future__ import annotations
@@ -43,6 +47,27 @@ def measure(model: Model, batch: int, steps: int, runs: int) -> list[float]:
     return rates
 
 
+def measure_rotorpy(steps: int, runs: int) -> list[float] | None:
+    """RotorPy's single-vehicle step rate, or None where it is not installed."""
+    try:
+        from rotorpy.vehicles.hummingbird_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError:
+        return None
+    vehicle = Multirotor(quad_params, control_abstraction="cmd_motor_speeds")
+    state = dict(vehicle.initial_state)
+    hover = float(np.sqrt(quad_params["mass"] * 9.81 / (4 * quad_params["k_eta"])))
+    control = {"cmd_motor_speeds": np.full(4, hover)}
+    rates = []
+    for _ in range(runs):
+        x = dict(state)
+        start = time.perf_counter()
+        for _ in range(steps):
+            x = vehicle.step(x, control, 0.02)
+        rates.append(steps / (time.perf_counter() - start))
+    return rates
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -58,6 +83,11 @@ def main() -> None:
         rates = measure(model, batch, steps, args.runs)
         figures[key] = statistics.median(rates)
         print(f"{key:<26}{batch:>7}{figures[key]:>18,.0f}{min(rates):>14,.0f}{max(rates):>14,.0f}")
+    reference = measure_rotorpy(2000, args.runs)
+    if reference is not None:
+        figures["rotorpy_single_steps_per_s"] = statistics.median(reference)
+        print(f"{'rotorpy_single_steps_per_s':<26}{1:>7}{figures['rotorpy_single_steps_per_s']:>18,.0f}"
+              f"{min(reference):>14,.0f}{max(reference):>14,.0f}   (reference, same machine)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
 

@@ -174,11 +174,9 @@ def applied_accelerations(model: Model, x: list, cmd: list, t: float, vbat) -> l
     return acc
 
 
-def _axpy(x, k, h: float):
-    """x + h·k over component rows: a list of floats, or one [dim, N] array."""
-    if isinstance(x, list):
-        return [a + h * b for a, b in zip(x, k)]
-    return x + h * np.array(k)
+def _axpy(x: list, k: list, h: float) -> list:
+    """x + h·k, row by row."""
+    return [a + h * b for a, b in zip(x, k)]
 
 
 def _rk4(model: Model, x, cmd, h: float, t: float, vbat):
@@ -196,11 +194,8 @@ def _rk4(model: Model, x, cmd, h: float, t: float, vbat):
     k2 = f(_axpy(x, k1, half), t + half)
     k3 = f(_axpy(x, k2, half), t + half)
     k4 = f(_axpy(x, k3, h), t + h)
-    if isinstance(x, list):
-        slope = [b1 + 2.0 * (b2 + b3) + b4 for b1, b2, b3, b4 in zip(k1, k2, k3, k4)]
-    else:
-        slope = np.array(k1) + 2.0 * (np.array(k2) + np.array(k3)) + np.array(k4)
-    x = _axpy(x, slope, h / 6.0)
+    sixth = h / 6.0
+    x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
     qw, qx, qy, qz = x[QUAT]
     inv = (qw * qw + qx * qx + qy * qy + qz * qz) ** -0.5
     x[QUAT] = [qw * inv, qx * inv, qy * inv, qz * inv]
@@ -250,11 +245,11 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
         x, cmd_rows = state[0].tolist(), cmd[0].tolist()
         vbat = None if vbat is None else float(np.ravel(vbat)[0])
     else:
-        x, cmd_rows = np.ascontiguousarray(state.T), np.ascontiguousarray(cmd.T)
+        x, cmd_rows = list(np.ascontiguousarray(state.T)), list(np.ascontiguousarray(cmd.T))
     h = dt / substeps
     for i in range(substeps):
         x = _rk4(model, x, cmd_rows, h, t + i * h, vbat)
         if (x[2] > 0.0) if single else (x[2] > 0.0).any():
-            x = floor_contact(np.array([x]) if single else x.T.copy())
-            x = x[0].tolist() if single else np.ascontiguousarray(x.T)
-    return np.array([x]) if single else np.ascontiguousarray(x.T)
+            x = floor_contact(np.array([x]) if single else np.stack(x, axis=1))
+            x = x[0].tolist() if single else list(np.ascontiguousarray(x.T))
+    return np.array([x]) if single else np.stack(x, axis=1)
