@@ -47,6 +47,14 @@ def measure(model: Model, batch: int, steps: int, runs: int) -> list[float]:
     return rates
 
 
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
 def measure_rotorpy(steps: int, runs: int) -> list[float] | None:
     """RotorPy's single-vehicle step rate, or None where it is not installed."""
     try:
@@ -76,7 +84,7 @@ def main() -> None:
     args = parser.parse_args()
     model = Model.from_vehicle(load_vehicle(bundled_vehicle("thesis")))
     figures = {}
-    print(f"sim_throughput on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+    print(f"sim_throughput on {cpu_name()}, {os.cpu_count()} cores, "
           f"numpy {np.__version__}, median of {args.runs} runs")
     print(f"{'case':<26}{'batch':>7}{'median steps/s':>18}{'min':>14}{'max':>14}")
     for key, batch, steps in CASES:
