@@ -19,6 +19,19 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, axes, path, title: str) -> Path:
+    """Grid, title, tight layout, write the PNG (creating its folder), free the figure."""
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_flight(flight, path, title: str = "") -> Path:
     """Position against target, attitude, motor commands and distance to target."""
     plt = _pyplot()
@@ -47,15 +60,7 @@ def plot_flight(flight, path, title: str = "") -> Path:
             axes[3].plot([(i + 1) * seg - 1, (i + 1) * seg], [err, err], color="C3", linewidth=3)
     axes[3].set_ylabel("distance to target [m]\n(red: steady-state error)")
     axes[3].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, axes, path, title)
 
 
 def plot_replay(measured, simulated, path, title: str = "") -> Path:
@@ -75,12 +80,4 @@ def plot_replay(measured, simulated, path, title: str = "") -> Path:
     axes[1].set_ylabel("attitude [deg]")
     axes[1].set_xlabel("time [s]")
     axes[1].legend(loc="upper right", ncol=3, fontsize=8)
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, axes, path, title)
