@@ -219,12 +219,13 @@ def floor_contact(state: np.ndarray) -> np.ndarray:
 
 
 def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
-         t: float = 0.0, substeps: int = 1, vbat: np.ndarray | float | None = None) -> np.ndarray:
+         t: float | np.ndarray = 0.0, substeps: int = 1,
+         vbat: np.ndarray | float | None = None) -> np.ndarray:
     """Advance a batch of vehicles by dt with the commands held (zero-order hold).
 
     state:   [N, model.dim] (layout in sim.state); one vehicle is a batch of one.
     command: [N, 4] in the actuator's unit, clipped to its range.
-    t:       time since the start of the flight [s] (battery sag).
+    t:       time since the start of the flight [s], scalar or [N] (battery sag).
     vbat:    battery voltage [N] or scalar [V] (battery sag with `v_ref`).
     Returns a new state array; the input is not modified.
     """
@@ -237,14 +238,17 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
                          f"got {cmd.shape}")
     if state.shape[0] > _CHUNK:   # keep the temporaries in cache
         return np.concatenate([
-            step(model, state[i:i + _CHUNK], cmd[i:i + _CHUNK], dt, t=t, substeps=substeps,
+            step(model, state[i:i + _CHUNK], cmd[i:i + _CHUNK], dt,
+                 t=t if np.ndim(t) == 0 else t[i:i + _CHUNK], substeps=substeps,
                  vbat=vbat if np.ndim(vbat) == 0 else vbat[i:i + _CHUNK])
             for i in range(0, state.shape[0], _CHUNK)])
     single = state.shape[0] == 1
     if single:
         x, cmd_rows = state[0].tolist(), cmd[0].tolist()
         vbat = None if vbat is None else float(np.ravel(vbat)[0])
+        t = t if isinstance(t, float) else float(np.ravel(t)[0])
     else:
+        t = t if np.ndim(t) == 0 else np.asarray(t, dtype=float)
         x, cmd_rows = list(np.ascontiguousarray(state.T)), list(np.ascontiguousarray(cmd.T))
     h = dt / substeps
     for i in range(substeps):

@@ -75,12 +75,13 @@ def out_of_limits(state: np.ndarray) -> bool:
 
 
 def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_s: float = 0.02,
-        substeps: int = 1, seed: int = 0, mocap_noise: MocapNoise | None = None) -> Flight:
-    """Fly one vehicle along `trajectory` from the start point, a tick per `period_s`."""
+        substeps: int = 1, seed: int = 0, mocap_noise: MocapNoise | None = None,
+        start=START_POSITION) -> Flight:
+    """Fly one vehicle along `trajectory` from `start` (level, at rest), a tick per `period_s`."""
     rng = np.random.default_rng(seed)
     ticks = int(round(trajectory.duration_s / period_s))
     hover = model.vehicle.hover_command()
-    x = initial_state(1, position=START_POSITION,
+    x = initial_state(1, position=start,
                       motor=None if model.dim == 13 else model.cmd_min)
     controller.reset()
     t = np.arange(ticks) * period_s
@@ -127,8 +128,22 @@ def flight_columns(flight: Flight) -> dict[str, np.ndarray]:
     return cols
 
 
-def save_flight(flight: Flight, path, model: Model, controller: str, extra: dict | None = None):
-    """Write the flight as a SPEC §10 log with its JSON sidecar."""
+def drop_rows(columns: dict[str, np.ndarray], fraction: float, seed: int = 0) -> dict[str, np.ndarray]:
+    """The log without a random `fraction` of its rows (lost motion-capture frames).
+
+    The first and last rows are kept, so the flight keeps its span.
+    """
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"the fraction of dropped frames must be in [0, 1), got {fraction}")
+    n = len(columns["t"])
+    keep = np.random.default_rng(seed).random(n) >= fraction
+    keep[[0, -1]] = True
+    return {name: values[keep] for name, values in columns.items()}
+
+
+def save_flight(flight: Flight, path, model: Model, controller: str, extra: dict | None = None,
+                drop_fraction: float = 0.0, seed: int = 0):
+    """Write the flight as a SPEC §10 log with its JSON sidecar, optionally losing frames."""
     vehicle = model.vehicle
     sidecar = {
         "kind": "simulated",
@@ -141,7 +156,11 @@ def save_flight(flight: Flight, path, model: Model, controller: str, extra: dict
         "control_period_s": flight.period_s,
         "completed": flight.completed,
         "steady_state_error_m": [None if np.isnan(e) else float(e) for e in flight.steady_state_errors()],
+        "dropped_frame_fraction": drop_fraction,
         **flight.info,
         **(extra or {}),
     }
-    return write_log(path, flight_columns(flight), sidecar)
+    columns = flight_columns(flight)
+    if drop_fraction:
+        columns = drop_rows(columns, drop_fraction, seed)
+    return write_log(path, columns, sidecar)

@@ -11,7 +11,7 @@ import pytest
 
 from sim import rotations
 from sim.dynamics import Model, step
-from sim.state import LAGGED_DIM, MOTOR, QUAT, RATE, RIGID_DIM, initial_state, world_velocity
+from sim.state import LAGGED_DIM, MOTOR, QUAT, RATE, RIGID_DIM, VEL, initial_state, world_velocity
 
 DT = 0.02
 RX = np.array([1.0, -1.0, 1.0, -1.0])   # rotor x / l, SPEC §2
@@ -340,3 +340,17 @@ def test_only_motor_lag_adds_states(variant):
     for name, params in {"drag": {"d_xy": 0.1}, "ground_effect": {"rotor_radius_m": 0.1},
                          "inertia": {"ixx": 0.06}, "battery_sag": {"s_per_s": 0.01}}.items():
         assert with_effect(variant, name, **params).dim == RIGID_DIM
+
+
+def test_battery_sag_takes_one_flight_time_per_vehicle_of_a_batch(variant):
+    """Windows of different flights are stepped together; each keeps its own time."""
+    model = Model.from_vehicle(variant(effects={"battery_sag": {"s_per_s": 0.01}}))
+    hover = model.vehicle.hover_command()
+    state = initial_state(3, position=(0.0, 0.0, -5.0))
+    cmd = np.full((3, 4), hover)
+    times = np.array([0.0, 10.0, 30.0])
+    together = step(model, state, cmd, 0.02, t=times)
+    for i, t in enumerate(times):
+        alone = step(model, state[i:i + 1], cmd[i:i + 1], 0.02, t=float(t))
+        np.testing.assert_allclose(together[i], alone[0], rtol=0, atol=1e-15)
+    assert together[0, VEL.start + 2] < together[1, VEL.start + 2] < together[2, VEL.start + 2]
