@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools import replay_cmd, simulate_cmd
+from tools import replay_cmd, simulate_cmd, sysid_cmd
 
 # The explicit table of subcommands: name → module with `add_arguments(parser)` and `run(args)`.
 COMMANDS = {
     "simulate": simulate_cmd,
     "replay": replay_cmd,
+    "sysid": sysid_cmd,
 }
 
 
