@@ -8,7 +8,10 @@
   slot `slot_of_motor[i-1]` of the back-end, and telemetry comes back the same way;
 - as a context manager it leaves every motor at the disarm value on exit, on an exception
   and on SIGTERM (the handler disarms, refuses to re-arm, then hands over to the previous
-  handler, or exits with status 143);
+  handler, or exits with status 143). A SIGTERM that lands while a back-end is in the
+  middle of an output (holding its client's lock, say) does no I/O of its own: the state
+  turns DISARMED at once and the disarm value goes out as the stack unwinds into `close`,
+  or with the next write;
 - the state is an `ArmState`.
 """
 
@@ -58,7 +61,8 @@ class MotorOutput:
         self._terminated = False
         self._previous_sigterm = None
         self._sigterm_installed = False
-        backend.output(self._disarm_out)
+        self._busy = False                      # inside backend.output (see _on_sigterm)
+        self._send(self._disarm_out)
 
     # --- state -------------------------------------------------------------------------
 
@@ -92,7 +96,7 @@ class MotorOutput:
             return
         self._state = ArmState.DISARMED
         self._out[:] = self._disarm_out
-        self.backend.output(self._disarm_out)
+        self._send(self._disarm_out)
 
     def close(self) -> None:
         if self._state is ArmState.CLOSED:
@@ -106,13 +110,20 @@ class MotorOutput:
 
     # --- the tick ----------------------------------------------------------------------
 
+    def _send(self, commands) -> None:
+        self._busy = True
+        try:
+            self.backend.output(commands)
+        finally:
+            self._busy = False
+
     def write(self, omega_rad_s: Sequence[float]) -> None:
         """Four rotor speeds [rad/s], motors 1-4; see the module docstring for the rules."""
         state = self._state
         if state is not ArmState.ARMED:
             if state is ArmState.CLOSED:
                 raise DriverClosedError(f"{self.uri}: write after close")
-            self.backend.output(self._disarm_out)
+            self._send(self._disarm_out)
             return
         if len(omega_rad_s) != MOTORS:
             raise ValueError(f"write() takes {MOTORS} rotor speeds, got {len(omega_rad_s)}")
@@ -122,7 +133,7 @@ class MotorOutput:
             w = omega_rad_s[motor]
             # w - w is 0 for every finite number and NaN for NaN and +-inf
             out[slots[motor]] = command_for(w) if w - w == 0.0 else disarm
-        self.backend.output(out)
+        self._send(out)
 
     def write_commands(self, commands: Sequence[float]) -> None:
         """Raw commands in the back-end's unit, motors 1-4, bypassing the calibration (ESC
@@ -139,7 +150,7 @@ class MotorOutput:
                 raise ValueError(f"motor {motor + 1}: command {command!r} outside "
                                  f"{low:g}..{high:g} {self.unit.value}")
             self._out[self.slot_of_motor[motor]] = float(command)
-        self.backend.output(self._out)
+        self._send(self._out)
 
     def rotor_speeds(self) -> tuple[float, float, float, float] | None:
         measured = self.backend.rotor_speeds()
@@ -160,7 +171,7 @@ class MotorOutput:
             if motor not in (1, 2, 3, 4):
                 raise ValueError(f"motors are numbered 1-4, got {motor!r}")
         send(command, tuple(self.slot_of_motor[m - 1] for m in motors))
-        self.backend.output(self._disarm_out)
+        self._send(self._disarm_out)
 
     # --- safe exit ---------------------------------------------------------------------
 
@@ -188,8 +199,12 @@ class MotorOutput:
     def _on_sigterm(self, signum, frame) -> None:
         self._terminated = True
         try:
-            self.disarm()
-            log.warning("%s: SIGTERM: motors at the disarm value", self.uri)
+            if self._state is ArmState.ARMED:
+                self._state = ArmState.DISARMED
+                self._out[:] = self._disarm_out
+            if not self._busy and self._state is not ArmState.CLOSED:
+                self._send(self._disarm_out)     # not inside an output: send it now
+            log.warning("%s: SIGTERM: motors to the disarm value", self.uri)
         finally:
             previous = self._previous_sigterm
             if callable(previous):

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 from pathlib import Path
 
 import pytest
@@ -215,3 +216,33 @@ def test_open_driver_returns_a_motor_output_in_the_disarmed_state():
     motors = open_driver("dry-run://?unit=rad_s")
     assert isinstance(motors, MotorOutput) and motors.state is ArmState.DISARMED
     assert motors.calibration == Calibration.identity(100, 750)
+
+
+class LockedBackend(DryRunBackend):
+    """Holds a non-reentrant lock while outputting, as the pigpio client does; sends itself
+    SIGTERM in the middle of the output named by `kill_at`."""
+
+    def __init__(self, kill_at: int):
+        super().__init__(Unit.PWM_US)
+        self.lock, self.kill_at, self.reentered = threading.Lock(), kill_at, False
+
+    def output(self, commands):
+        if not self.lock.acquire(timeout=1):
+            self.reentered = True
+            raise RuntimeError("output re-entered from the signal handler")
+        try:
+            super().output(commands)
+            if len(self.records) == self.kill_at:
+                os.kill(os.getpid(), signal.SIGTERM)
+        finally:
+            self.lock.release()
+
+
+def test_a_sigterm_in_the_middle_of_an_output_does_not_reenter_the_back_end():
+    backend = LockedBackend(kill_at=3)                 # construction, then two armed writes
+    with pytest.raises(SystemExit) as caught, MotorOutput(backend, PWM) as motors:
+        motors.arm()
+        motors.write([600.0] * 4)
+        motors.write([650.0] * 4)                      # SIGTERM arrives inside this output
+    assert caught.value.code == 143 and not backend.reentered
+    assert motors.state is ArmState.CLOSED and backend.records[-1].commands == (1000.0,) * 4
