@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools import replay_cmd, simulate_cmd, sysid_cmd
+from tools import motors_cmd, replay_cmd, simulate_cmd, sysid_cmd
 
 # The explicit table of subcommands: name → module with `add_arguments(parser)` and `run(args)`.
 COMMANDS = {
     "simulate": simulate_cmd,
     "replay": replay_cmd,
     "sysid": sysid_cmd,
+    "motors": motors_cmd,
 }
 
 
