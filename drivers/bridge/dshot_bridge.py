@@ -291,8 +291,14 @@ class PioDshot:
         return words
 
     def stop(self):
+        import rp2
+
         for sm in self.sms:
             sm.active(0)
+        try:
+            rp2.PIO(0).remove_program()       # free the instruction memory for the next CONFIG
+        except AttributeError:                # MicroPython before 1.20
+            pass
 
 
 def main():
