@@ -60,6 +60,8 @@ class Flight:
     completed: bool
     """False when an attitude or geofence limit ended the flight early (SPEC §7)."""
     wall_s: float = 0.0
+    logged: np.ndarray | None = None
+    """Ticks whose motion-capture frame arrived, i.e. rows of the log; None: all."""
     info: dict = field(default_factory=dict)
 
     def steady_state_errors(self) -> np.ndarray:
@@ -76,8 +78,15 @@ def out_of_limits(state: np.ndarray) -> bool:
 
 def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_s: float = 0.02,
         substeps: int = 1, seed: int = 0, mocap_noise: MocapNoise | None = None,
-        start=START_POSITION) -> Flight:
-    """Fly one vehicle along `trajectory` from `start` (level, at rest), a tick per `period_s`."""
+        drop_frames: float = 0.0, start=START_POSITION) -> Flight:
+    """Fly one vehicle along `trajectory` from `start` (level, at rest), a tick per `period_s`.
+
+    drop_frames: the fraction of motion-capture frames lost at random. The controller runs
+    when a pose arrives, so over a lost frame it computes nothing and the previous command
+    stays on the motors; the lost tick has no row in the log (`Flight.logged`).
+    """
+    if not 0.0 <= drop_frames < 1.0:
+        raise ValueError(f"the fraction of dropped frames must be in [0, 1), got {drop_frames}")
     rng = np.random.default_rng(seed)
     ticks = int(round(trajectory.duration_s / period_s))
     hover = model.vehicle.hover_command()
@@ -88,16 +97,19 @@ def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_
     states = np.zeros((ticks, model.dim))
     meas_pos, meas_quat = np.zeros((ticks, 3)), np.zeros((ticks, 4))
     commands, targets = np.zeros((ticks, 4)), np.zeros((ticks, 3))
+    logged = rng.random(ticks) >= drop_frames
+    logged[0] = True
     completed, k = True, 0
-    start = time.perf_counter()
+    clock = time.perf_counter()
     for k in range(ticks):
         target = trajectory.target(t[k])
         pos, quat = x[:, POS], x[:, QUAT]
         if mocap_noise is not None:
             pos, quat = mocap_noise.apply(rng, pos, quat)
-        measured = x.copy()
-        measured[:, POS], measured[:, QUAT] = pos, quat
-        cmd = controller.update(measured, target[None, :])
+        if logged[k]:
+            measured = x.copy()
+            measured[:, POS], measured[:, QUAT] = pos, quat
+            cmd = controller.update(measured, target[None, :])
         states[k], meas_pos[k], meas_quat[k], commands[k], targets[k] = x[0], pos[0], quat[0], cmd[0], target
         if out_of_limits(x):
             completed = False
@@ -105,8 +117,8 @@ def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_
         x = step(model, x, cmd, period_s, t=t[k], substeps=substeps)
     n = k + 1
     return Flight(trajectory, period_s, t[:n], states[:n], meas_pos[:n], meas_quat[:n],
-                  commands[:n], targets[:n], completed, time.perf_counter() - start,
-                  {"hover_command": hover, "seed": seed,
+                  commands[:n], targets[:n], completed, time.perf_counter() - clock, logged[:n],
+                  {"hover_command": hover, "seed": seed, "dropped_frame_fraction": drop_frames,
                    "mocap_noise": None if mocap_noise is None else asdict(mocap_noise)})
 
 
@@ -125,25 +137,13 @@ def flight_columns(flight: Flight) -> dict[str, np.ndarray]:
     cols = {"t": flight.t}
     for names, values in blocks:
         cols.update({name: values[:, i] for i, name in enumerate(names)})
+    if flight.logged is not None:
+        cols = {name: values[flight.logged] for name, values in cols.items()}
     return cols
 
 
-def drop_rows(columns: dict[str, np.ndarray], fraction: float, seed: int = 0) -> dict[str, np.ndarray]:
-    """The log without a random `fraction` of its rows (lost motion-capture frames).
-
-    The first and last rows are kept, so the flight keeps its span.
-    """
-    if not 0.0 <= fraction < 1.0:
-        raise ValueError(f"the fraction of dropped frames must be in [0, 1), got {fraction}")
-    n = len(columns["t"])
-    keep = np.random.default_rng(seed).random(n) >= fraction
-    keep[[0, -1]] = True
-    return {name: values[keep] for name, values in columns.items()}
-
-
-def save_flight(flight: Flight, path, model: Model, controller: str, extra: dict | None = None,
-                drop_fraction: float = 0.0, seed: int = 0):
-    """Write the flight as a SPEC §10 log with its JSON sidecar, optionally losing frames."""
+def save_flight(flight: Flight, path, model: Model, controller: str, extra: dict | None = None):
+    """Write the flight as a SPEC §10 log (the ticks whose frame arrived) with its sidecar."""
     vehicle = model.vehicle
     sidecar = {
         "kind": "simulated",
@@ -156,11 +156,7 @@ def save_flight(flight: Flight, path, model: Model, controller: str, extra: dict
         "control_period_s": flight.period_s,
         "completed": flight.completed,
         "steady_state_error_m": [None if np.isnan(e) else float(e) for e in flight.steady_state_errors()],
-        "dropped_frame_fraction": drop_fraction,
         **flight.info,
         **(extra or {}),
     }
-    columns = flight_columns(flight)
-    if drop_fraction:
-        columns = drop_rows(columns, drop_fraction, seed)
-    return write_log(path, columns, sidecar)
+    return write_log(path, flight_columns(flight), sidecar)

@@ -81,3 +81,34 @@ def plot_replay(measured, simulated, path, title: str = "") -> Path:
     axes[1].set_xlabel("time [s]")
     axes[1].legend(loc="upper right", ncol=3, fontsize=8)
     return _save(plt, fig, axes, path, title)
+
+
+def plot_fit(measured, before: dict, after: dict, folder) -> list[Path]:
+    """Measured, start model and fitted model: x y z, and roll pitch yaw (thesis fig. 5.6-5.8)."""
+    plt = _pyplot()
+    folder = Path(folder)
+    stem = Path(measured.path).stem
+    quat = ("qw", "qx", "qy", "qz")
+    angles = {
+        "measured": np.rad2deg(rotations.to_euler(measured.quaternion)),
+        "before": np.rad2deg(rotations.to_euler(np.column_stack([before[c] for c in quat]))),
+        "after": np.rad2deg(rotations.to_euler(np.column_stack([after[c] for c in quat]))),
+    }
+    paths = []
+    panels = (("position", ("x", "y", "z"), "m"), ("attitude", ("roll φ", "pitch θ", "yaw ψ"), "deg"))
+    for kind, names, unit in panels:
+        fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+        for i, (ax, name) in enumerate(zip(axes, names)):
+            if kind == "position":
+                series = {"measured": measured[name], "before": before[name], "after": after[name]}
+            else:
+                series = {label: values[:, i] for label, values in angles.items()}
+            ax.plot(measured.t, series["measured"], color="k", linewidth=1.2, label="measured")
+            ax.plot(before["t"], series["before"], color="C3", linestyle=":", label="start model")
+            ax.plot(after["t"], series["after"], color="C0", linestyle="--", label="fitted model")
+            ax.set_ylabel(f"{name} [{unit}]")
+        axes[0].legend(loc="upper right", ncol=3, fontsize=8)
+        axes[-1].set_xlabel("time [s]")
+        paths.append(_save(plt, fig, axes, folder / f"{stem}_fit_{kind}.png",
+                           f"{stem}: {kind}, measured vs start and fitted model"))
+    return paths

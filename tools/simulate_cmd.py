@@ -38,8 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mocap-noise", action="store_true",
                         help="add motion-capture noise to the measured pose (σ 0.5 mm, 0.2°)")
     parser.add_argument("--drop-frames", type=float, default=0.0, metavar="FRACTION",
-                        help="leave this fraction of the rows out of the log, at random, as lost "
-                             "motion-capture frames (default: 0)")
+                        help="lose this fraction of motion-capture frames at random: the controller "
+                             "holds its command over a lost frame, which has no row in the log "
+                             "(default: 0)")
     parser.add_argument("--period", type=float, default=0.02, metavar="S",
                         help="control period in seconds, commands held over it (default: 0.02)")
     parser.add_argument("--substeps", type=int, default=1, metavar="N",
@@ -68,10 +69,9 @@ def run(args: argparse.Namespace) -> int:
     controller = PIDController(vehicle, PIDConfig(period_s=args.period))
     flight = fly(model, controller, get_trajectory(args.trajectory), period_s=args.period,
                  substeps=args.substeps, seed=args.seed,
-                 mocap_noise=MocapNoise() if args.mocap_noise else None)
+                 mocap_noise=MocapNoise() if args.mocap_noise else None, drop_frames=args.drop_frames)
     path = save_flight(flight, args.out, model, args.controller,
-                       {"pid_config": asdict(controller.config)},
-                       drop_fraction=args.drop_frames, seed=args.seed)
+                       {"pid_config": asdict(controller.config)})
     print(f"{vehicle.name} on {args.trajectory} with {args.controller}: log written to {path}")
     print_errors(flight)
     if args.plot:

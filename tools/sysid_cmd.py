@@ -6,6 +6,7 @@ example:
   quad sysid make-testbench --vehicle sim/vehicles/thesis.yaml --out bench.csv --seed 1
   quad sysid testbench bench.csv --out bench_fit
   quad sysid inertia sysid/components/thesis.yaml --json inertia.json
+  quad sysid fit flight.csv --vehicle start.yaml --free ixx,iyy --out fitted.yaml
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from sim.vehicle import RadSActuator, load_vehicle
 from sysid import inertia as inertia_model
 from sysid import testbench as tb
 from sysid.synthetic import BenchConfig, make_testbench
+from tools import sysid_fit_cmd
 
 
 @dataclass(frozen=True)
@@ -300,6 +302,8 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "testbench": Subcommand(TESTBENCH_DOC, add_testbench_arguments, run_testbench),
     "make-testbench": Subcommand(MAKE_TESTBENCH_DOC, add_make_testbench_arguments, run_make_testbench),
     "inertia": Subcommand(INERTIA_DOC, add_inertia_arguments, run_inertia),
+    "fit": Subcommand(sysid_fit_cmd.DOC.format(params=", ".join(sysid_fit_cmd.PARAMETERS)),
+                      sysid_fit_cmd.add_arguments, sysid_fit_cmd.run),
 }
 """`quad sysid NAME`: a new subcommand is one more entry here."""
 
