@@ -21,10 +21,8 @@ from bisect import bisect_right
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from drivers.interface import UNIT_RANGE, Unit
-from sim.errors import ConfigError, YamlLoader
+from sim.errors import ConfigError, read_yaml
 
 CALIBRATIONS = Path(__file__).with_name("calibrations")
 DEFAULTS = {Unit.PWM_US: CALIBRATIONS / "default_pwm.yaml",
@@ -140,17 +138,7 @@ def parse_calibration(data, source: str = "<motor_calibration>") -> Calibration:
 
 def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a motor_calibration.yaml; a missing file is an error too."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), "<file>", None, f"cannot read the calibration: {exc.strerror}") \
-            from exc
-    try:
-        data = yaml.load(text, Loader=YamlLoader)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), "<file>", None, f"not valid YAML: {exc}") from exc
-    return parse_calibration(data, str(path))
+    return parse_calibration(*read_yaml(path))
 
 
 def default_calibration(unit: Unit) -> Calibration:

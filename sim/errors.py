@@ -58,6 +58,20 @@ def non_negative(data: Mapping[str, Any], key: str, source: str, prefix: str = "
     return value
 
 
+def read_yaml(path) -> tuple[Any, str]:
+    """The YAML data of a file and its name for messages; unreadable or bad YAML is a ConfigError."""
+    source = str(path)
+    try:
+        with open(path) as f:
+            text = f.read()
+    except OSError as exc:
+        raise ConfigError(source, "<file>", None, f"cannot be read: {exc.strerror}") from exc
+    try:
+        return yaml.load(text, Loader=YamlLoader), source
+    except yaml.YAMLError as exc:
+        raise ConfigError(source, "<file>", None, f"is not valid YAML: {exc}") from exc
+
+
 class YamlLoader(yaml.SafeLoader):
     """SafeLoader that reads `5e-2` as a number, as YAML 1.2 does (1.1 wants `5.0e-2`)."""
 

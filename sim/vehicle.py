@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from sim.effects import Effects, parse_effects
-from sim.errors import ConfigError, YamlLoader, check_keys, positive, real
+from sim.errors import ConfigError, check_keys, positive, read_yaml, real
 
 VEHICLE_KEYS = ("name", "mass_kg", "arm_m", "inertia_kgm2", "gravity_mps2", "spin", "actuator")
 
@@ -210,16 +210,7 @@ def parse_vehicle(data: Any, source: str = "<memory>") -> Vehicle:
 
 def load_vehicle(path: str | Path) -> Vehicle:
     """Read and validate a vehicle.yaml."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), "<file>", None, f"cannot be read: {exc.strerror}") from exc
-    try:
-        data = yaml.load(text, Loader=YamlLoader)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), "<file>", None, f"is not valid YAML: {exc}") from exc
-    return parse_vehicle(data, str(path))
+    return parse_vehicle(*read_yaml(path))
 
 
 def save_vehicle(vehicle: Vehicle, path: str | Path) -> None:

@@ -39,9 +39,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from sim.errors import ConfigError, YamlLoader, check_keys, non_negative, positive
+from sim.errors import ConfigError, check_keys, non_negative, positive, read_yaml
 
 TOP_KEYS = ("name", "components", "reference_inertia_kgm2", "reference_source")
 COMMON = ("name", "kind", "mass_kg", "position_m", "positions_m")
@@ -187,16 +186,7 @@ def parse_components(data: Any, source: str = "<memory>") -> ComponentModel:
 
 def load_components(path: str | Path) -> ComponentModel:
     """Read and validate a components file."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), "<file>", None, f"cannot be read: {exc.strerror}") from exc
-    try:
-        data = yaml.load(text, Loader=YamlLoader)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), "<file>", None, f"is not valid YAML: {exc}") from exc
-    return parse_components(data, str(path))
+    return parse_components(*read_yaml(path))
 
 
 def bundled_components(name: str) -> Path:

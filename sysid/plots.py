@@ -8,32 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from sysid.testbench import LineFit, TestbenchFit
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(plt, fig, axes, path, title: str) -> Path:
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+from tools.plots import pyplot, save_figure
 
 
 def _coefficient_plot(fit: TestbenchFit, y: np.ndarray, line: LineFit, symbol: str, unit: str,
                       quantity: str, path, title: str) -> Path:
-    plt = _pyplot()
+    plt = pyplot()
     used = fit.used_mask
     x = fit.bench.omega_rad_s ** 2
     fig, (ax, res) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, height_ratios=(3, 1))
@@ -49,7 +29,7 @@ def _coefficient_plot(fit: TestbenchFit, y: np.ndarray, line: LineFit, symbol: s
     res.axhline(0.0, color="C3")
     res.set_ylabel(f"residual [{unit}]")
     res.set_xlabel("Ω² [(rad/s)²]")
-    return _save(plt, fig, (ax, res), path, title)
+    return save_figure(plt, fig, (ax, res), path, title)
 
 
 def plot_thrust(fit: TestbenchFit, path, title: str = "") -> Path:
@@ -66,7 +46,7 @@ def plot_torque(fit: TestbenchFit, path, title: str = "") -> Path:
 
 def plot_pwm_map(fit: TestbenchFit, path, title: str = "") -> Path:
     """Rotor speed against the PWM command: samples, step means, the calibration (thesis fig. 5.3)."""
-    plt = _pyplot()
+    plt = pyplot()
     used = fit.used_mask
     b = fit.bench
     fig, ax = plt.subplots(figsize=(8, 5))
@@ -79,4 +59,4 @@ def plot_pwm_map(fit: TestbenchFit, path, title: str = "") -> Path:
     ax.set_xlabel("PWM command [µs]")
     ax.set_ylabel("rotor speed Ω [rad/s]")
     ax.legend(loc="upper left", fontsize=8)
-    return _save(plt, fig, (ax,), path, title or "PWM vs rotor speed")
+    return save_figure(plt, fig, (ax,), path, title or "PWM vs rotor speed")

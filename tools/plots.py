@@ -10,7 +10,8 @@ from sim import rotations
 from sim.state import POS, QUAT
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend, imported only when a figure is drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -19,7 +20,7 @@ def _pyplot():
     return plt
 
 
-def _save(plt, fig, axes, path, title: str) -> Path:
+def save_figure(plt, fig, axes, path, title: str) -> Path:
     """Grid, title, tight layout, write the PNG (creating its folder), free the figure."""
     for ax in axes:
         ax.grid(True, alpha=0.3)
@@ -34,7 +35,7 @@ def _save(plt, fig, axes, path, title: str) -> Path:
 
 def plot_flight(flight, path, title: str = "") -> Path:
     """Position against target, attitude, motor commands and distance to target."""
-    plt = _pyplot()
+    plt = pyplot()
     t = flight.t
     pos = flight.state[:, POS]
     euler = np.rad2deg(rotations.to_euler(flight.state[:, QUAT]))
@@ -60,12 +61,12 @@ def plot_flight(flight, path, title: str = "") -> Path:
             axes[3].plot([(i + 1) * seg - 1, (i + 1) * seg], [err, err], color="C3", linewidth=3)
     axes[3].set_ylabel("distance to target [m]\n(red: steady-state error)")
     axes[3].set_xlabel("time [s]")
-    return _save(plt, fig, axes, path, title)
+    return save_figure(plt, fig, axes, path, title)
 
 
 def plot_replay(measured, simulated, path, title: str = "") -> Path:
     """Measured against replayed position and attitude (the model-versus-flight view)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
     for i, name in enumerate(("x", "y", "z")):
         axes[0].plot(measured.t, measured[name], color=f"C{i}", label=f"{name} measured")
@@ -80,12 +81,12 @@ def plot_replay(measured, simulated, path, title: str = "") -> Path:
     axes[1].set_ylabel("attitude [deg]")
     axes[1].set_xlabel("time [s]")
     axes[1].legend(loc="upper right", ncol=3, fontsize=8)
-    return _save(plt, fig, axes, path, title)
+    return save_figure(plt, fig, axes, path, title)
 
 
 def plot_fit(measured, before: dict, after: dict, folder) -> list[Path]:
     """Measured, start model and fitted model: x y z, and roll pitch yaw (thesis fig. 5.6-5.8)."""
-    plt = _pyplot()
+    plt = pyplot()
     folder = Path(folder)
     stem = Path(measured.path).stem
     quat = ("qw", "qx", "qy", "qz")
@@ -109,6 +110,6 @@ def plot_fit(measured, before: dict, after: dict, folder) -> list[Path]:
             ax.set_ylabel(f"{name} [{unit}]")
         axes[0].legend(loc="upper right", ncol=3, fontsize=8)
         axes[-1].set_xlabel("time [s]")
-        paths.append(_save(plt, fig, axes, folder / f"{stem}_fit_{kind}.png",
+        paths.append(save_figure(plt, fig, axes, folder / f"{stem}_fit_{kind}.png",
                            f"{stem}: {kind}, measured vs start and fitted model"))
     return paths

@@ -58,7 +58,7 @@ def test_speeds_and_commands_outside_the_table_clamp_to_its_ends(write):
 
 
 def test_a_missing_file_is_an_error_naming_the_file(tmp_path):
-    with pytest.raises(ConfigError, match="nope.yaml.*cannot read"):
+    with pytest.raises(ConfigError, match="nope.yaml.*cannot be read"):
         load_calibration(tmp_path / "nope.yaml")
 
 
