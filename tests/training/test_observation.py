@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+
+from training.observation import (
+    LAYOUTS,
+    action_to_command,
+    command_to_action,
+    integrate_error,
+    layout,
+    layout_from_names,
+    observe,
+)
+
+
+def test_that_spec15_is_the_thesis_order():
+    assert layout("spec15").obs_layout() == "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
+    assert layout("spec15").dim == 15
+
+
+def test_that_extended_layouts_append_their_group_after_spec15():
+    assert layout("spec15+int_err").names[15:] == ("ix", "iy", "iz")
+    assert layout("spec15+prev_action").slice("prev_action") == slice(15, 19)
+    assert layout("spec15+int_err+prev_action").dim == 22
+
+
+def test_that_a_layout_is_found_again_from_its_metadata_names():
+    for spec in LAYOUTS.values():
+        assert layout_from_names(spec.obs_layout()) is spec
+
+
+def test_that_an_unknown_layout_or_group_is_named():
+    with pytest.raises(ValueError, match="spec99"):
+        layout("spec99")
+    with pytest.raises(KeyError, match="int_err"):
+        layout("spec15").slice("int_err")
+
+
+def test_that_observe_puts_each_quantity_in_its_named_slice_and_delta_is_target_minus_position():
+    spec = layout("spec15+int_err+prev_action")
+    obs = observe(spec, [[1.0, 2.0, -3.0]], [[4.0, 5.0, 6.0]], [[0.1, 0.2, 0.3]], [[7.0, 8.0, 9.0]],
+                  [[1.5, 1.0, -2.0]], int_err=[[0.5, 0.25, -0.5]], prev_action=[[0.1, -0.2, 0.3, -0.4]],
+                  dtype=np.float64)
+    np.testing.assert_array_equal(obs[0, spec.slice("position")], [1.0, 2.0, -3.0])
+    np.testing.assert_array_equal(obs[0, spec.slice("velocity")], [4.0, 5.0, 6.0])
+    np.testing.assert_array_equal(obs[0, spec.slice("euler")], [0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(obs[0, spec.slice("rates")], [7.0, 8.0, 9.0])
+    np.testing.assert_array_equal(obs[0, spec.slice("delta")], [0.5, -1.0, 1.0])
+    np.testing.assert_array_equal(obs[0, spec.slice("int_err")], [0.5, 0.25, -0.5])
+    np.testing.assert_array_equal(obs[0, spec.slice("prev_action")], [0.1, -0.2, 0.3, -0.4])
+
+
+def test_that_a_layout_refuses_a_missing_extra():
+    with pytest.raises(ValueError, match="prev_action"):
+        observe(layout("spec15+prev_action"), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)),
+                np.zeros((1, 3)), np.zeros((1, 3)))
+
+
+def test_that_the_action_maps_minus_one_zero_plus_one_to_100_425_750_rad_s():
+    np.testing.assert_allclose(action_to_command([-1.0, 0.0, 1.0, 2.0], 100.0, 750.0), [100, 425, 750, 750])
+    np.testing.assert_allclose(command_to_action([100.0, 425.0, 750.0], 100.0, 750.0), [-1, 0, 1])
+
+
+def test_that_the_error_integral_accumulates_and_is_clipped():
+    out = integrate_error(np.array([[0.0, 1.9, -1.9]]), np.array([[1.0, 10.0, -10.0]]), 0.02, 2.0)
+    np.testing.assert_allclose(out, [[0.02, 2.0, -2.0]])

@@ -1,0 +1,135 @@
+"""The policy's interface: observation layouts, named slices, the action mapping (SPEC §6).
+
+One spec shared by training and the onboard runtime, so numpy only (no gymnasium,
+no torch). A layout is a named tuple of groups; `observe` builds a batch of
+observations [N, D] from what is known about the vehicles, in the layout's order:
+
+  spec15              x y z, u v w, φ θ ψ, p q r, Δx Δy Δz      (SPEC §6, thesis eq. 6.1)
+  spec15+int_err      … then ix iy iz: ∫Δ dt, clipped (anti-windup)
+  spec15+prev_action  … then a1..a4: the action applied at the previous tick
+  spec15+int_err+prev_action
+
+Δ = target − position, world frame; u v w and p q r in the body frame. Slices come
+from `layout.slice("delta")`, never from literal indices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GROUPS: dict[str, tuple[str, ...]] = {
+    "position": ("x", "y", "z"),
+    "velocity": ("u", "v", "w"),
+    "euler": ("phi", "theta", "psi"),
+    "rates": ("p", "q", "r"),
+    "delta": ("dx", "dy", "dz"),
+    "int_err": ("ix", "iy", "iz"),
+    "prev_action": ("a1", "a2", "a3", "a4"),
+}
+"""Every group an observation may hold, with the names of its values."""
+
+SPEC15 = ("position", "velocity", "euler", "rates", "delta")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """An ordered choice of groups; its names travel with the policy (SPEC §8 `obs_layout`)."""
+
+    name: str
+    groups: tuple[str, ...]
+    """Group names of GROUPS, in observation order."""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for g in self.groups for n in GROUPS[g])
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def has(self, group: str) -> bool:
+        return group in self.groups
+
+    def slice(self, group: str) -> slice:
+        """Where `group` sits in an observation; KeyError if the layout lacks it."""
+        start = 0
+        for g in self.groups:
+            if g == group:
+                return slice(start, start + len(GROUPS[g]))
+            start += len(GROUPS[g])
+        raise KeyError(f"layout {self.name!r} has no group {group!r} (it has {', '.join(self.groups)})")
+
+    def obs_layout(self) -> str:
+        """The comma-separated names of SPEC §8, e.g. 'x,y,z,u,...,dz'."""
+        return ",".join(self.names)
+
+
+LAYOUTS: dict[str, Layout] = {
+    layout.name: layout for layout in (
+        Layout("spec15", SPEC15),
+        Layout("spec15+int_err", SPEC15 + ("int_err",)),
+        Layout("spec15+prev_action", SPEC15 + ("prev_action",)),
+        Layout("spec15+int_err+prev_action", SPEC15 + ("int_err", "prev_action")),
+    )
+}
+
+
+def layout(name: str) -> Layout:
+    """The layout called `name`; a ValueError lists the known ones."""
+    try:
+        return LAYOUTS[name]
+    except KeyError:
+        raise ValueError(f"unknown observation layout {name!r} (known: {', '.join(LAYOUTS)})") from None
+
+
+def layout_from_names(obs_layout: str) -> Layout:
+    """The layout whose SPEC §8 name string is `obs_layout` (what a policy's metadata carries)."""
+    for candidate in LAYOUTS.values():
+        if candidate.obs_layout() == obs_layout:
+            return candidate
+    raise ValueError(f"no known observation layout has the names {obs_layout!r}")
+
+
+def observe(spec: Layout, position, velocity, euler, rates, target, *,
+            int_err=None, prev_action=None, dtype=np.float32) -> np.ndarray:
+    """Observations [N, spec.dim] from arrays [N, 3] (prev_action [N, 4]).
+
+    position, target: world NED [m]; velocity: body (u, v, w) [m/s]; euler: (φ, θ, ψ)
+    [rad]; rates: body (p, q, r) [rad/s]; int_err: ∫(target − position) dt [m s];
+    prev_action: the last normalised action. The extras are needed only if the layout
+    holds them.
+    """
+    position = np.atleast_2d(np.asarray(position, dtype=float))
+    values = {
+        "position": position,
+        "velocity": velocity,
+        "euler": euler,
+        "rates": rates,
+        "delta": np.asarray(target, dtype=float) - position,
+        "int_err": int_err,
+        "prev_action": prev_action,
+    }
+    out = np.empty((position.shape[0], spec.dim), dtype=dtype)
+    for group in spec.groups:
+        if values[group] is None:
+            raise ValueError(f"layout {spec.name!r} needs {group!r}")
+        out[:, spec.slice(group)] = values[group]
+    return out
+
+
+def integrate_error(int_err: np.ndarray, delta: np.ndarray, dt: float, limit: float) -> np.ndarray:
+    """One tick of the position-error integral: clip(∫ + Δ dt, ±limit) per axis [m s]."""
+    return np.clip(int_err + delta * dt, -limit, limit)
+
+
+def action_to_command(action, low: float, high: float) -> np.ndarray:
+    """a ∈ [−1, 1] → low + (a + 1)/2 · (high − low), linearly; a is clipped first (SPEC §6)."""
+    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+    return low + (a + 1.0) * (0.5 * (high - low))
+
+
+def command_to_action(command, low: float, high: float) -> np.ndarray:
+    """The inverse of `action_to_command` (not clipped)."""
+    return 2.0 * (np.asarray(command, dtype=float) - low) / (high - low) - 1.0
