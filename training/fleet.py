@@ -1,0 +1,170 @@
+"""N vehicles flying one task of SPEC §6, as arrays: the semantics both Gymnasium adapters share.
+
+`training.tasks` (one vehicle) and `training.vector` (N at once) are thin wrappers of a
+`Fleet`; one vehicle is a fleet of one, so the two cannot drift apart.
+
+Per tick: a ∈ [−1, 1]⁴ → Ω linearly over the actuator's range → `sim.dynamics.step`
+(RK4, command held) → reward on the new state with Δa = a_t − a_{t−1} → termination
+(attitude, geofence, floor) and truncation (episode length) → a new target every
+`target_period_steps` (position task) → the measurement chain (`training.measurement`).
+
+The hover task is a gyro test rig: the vehicle rotates about its centre of mass, which
+the rig holds at `hover_position_m`. After every step the position is put back and the
+body velocity zeroed, so gravity and thrust move nothing; the rotational equations do
+not depend on position or velocity (no effect of §5 couples them into a torque, except
+ground effect, negligible 1 m above the floor over one step), so the attitude motion is
+that of a rig with a frictionless ball joint at the centre of mass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim import rotations
+from sim.dynamics import Model, step
+from sim.state import MOTOR, POS, QUAT, RIGID_DIM, VEL, initial_state
+from sim.vehicle import Vehicle, bundled_vehicle, load_vehicle
+from training.measurement import Sensing
+from training.observation import action_to_command, integrate_error, layout, observe
+from training.randomisation import ModelBank, sample_vehicle
+from training.rewards import base_action, reward
+from training.task_config import FloorContact, Task, TaskConfig
+
+Rngs = tuple[np.random.Generator, np.random.Generator]
+"""A vehicle's two streams: (episode draws, measurement noise)."""
+
+
+def vehicle_rngs(seed: int | None) -> Rngs:
+    """The streams of a vehicle seeded with `seed`, as Gymnasium seeds `Env.np_random`."""
+    episode = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+    return episode, episode.spawn(1)[0]
+
+
+class Fleet:
+    """The state of N vehicles on one task; `reset` some of them, `step` all of them."""
+
+    def __init__(self, config: TaskConfig, n: int):
+        self.config, self.n = config, n
+        self.vehicle: Vehicle = load_vehicle(config.vehicle or bundled_vehicle("thesis"))
+        self.spec = layout(config.layout)
+        self.hover = config.task is Task.HOVER
+        self.dt = config.control_period_s
+        act = self.vehicle.actuator
+        self.cmd_low, self.cmd_high = float(act.min), float(act.max)
+        self.a_base = base_action(self.vehicle)
+        self.rand = config.randomisation
+        structure = Model.from_vehicle(sample_vehicle(self.vehicle, self.rand, np.random.default_rng(0))[0])
+        self.models: list[Model] = [structure] * n
+        self.bank = ModelBank(self.models) if self.rand.enabled and n > 1 else None
+        self.draws: list[dict] = [{} for _ in range(n)]
+        self.state = np.zeros((n, structure.dim))
+        self.target = np.zeros((n, 3))
+        self.tick = np.zeros(n, dtype=int)
+        self.prev_action = np.zeros((n, 4))
+        self.int_err = np.zeros((n, 3))
+        self.episode_return = np.zeros(n)
+        self.rngs: list[Rngs | None] = [None] * n
+        self.sensing = Sensing(n, config.noise, config.estimated_velocities, config.velocity_filter_tau_s,
+                               self.dt, measure_position=not self.hover)
+        self._kinematics = self.sensing.kinematics()
+
+    # --- episodes ---------------------------------------------------------------------------
+
+    def _draw_target(self, rng: np.random.Generator) -> np.ndarray:
+        c = self.config
+        if self.hover:
+            return np.array(c.hover_position_m, dtype=float)
+        xy = rng.uniform(-c.target_xy_m, c.target_xy_m, size=2)
+        return np.array([xy[0], xy[1], rng.uniform(*c.target_z_m)])
+
+    def _initial_state(self, rng: np.random.Generator, model: Model) -> np.ndarray:
+        c = self.config
+        if self.hover:
+            position = c.hover_position_m
+        else:
+            xy = rng.uniform(-c.start_xy_m, c.start_xy_m, size=2)
+            position = (xy[0], xy[1], c.start_z_m)
+        euler = rng.uniform(-c.initial_attitude_rad, c.initial_attitude_rad, size=3)
+        motor = None if model.dim == RIGID_DIM else model.cmd_min   # lagged motors start idle
+        return initial_state(1, position=position, euler=tuple(euler), motor=motor)[0]
+
+    def reset(self, index, rngs: list[Rngs] | None = None) -> None:
+        """Start new episodes for vehicles `index`; `rngs`: new streams for them (else continue)."""
+        index = np.atleast_1d(np.asarray(index, dtype=int))
+        if rngs is not None:
+            for i, r in zip(index, rngs):
+                self.rngs[i] = r
+        for i in index:
+            episode_rng = self.rngs[i][0]
+            if self.rand.enabled:
+                vehicle, self.draws[i] = sample_vehicle(self.vehicle, self.rand, episode_rng)
+                self.models[i] = Model.from_vehicle(vehicle)
+                if self.bank is not None:
+                    self.bank.set(i, self.models[i])
+            self.state[i] = self._initial_state(episode_rng, self.models[i])
+            self.target[i] = self._draw_target(episode_rng)
+        self.tick[index] = 0
+        self.prev_action[index] = 0.0
+        self.int_err[index] = 0.0
+        self.episode_return[index] = 0.0
+        self.sensing.reset(index, self.state[index], [self.rngs[i][1] for i in index])
+        self._kinematics = self.sensing.kinematics()
+
+    # --- ticks ------------------------------------------------------------------------------
+
+    def _integrate(self, command: np.ndarray) -> np.ndarray:
+        c, t = self.config, self.tick * self.dt
+        if self.bank is None:
+            return step(self.models[0], self.state, command, self.dt, t=t, substeps=c.substeps)
+        out = np.empty_like(self.state)
+        for span, model in self.bank.chunks:
+            out[span] = step(model, self.state[span], command[span], self.dt, t=t[span], substeps=c.substeps)
+        return out
+
+    def terminated(self, state: np.ndarray, euler: np.ndarray) -> np.ndarray:
+        """SPEC §6 termination [N]: attitude, geofence, altitude (floor per `config.floor`)."""
+        c = self.config
+        x, y, z = state[:, 0], state[:, 1], state[:, 2]
+        out = np.any(np.abs(euler) > c.attitude_limit_rad, axis=1)
+        out |= (np.abs(x) > c.xy_limit_m) | (np.abs(y) > c.xy_limit_m) | (z < -c.altitude_limit_m)
+        if c.floor is FloorContact.TERMINATE:
+            out |= z >= 0.0
+        return out
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance every vehicle one control period; (reward, terminated, truncated), each [N]."""
+        c = self.config
+        action = np.clip(np.asarray(action, dtype=float).reshape(self.n, 4), -1.0, 1.0)
+        state = self._integrate(action_to_command(action, self.cmd_low, self.cmd_high))
+        if self.hover:                                      # the rig holds the centre of mass
+            state[:, POS] = c.hover_position_m
+            state[:, VEL] = 0.0
+        self.state = state
+        self.tick += 1
+        euler = rotations.to_euler(state[:, QUAT])
+        r = reward(c.reward.params, self.target - state[:, POS], euler, action, self.prev_action, self.a_base)
+        terminated = self.terminated(state, euler)
+        truncated = (self.tick >= c.episode_steps) & ~terminated
+        self.prev_action = action
+        self.episode_return += r
+        if not self.hover:
+            due = (self.tick % c.target_period_steps == 0) & ~(terminated | truncated)
+            for i in np.flatnonzero(due):
+                self.target[i] = self._draw_target(self.rngs[i][0])
+        self.sensing.update(state, euler)
+        self._kinematics = self.sensing.kinematics()
+        if self.spec.has("int_err"):
+            self.int_err = integrate_error(self.int_err, self.target - self._kinematics[0], self.dt,
+                                           c.integral_limit_m_s)
+        return r, terminated, truncated
+
+    def observe(self) -> np.ndarray:
+        """Observations [N, D] in the configured layout (float32)."""
+        pos, vel, euler, rates = self._kinematics
+        return observe(self.spec, pos, vel, euler, rates, self.target,
+                       int_err=self.int_err, prev_action=self.prev_action)
+
+    def motor_state(self) -> np.ndarray | None:
+        """Actual rotor speeds [N, 4] with motor lag, else None."""
+        return self.state[:, MOTOR] if self.state.shape[1] > MOTOR.start else None
+

@@ -1,0 +1,155 @@
+"""What the policy sees of N vehicles: motion-capture noise, latency, estimated velocities.
+
+A motion-capture pipeline measures the pose only. `Sensing` turns true states into the
+kinematics an observation is built from:
+
+1. the pose is measured with Gaussian noise: position + N(0, σ_p) per axis, attitude
+   rotated by a small body rotation vector N(0, σ_a) per axis;
+2. the measurement reaches the policy `latency_ticks` control periods late;
+3. velocities and rates are either the true ones of that (delayed) tick, or — with
+   `estimated_velocities` — finite differences of consecutive delayed poses smoothed by
+   a first-order filter v̂ ← v̂ + α (v_diff − v̂), α = dt / (τ + dt). A stand-in for the
+   runtime's real estimator, that keeps the policy from relying on perfect velocities.
+
+Noise comes in blocks drawn from each vehicle's own generator, so a vehicle's stream does
+not depend on how many others share the batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim import rotations
+from sim.state import POS, QUAT, RATE, VEL
+
+NOISE_BLOCK = 256
+"""Ticks of noise drawn at once per vehicle."""
+
+
+@dataclass(frozen=True)
+class ObservationNoise:
+    """Motion-capture imperfections; all off by default."""
+
+    position_sigma_m: float = 0.0
+    """Standard deviation of the measured position, per axis [m]."""
+    attitude_sigma_rad: float = 0.0
+    """Standard deviation of the attitude error, per body axis [rad]."""
+    latency_ticks: int = 0
+    """Control periods between a measurement and the observation built from it."""
+
+    def __post_init__(self):
+        if self.position_sigma_m < 0 or self.attitude_sigma_rad < 0:
+            raise ValueError(f"noise sigmas must be >= 0, got {self}")
+        if int(self.latency_ticks) != self.latency_ticks or self.latency_ticks < 0:
+            raise ValueError(f"noise.latency_ticks must be a whole number >= 0, got {self.latency_ticks!r}")
+
+    @property
+    def noisy(self) -> bool:
+        return self.position_sigma_m > 0 or self.attitude_sigma_rad > 0
+
+
+def perturb_pose(position: np.ndarray, quat: np.ndarray, noise: np.ndarray,
+                 sigma_pos: float, sigma_att: float) -> tuple[np.ndarray, np.ndarray]:
+    """A measured pose from the true one and standard normals noise [N, 6]."""
+    position = position + sigma_pos * noise[:, :3]
+    half = 0.5 * sigma_att * noise[:, 3:]
+    dq = np.concatenate([np.ones((len(half), 1)), half], axis=1)   # small rotation, body frame
+    return position, rotations.normalize(rotations.multiply(quat, dq))
+
+
+def rates_from_quaternions(q_prev: np.ndarray, q_next: np.ndarray, dt: float) -> np.ndarray:
+    """Body rates that turn q_prev into q_next in dt: the rotation vector of q_prev* ⊗ q_next, / dt."""
+    dq = rotations.multiply(rotations.conjugate(q_prev), q_next)
+    dq = np.where(dq[:, :1] < 0.0, -dq, dq)                         # the short way round
+    vec = dq[:, 1:]
+    norm = np.linalg.norm(vec, axis=1, keepdims=True)
+    angle = 2.0 * np.arctan2(norm, dq[:, :1])
+    scale = np.where(norm > 1e-12, angle / np.maximum(norm, 1e-300), 2.0)
+    return vec * scale / dt
+
+
+class Sensing:
+    """The measurement chain of N vehicles; `reset` some, `update` all once per tick."""
+
+    def __init__(self, n: int, noise: ObservationNoise, estimated: bool, filter_tau_s: float,
+                 dt: float, measure_position: bool = True):
+        self.noise, self.estimated, self.dt = noise, estimated, dt
+        self.alpha = dt / (filter_tau_s + dt)
+        self.sigma_pos = noise.position_sigma_m if measure_position else 0.0
+        self.sigma_att = noise.attitude_sigma_rad
+        depth = noise.latency_ticks + 1
+        # each slot: measured position (3), quaternion (4), true u v w (3), true p q r (3), euler (3)
+        self.history = np.zeros((n, depth, 16))
+        self.head = 0
+        self.prev_pose = np.zeros((n, 7))
+        self.vel_world_est = np.zeros((n, 3))
+        self.rate_est = np.zeros((n, 3))
+        self.block = np.zeros((n, NOISE_BLOCK, 6))
+        self.used = np.full(n, NOISE_BLOCK)
+        self.rngs: list[np.random.Generator | None] = [None] * n
+        self._all = np.arange(n)
+
+    def _draw(self, index: np.ndarray) -> np.ndarray:
+        """The next standard normals [len(index), 6], each vehicle from its own stream."""
+        if not (self.sigma_pos > 0 or self.sigma_att > 0):
+            return np.zeros((len(index), 6))
+        for i in index[self.used[index] >= NOISE_BLOCK]:
+            self.block[i] = self.rngs[i].standard_normal((NOISE_BLOCK, 6))
+            self.used[i] = 0
+        out = self.block[index, self.used[index]]
+        self.used[index] += 1
+        return out
+
+    def _measure(self, state: np.ndarray, index: np.ndarray, euler: np.ndarray | None = None) -> np.ndarray:
+        """Measurements [len(index), 16] of the vehicles `index`, whose states are `state`.
+
+        `euler` (of the true attitude) saves recomputing it when the attitude is noise-free.
+        """
+        pos, quat = state[:, POS], state[:, QUAT]
+        if self.sigma_pos > 0 or self.sigma_att > 0:
+            pos, quat = perturb_pose(pos, quat, self._draw(index), self.sigma_pos, self.sigma_att)
+        if euler is None or self.sigma_att > 0:
+            euler = rotations.to_euler(quat)
+        return np.concatenate([pos, quat, state[:, VEL], state[:, RATE], euler], axis=1)
+
+    def reset(self, index: np.ndarray, state: np.ndarray, rngs: list[np.random.Generator]) -> None:
+        """Vehicles `index` start afresh at `state` [len(index), dim]; rngs: their noise streams."""
+        for i, rng in zip(index, rngs):
+            self.rngs[i] = rng
+        self.used[index] = NOISE_BLOCK                               # a fresh stream: a fresh block
+        sample = self._measure(state, index)
+        self.history[index] = sample[:, None, :]
+        self.prev_pose[index] = sample[:, :7]
+        self.vel_world_est[index] = 0.0
+        self.rate_est[index] = 0.0
+
+    def update(self, state: np.ndarray, euler: np.ndarray | None = None) -> None:
+        """Take this tick's measurement of every vehicle and advance the estimator."""
+        self.head = (self.head + 1) % self.history.shape[1]
+        self.history[:, self.head] = self._measure(state, self._all, euler)
+        if self.estimated:
+            pose = self.delayed()[:, :7].copy()
+            vel_raw = (pose[:, :3] - self.prev_pose[:, :3]) / self.dt
+            rate_raw = rates_from_quaternions(self.prev_pose[:, 3:], pose[:, 3:], self.dt)
+            self.vel_world_est += self.alpha * (vel_raw - self.vel_world_est)
+            self.rate_est += self.alpha * (rate_raw - self.rate_est)
+            self.prev_pose = pose
+
+    def delayed(self) -> np.ndarray:
+        """The measurement the policy gets now [N, 16] (the oldest in the latency buffer)."""
+        return self.history[:, (self.head + 1) % self.history.shape[1]]
+
+    def kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, body velocity, euler, body rates) [N, 3] each, as the policy sees them."""
+        m = self.delayed()
+        pos, quat = m[:, :3], m[:, 3:7]
+        if self.estimated:
+            rot = rotations.rotation_matrix(quat)
+            vel = np.einsum("nji,nj->ni", rot, self.vel_world_est)     # Rᵀ v_world
+            rates = self.rate_est
+        else:
+            vel, rates = m[:, 7:10], m[:, 10:13]
+        return pos, vel, m[:, 13:16], rates
+

@@ -1,0 +1,130 @@
+"""The configuration of a training task (SPEC §6), one frozen dataclass, recorded whole.
+
+`TaskConfig.for_task(task, **overrides)` gives SPEC §6 exactly, plus whatever is
+overridden; every robustness option is off by default. `to_dict()` is plain JSON data
+for a policy's metadata.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from training.measurement import ObservationNoise
+from training.observation import layout
+from training.randomisation import Randomisation
+from training.rewards import Reward
+
+
+class Task(enum.Enum):
+    HOVER = "hover"
+    """The gyro test rig of thesis §6.4.1: rotation only, position held."""
+    POSITION = "position"
+    """Free flight to random targets, thesis §6.4.2."""
+
+
+class FloorContact(enum.Enum):
+    """What touching the floor does; SPEC §6's "altitude outside [0, 3]" in a world with a floor."""
+
+    TERMINATE = "terminate"
+    """z ≥ 0 ends the episode (the floor carries the vehicle at z = 0, so z > 0 never occurs)."""
+    CARRY = "carry"
+    """The floor carries the vehicle and the episode goes on (as in evaluation, SPEC §7)."""
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Everything that defines a task; off-by-default options for sim-to-real robustness."""
+
+    task: Task = Task.POSITION
+    reward: Reward = Reward.TYPE2
+    """Reward parameter set (SPEC §6 table)."""
+    vehicle: str | None = None
+    """Path of a vehicle.yaml; None: the bundled thesis vehicle."""
+    layout: str = "spec15"
+    """Observation layout name (training.observation.LAYOUTS)."""
+    control_period_s: float = 0.02
+    substeps: int = 1
+    """RK4 sub-steps per control period."""
+    episode_steps: int = 5000
+    """Episode length; reaching it truncates."""
+    target_period_steps: int = 500
+    """A new random target every this many steps (position task)."""
+    initial_attitude_rad: float = math.radians(8.0)
+    """Initial roll, pitch and yaw each uniform in ±this."""
+    start_xy_m: float = 1.0
+    """Initial x and y uniform in ±this (position task)."""
+    start_z_m: float = -0.02
+    """Initial z (position task)."""
+    target_xy_m: float = 1.0
+    """Target x and y uniform in ±this."""
+    target_z_m: tuple[float, float] = (-2.0, -1.0)
+    """Target z uniform in this range [m, NED]."""
+    hover_position_m: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    """Where the hover rig holds the vehicle (and its target)."""
+    attitude_limit_rad: float = math.pi / 2
+    """|φ|, |θ| or |ψ| above this terminates."""
+    xy_limit_m: float = 3.0
+    """|x| or |y| above this terminates."""
+    altitude_limit_m: float = 3.0
+    """z below −this terminates."""
+    floor: FloorContact = FloorContact.TERMINATE
+    randomisation: Randomisation = field(default_factory=Randomisation)
+    noise: ObservationNoise = field(default_factory=ObservationNoise)
+    estimated_velocities: bool = False
+    """Observe velocities and rates differenced from the (noisy, delayed) poses, filtered."""
+    velocity_filter_tau_s: float = 0.03
+    """Time constant of that filter [s]."""
+    integral_limit_m_s: float = 2.0
+    """Clip of each component of the position-error integral (layouts with int_err) [m s]."""
+
+    def __post_init__(self):
+        # accept plain strings and mappings, as gymnasium.make(..., reward="type2") passes them
+        for name, kind in (("task", Task), ("reward", Reward), ("floor", FloorContact)):
+            value = getattr(self, name)
+            if not isinstance(value, kind):
+                try:
+                    object.__setattr__(self, name, kind(value))
+                except ValueError:
+                    known = ", ".join(m.value for m in kind)
+                    raise ValueError(f"{name} = {value!r}: must be one of {known}") from None
+        for name, kind in (("randomisation", Randomisation), ("noise", ObservationNoise)):
+            value = getattr(self, name)
+            if isinstance(value, dict):
+                object.__setattr__(self, name, kind(**value))
+        layout(self.layout)
+        for name in ("control_period_s", "episode_steps", "target_period_steps", "substeps",
+                     "integral_limit_m_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be positive")
+        if self.velocity_filter_tau_s < 0:
+            raise ValueError(f"velocity_filter_tau_s = {self.velocity_filter_tau_s!r}: must be >= 0")
+
+    @classmethod
+    def for_task(cls, task: Task | str, **overrides: Any) -> TaskConfig:
+        """SPEC §6's task `task`, with `overrides` (TaskConfig field names) applied."""
+        task = Task(task)
+        base = dict(task=task)
+        if task is Task.HOVER:
+            base.update(reward=Reward.HOVER, episode_steps=500, initial_attitude_rad=math.radians(80.0))
+        else:
+            base.update(reward=Reward.TYPE2, episode_steps=5000, initial_attitude_rad=math.radians(8.0))
+        unknown = set(overrides) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise TypeError(f"unknown task option(s) {', '.join(sorted(unknown))}")
+        return cls(**{**base, **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (enums as their values) for JSON or a policy's metadata."""
+        def plain(value):
+            if isinstance(value, enum.Enum):
+                return value.value
+            if dataclasses.is_dataclass(value):
+                return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+            if isinstance(value, tuple):
+                return [plain(v) for v in value]
+            return value
+        return plain(self)
