@@ -1,0 +1,491 @@
+"""TD3 (Fujimoto et al. 2018), and DDPG as TD3 with its three tricks switched off.
+
+One code path, built from importable functions: `make_state` builds the networks and
+optimisers, `update(state, batch)` is one gradient step, `train(config, env)` collects
+experience from a single or a batched environment and calls `update`. The action scale
+lives in the actor (buffers that travel with the weights), so an environment sees actions
+in its own units and the exported actor emits them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+OBS_CLIP = 10.0   # normalised observations are clipped to ±this (as SB3's VecNormalize)
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    actor_hidden: tuple[int, ...] = (400, 300)
+    """hidden layer widths of the actor (ReLU, tanh output)"""
+    critic_hidden: tuple[int, ...] = (400, 300)
+    """hidden layer widths of each critic (ReLU, linear output)"""
+    actor_lr: float = 7e-4
+    """Adam learning rate of the actor"""
+    critic_lr: float = 7e-4
+    """Adam learning rate of the critics"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 0.005
+    """target networks move this fraction towards the trained ones per target update"""
+    batch_size: int = 256
+    """transitions per gradient step"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity in transitions"""
+    exploration_noise: float = 0.2
+    """σ of the Gaussian exploration noise, in units of half the action range"""
+    target_noise: float = 0.2
+    """σ of the target policy smoothing noise, in units of half the action range"""
+    target_noise_clip: float = 0.5
+    """the smoothing noise is clipped to ±this, in units of half the action range"""
+    policy_delay: int = 2
+    """critic updates per actor and target update (used when delayed_updates)"""
+    learning_starts: int = 10_000
+    """environment steps of uniformly random actions before the first update"""
+    updates_per_step: float = 1.0
+    """gradient steps per environment step (fractional: 0.1 = one per ten steps)"""
+    clipped_double_q: bool = True
+    """two critics, the target is the smaller of their estimates (one critic if False)"""
+    delayed_updates: bool = True
+    """update actor and targets every policy_delay critic updates (every update if False)"""
+    target_smoothing: bool = True
+    """add clipped noise to the target action"""
+    normalize_observations: bool = False
+    """running mean/std normalisation of observations (inside the actor, exported with it)"""
+    num_envs: int = 1
+    """environments collected from at once; train() checks the env it is given"""
+    torch_threads: int = 1
+    """torch intra-op threads (fixed for reproducible timings)"""
+    seed: int = 0
+    """seeds torch, the numpy generator and the environment"""
+    total_steps: int = 1_000_000
+    """environment steps (transitions, summed over parallel environments)"""
+
+
+def ddpg_config(base: TD3Config | None = None, **overrides: Any) -> TD3Config:
+    """DDPG: `base` (default TD3Config()) with one critic, no delay, no target smoothing."""
+    return replace(base or TD3Config(), clipped_double_q=False, delayed_updates=False, policy_delay=1,
+                   target_smoothing=False, **overrides)
+
+
+# --- networks ---------------------------------------------------------------------------------
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(n_in, n_out))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """obs → (normalise, clip) → MLP → tanh → scale to [action_low, action_high]."""
+
+    def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray,
+                 hidden: tuple[int, ...], normalize: bool = False):
+        super().__init__()
+        self.normalize = normalize
+        low, high = (torch.as_tensor(np.asarray(b, np.float32)) for b in (action_low, action_high))
+        self.net = mlp([obs_dim, *hidden, len(low)])
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+        self.register_buffer("action_scale", (high - low) / 2)
+        self.register_buffer("action_bias", (high + low) / 2)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = normalized(self, obs)
+        return torch.tanh(self.net(x)) * self.action_scale + self.action_bias
+
+
+def normalized(net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """(obs − mean) / std clipped to ±OBS_CLIP with the net's buffers, if it normalises."""
+    if not net.normalize:
+        return obs
+    return ((obs - net.obs_mean) / net.obs_std).clamp(-OBS_CLIP, OBS_CLIP)
+
+
+class Critics(nn.Module):
+    """`n` independent Q(obs, action) networks evaluated together as one batched MLP."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], n: int, normalize: bool = False):
+        super().__init__()
+        self.normalize = normalize
+        sizes = [obs_dim + act_dim, *hidden, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for n_in, n_out in zip(sizes[:-1], sizes[1:]):
+            bound = 1 / math.sqrt(n_in)   # nn.Linear's default initialisation
+            self.weights.append(nn.Parameter(torch.empty(n, n_in, n_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(n, 1, n_out).uniform_(-bound, bound)))
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, members: slice = slice(None)) -> torch.Tensor:
+        """Q-values [n, B] of the selected members."""
+        x = torch.cat([normalized(self, obs), action], dim=-1)
+        x = x.expand(self.weights[0][members].shape[0], *x.shape)
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b[members], x, w[members])
+            if i < len(self.weights) - 1:
+                x = torch.relu(x)
+        return x.squeeze(-1)
+
+
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target ← (1 − τ) target + τ source, for every parameter."""
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters()):
+            t.lerp_(s, tau)
+
+
+# --- observation statistics and replay ---------------------------------------------------------
+
+
+class RunningMeanStd:
+    """Mean and variance of every observation seen so far (parallel Welford update)."""
+
+    def __init__(self, dim: int):
+        self.mean, self.var, self.count = np.zeros(dim), np.ones(dim), 0
+
+    def update(self, x: np.ndarray) -> None:
+        n = len(x)
+        mean, var = x.mean(0), x.var(0)
+        total = self.count + n
+        delta = mean - self.mean
+        m2 = self.var * self.count + var * n + delta**2 * self.count * n / total
+        self.mean, self.var, self.count = self.mean + delta * n / total, m2 / total, total
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.maximum(np.sqrt(self.var), 1e-3)
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor
+
+
+class ReplayBuffer:
+    """Preallocated ring buffer of transitions (float32 numpy arrays)."""
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.actions = np.zeros((capacity, act_dim), np.float32)
+        self.rewards = np.zeros(capacity, np.float32)
+        self.terminated = np.zeros(capacity, np.float32)
+
+    def add(self, obs, actions, rewards, next_obs, terminated) -> None:
+        """Append a batch of transitions [n, ...], overwriting the oldest when full."""
+        idx = (self.pos + np.arange(len(obs))) % self.capacity
+        self.obs[idx], self.actions[idx], self.rewards[idx] = obs, actions, rewards
+        self.next_obs[idx], self.terminated[idx] = next_obs, terminated
+        self.pos = int(idx[-1] + 1) % self.capacity
+        self.size = min(self.size + len(obs), self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch_size: int) -> Batch:
+        idx = rng.integers(0, self.size, batch_size)
+        arrays = (self.obs, self.actions, self.rewards, self.next_obs, self.terminated)
+        return Batch(*(torch.from_numpy(a[idx]) for a in arrays))
+
+
+# --- the algorithm ------------------------------------------------------------------------------
+
+
+@dataclass
+class TD3State:
+    """Everything `update` reads and changes."""
+
+    config: TD3Config
+    actor: Actor
+    actor_target: Actor
+    critic: Critics
+    critic_target: Critics
+    actor_opt: torch.optim.Optimizer
+    critic_opt: torch.optim.Optimizer
+    generator: torch.Generator = field(repr=False)
+    """draws the target smoothing noise"""
+    n_updates: int = 0
+
+
+def make_state(config: TD3Config, obs_dim: int, action_low, action_high) -> TD3State:
+    """Fresh networks (torch's global RNG, seed it first), targets as copies, Adam optimisers."""
+    act_dim = len(action_low)
+    n_critics, norm = (2 if config.clipped_double_q else 1), config.normalize_observations
+    actor = Actor(obs_dim, action_low, action_high, config.actor_hidden, norm)
+    critic = Critics(obs_dim, act_dim, config.critic_hidden, n_critics, norm)
+    actor_target = Actor(obs_dim, action_low, action_high, config.actor_hidden, norm)
+    critic_target = Critics(obs_dim, act_dim, config.critic_hidden, n_critics, norm)
+    actor_target.load_state_dict(actor.state_dict())
+    critic_target.load_state_dict(critic.state_dict())
+    return TD3State(config, actor, actor_target, critic, critic_target,
+                    torch.optim.Adam(actor.parameters(), lr=config.actor_lr, fused=True),
+                    torch.optim.Adam(critic.parameters(), lr=config.critic_lr, fused=True),
+                    torch.Generator().manual_seed(config.seed + 1))
+
+
+def target_actions(state: TD3State, next_obs: torch.Tensor) -> torch.Tensor:
+    """π'(s'), plus clipped Gaussian noise and clipped to the action range if target_smoothing."""
+    cfg, actor = state.config, state.actor_target
+    action = actor(next_obs)
+    if not cfg.target_smoothing:
+        return action
+    noise = torch.randn(action.shape, generator=state.generator) * cfg.target_noise
+    noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip) * actor.action_scale
+    low, high = actor.action_bias - actor.action_scale, actor.action_bias + actor.action_scale
+    return torch.clamp(action + noise, low, high)
+
+
+def td_target(state: TD3State, batch: Batch) -> torch.Tensor:
+    """r + γ (1 − terminated) min_i Q'_i(s', a'): the minimum over one critic is that critic."""
+    with torch.no_grad():
+        q_next = state.critic_target(batch.next_obs, target_actions(state, batch.next_obs)).min(0).values
+        return batch.rewards + state.config.gamma * (1 - batch.terminated) * q_next
+
+
+def actor_update_due(state: TD3State) -> bool:
+    delay = state.config.policy_delay if state.config.delayed_updates else 1
+    return state.n_updates % delay == 0
+
+
+def update(state: TD3State, batch: Batch) -> dict[str, float]:
+    """One critic step; every policy_delay-th call also an actor step and the target updates."""
+    y = td_target(state, batch)
+    q = state.critic(batch.obs, batch.actions)
+    critic_loss = ((q - y) ** 2).mean(1).sum()
+    state.critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    state.critic_opt.step()
+    state.n_updates += 1
+    metrics = {"critic_loss": critic_loss.item(), "q_mean": q[0].mean().item()}
+    if actor_update_due(state):
+        actor_loss = -state.critic(batch.obs, state.actor(batch.obs), slice(0, 1)).mean()
+        state.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        state.actor_opt.step()
+        soft_update(state.actor_target, state.actor, state.config.tau)
+        soft_update(state.critic_target, state.critic, state.config.tau)
+        metrics["actor_loss"] = actor_loss.item()
+    return metrics
+
+
+def set_obs_stats(state: TD3State, stats: RunningMeanStd) -> None:
+    """Copy the running statistics into every network's normalisation buffers."""
+    mean = torch.as_tensor(stats.mean, dtype=torch.float32)
+    std = torch.as_tensor(stats.std, dtype=torch.float32)
+    for net in (state.actor, state.actor_target, state.critic, state.critic_target):
+        net.obs_mean.copy_(mean)
+        net.obs_std.copy_(std)
+
+
+# --- collection ----------------------------------------------------------------------------------
+
+
+class SingleAsBatch:
+    """A single Gymnasium env seen as a batch of one that resets itself (Gymnasium's
+    SAME_STEP convention: the returned obs is the new episode's, the last one is in
+    info["final_obs"])."""
+
+    num_envs = 1
+
+    def __init__(self, env):
+        self.env = env
+        self.single_action_space = env.action_space
+        self.metadata = {"autoreset_mode": "same_step"}
+
+    def reset(self, seed: int | None = None):
+        obs, info = self.env.reset(seed=seed)
+        return np.asarray(obs)[None], info
+
+    def step(self, actions: np.ndarray):
+        obs, reward, terminated, truncated, info = self.env.step(actions[0])
+        info = {}
+        if terminated or truncated:
+            info = {"final_obs": np.asarray(obs)[None], "_final_obs": np.ones(1, bool)}
+            obs, _ = self.env.reset()
+        return (np.asarray(obs)[None], np.array([reward], np.float64), np.array([terminated]),
+                np.array([truncated]), info)
+
+
+def autoreset_mode(env) -> str:
+    """'same_step' or 'next_step' (Gymnasium's vector env conventions); others are refused."""
+    mode = str(getattr(env, "metadata", {}).get("autoreset_mode", "same_step"))
+    mode = mode.lower().replace("autoresetmode.", "").replace("_", "").replace(" ", "")
+    if mode.startswith("same"):
+        return "same_step"
+    if mode.startswith("next"):
+        return "next_step"
+    raise ValueError(f"a batched env must reset finished episodes itself (autoreset_mode {mode!r})")
+
+
+class Progress(NamedTuple):
+    env_steps: int
+    episode_returns: list[float]
+    metrics: dict[str, float]
+    state: TD3State
+
+
+@dataclass
+class TrainResult:
+    config: TD3Config
+    state: TD3State
+    obs_stats: RunningMeanStd | None
+    """the observation statistics, if normalize_observations"""
+    episode_returns: np.ndarray
+    """undiscounted return of every finished episode, in the order they finished"""
+    episode_lengths: np.ndarray
+    episode_end_steps: np.ndarray
+    """env steps collected (all environments) when each episode finished"""
+    step_rewards: np.ndarray
+    """[iterations, num_envs]: every environment's reward at every collection step (NaN where a
+    NEXT_STEP env was resetting)"""
+    env_steps: int
+    wall_s: float
+
+
+def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | None = None) -> TrainResult:
+    """Train from scratch; reproducible from config.seed. A callback returning True stops early.
+
+    `env` is a Gymnasium env or a batched one (attribute `num_envs`, arrays [N, ...], finished
+    episodes reset by the env itself, Gymnasium's SAME_STEP or NEXT_STEP convention)."""
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.torch_threads)
+    rng = np.random.default_rng(config.seed)
+    venv = env if hasattr(env, "num_envs") else SingleAsBatch(env)
+    n = venv.num_envs
+    if n != config.num_envs:
+        raise ValueError(f"config.num_envs is {config.num_envs} but the env has {n}")
+    mode = autoreset_mode(venv)
+    space = venv.single_action_space
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+    half_range = (high - low) / 2
+    obs, _ = venv.reset(seed=config.seed)
+    obs = np.asarray(obs, np.float32)
+    state = make_state(config, obs.shape[1], low, high)
+    buffer = ReplayBuffer(min(config.buffer_size, config.total_steps), obs.shape[1], len(low))
+    stats = RunningMeanStd(obs.shape[1]) if config.normalize_observations else None
+
+    ep_return, ep_length = np.zeros(n), np.zeros(n, np.int64)
+    returns, lengths, end_steps, step_rewards = [], [], [], []
+    valid = np.ones(n, bool)   # NEXT_STEP: the step after an episode's end is a reset, not a transition
+    steps, owed, metrics, start = 0, 0.0, {}, time.perf_counter()
+    while steps < config.total_steps:
+        if steps < config.learning_starts:
+            actions = rng.uniform(low, high, (n, len(low))).astype(np.float32)
+        else:
+            with torch.no_grad():
+                actions = state.actor(torch.from_numpy(obs)).numpy()
+            noise = rng.normal(0.0, config.exploration_noise, actions.shape) * half_range
+            actions = np.clip(actions + noise, low, high).astype(np.float32)
+        next_obs, rewards, terminated, truncated, info = venv.step(actions)
+        next_obs = np.asarray(next_obs, np.float32)
+        rewards, terminated = np.asarray(rewards, np.float64), np.asarray(terminated, bool)
+        done = terminated | np.asarray(truncated, bool)
+        final_obs = next_obs
+        if mode == "same_step" and done.any():
+            if "final_obs" not in info:
+                raise ValueError("a batched env that resets in the same step must give info['final_obs']")
+            final_obs = next_obs.copy()
+            final_obs[done] = np.stack([np.asarray(o, np.float32) for o in info["final_obs"][done]])
+        n_new = int(valid.sum())
+        if n_new:
+            buffer.add(obs[valid], actions[valid], rewards[valid], final_obs[valid], terminated[valid])
+            if stats is not None:
+                stats.update(obs[valid])
+        step_rewards.append(np.where(valid, rewards, np.nan).astype(np.float32))
+        ep_return += np.where(valid, rewards, 0.0)
+        ep_length += valid
+        steps += n_new
+        for i in np.flatnonzero(done & valid):
+            returns.append(float(ep_return[i]))
+            lengths.append(int(ep_length[i]))
+            end_steps.append(steps)
+            ep_return[i], ep_length[i] = 0.0, 0
+        valid = ~done if mode == "next_step" else valid
+        obs = next_obs
+
+        if steps >= config.learning_starts:
+            owed += config.updates_per_step * n_new
+            if owed >= 1 and stats is not None:
+                set_obs_stats(state, stats)
+            while owed >= 1:
+                metrics = update(state, buffer.sample(rng, config.batch_size))
+                owed -= 1
+        if callback is not None and callback(Progress(steps, returns, metrics, state)):
+            break
+    return TrainResult(config, state, stats, np.array(returns), np.array(lengths, np.int64),
+                       np.array(end_steps, np.int64), np.array(step_rewards).reshape(-1, n), steps,
+                       time.perf_counter() - start)
+
+
+# --- checkpoints ---------------------------------------------------------------------------------
+
+CHECKPOINT_FORMAT = "quadrl-td3-checkpoint/1"
+
+
+@dataclass
+class Checkpoint:
+    config: TD3Config
+    actor: Actor
+    critic: Critics
+    obs_stats: RunningMeanStd | None
+    env_steps: int
+    metadata: dict[str, Any]
+    """what the trainer recorded about the task (obs_layout, vehicle_sha256, …)"""
+
+
+def save_checkpoint(path: str | Path, state: TD3State, *, obs_stats: RunningMeanStd | None = None,
+                    env_steps: int = 0, metadata: dict[str, Any] | None = None) -> Path:
+    """torch.save the networks, config, observation statistics and task metadata."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    low = (state.actor.action_bias - state.actor.action_scale).tolist()
+    high = (state.actor.action_bias + state.actor.action_scale).tolist()
+    norm = None if obs_stats is None else {
+        "mean": obs_stats.mean.tolist(), "var": obs_stats.var.tolist(), "count": int(obs_stats.count)}
+    torch.save({"format": CHECKPOINT_FORMAT, "config": asdict(state.config),
+                "obs_dim": int(state.actor.obs_mean.shape[0]), "action_low": low, "action_high": high,
+                "actor": state.actor.state_dict(), "critic": state.critic.state_dict(),
+                "actor_target": state.actor_target.state_dict(),
+                "critic_target": state.critic_target.state_dict(), "obs_stats": norm,
+                "env_steps": int(env_steps), "n_updates": state.n_updates,
+                "metadata": dict(metadata or {})}, path)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> Checkpoint:
+    """The networks (eval mode), config, statistics and metadata of a saved checkpoint."""
+    data = torch.load(Path(path), weights_only=True)
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+    raw = data["config"]
+    config = TD3Config(**{**raw, "actor_hidden": tuple(raw["actor_hidden"]),
+                          "critic_hidden": tuple(raw["critic_hidden"])})
+    low, high = np.array(data["action_low"]), np.array(data["action_high"])
+    norm = config.normalize_observations
+    actor = Actor(data["obs_dim"], low, high, config.actor_hidden, norm)
+    actor.load_state_dict(data["actor"])
+    critic = Critics(data["obs_dim"], len(low), config.critic_hidden, 2 if config.clipped_double_q else 1,
+                     norm)
+    critic.load_state_dict(data["critic"])
+    stats = None
+    if data["obs_stats"] is not None:
+        stats = RunningMeanStd(data["obs_dim"])
+        stats.mean, stats.var = np.array(data["obs_stats"]["mean"]), np.array(data["obs_stats"]["var"])
+        stats.count = data["obs_stats"]["count"]
+    return Checkpoint(config, actor.eval(), critic.eval(), stats, data["env_steps"], data["metadata"])
