@@ -1,0 +1,173 @@
+"""Export a TD3 checkpoint's actor as the policy artifact of SPEC §8.
+
+The graph is written node by node from the actor's weights (no tracing): `obs` float32
+[N, obs_dim] → (obs − mean) / std, clipped (only if the checkpoint normalises) → Gemm/ReLU
+layers → tanh → action scale and bias → `action` float32 [N, 4]. The batch axis is
+dynamic. `metadata_props` carry the keys of SPEC §8, checked with the runtime's own
+`policy.metadata.parse_metadata` before anything is written, plus the training config.
+
+example:
+  export-policy runs/hover/checkpoint.pt --out actor.onnx
+  export-policy CKPT --out actor.onnx --meta task=hover --meta control_period_s=0.02
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from policy.metadata import parse_metadata
+from training.td3 import OBS_CLIP, Actor, load_checkpoint
+
+OPSET = 17          # onnxruntime ≥ 1.13 runs it (the Raspberry Pi's wheel included)
+IR_VERSION = 8
+
+
+def actor_to_onnx(actor: Actor) -> onnx.ModelProto:
+    """The actor as an ONNX graph; normalisation nodes only if the actor normalises."""
+    obs_dim = int(actor.obs_mean.shape[0])
+    act_dim = int(actor.action_scale.shape[0])
+    inits, nodes = [], []
+
+    def const(name: str, value) -> str:
+        value = value.detach().numpy() if hasattr(value, "detach") else value
+        inits.append(numpy_helper.from_array(np.asarray(value, np.float32), name))
+        return name
+
+    def node(op: str, inputs: list[str], out: str, **attrs) -> str:
+        nodes.append(helper.make_node(op, inputs, [out], **attrs))
+        return out
+
+    x = "obs"
+    if actor.normalize:
+        x = node("Sub", [x, const("obs_mean", actor.obs_mean)], "obs_centred")
+        x = node("Div", [x, const("obs_std", actor.obs_std)], "obs_scaled")
+        x = node("Clip", [x, const("clip_low", -OBS_CLIP), const("clip_high", OBS_CLIP)], "obs_norm")
+    linears = [m for m in actor.net if hasattr(m, "weight")]
+    for i, layer in enumerate(linears):
+        x = node("Gemm", [x, const(f"w{i}", layer.weight), const(f"b{i}", layer.bias)], f"h{i}", transB=1)
+        if i < len(linears) - 1:
+            x = node("Relu", [x], f"h{i}_relu")
+    x = node("Tanh", [x], "squashed")
+    x = node("Mul", [x, const("action_scale", actor.action_scale)], "scaled")
+    node("Add", [x, const("action_bias", actor.action_bias)], "action")
+    graph = helper.make_graph(
+        nodes, "actor",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", obs_dim])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", act_dim])], inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
+                              producer_name="quadrl", ir_version=IR_VERSION)
+    onnx.checker.check_model(model)
+    return model
+
+
+def as_text(value: Any) -> str:
+    """A metadata value as metadata_props holds it: strings and numbers as they read, the rest
+    (booleans, lists, dicts) as JSON."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return repr(value)
+    return json.dumps(value, sort_keys=True)
+
+
+def set_metadata(model: onnx.ModelProto, metadata: dict[str, Any]) -> None:
+    """Replace metadata_props with `metadata` (values through as_text)."""
+    del model.metadata_props[:]
+    for key, value in metadata.items():
+        model.metadata_props.add(key=key, value=as_text(value))
+
+
+def producer_version() -> str:
+    try:
+        version = importlib_metadata.version("quadrl")
+    except importlib_metadata.PackageNotFoundError:
+        version = "unknown"
+    import torch
+    return f"quadrl {version} (torch {torch.__version__.split('+')[0]}, onnx {onnx.__version__})"
+
+
+def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: dict[str, Any]) -> Path:
+    """Write the checkpoint's actor to `out_path`. Metadata: the checkpoint's own, then
+    `metadata` over it; train_steps, seed, producer_version and the training config are
+    added. Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
+    or if the actor's actions are not the [-1, 1] the artifact promises."""
+    ckpt = load_checkpoint(checkpoint_path)
+    low = (ckpt.actor.action_bias - ckpt.actor.action_scale).numpy()
+    high = (ckpt.actor.action_bias + ckpt.actor.action_scale).numpy()
+    if not (np.allclose(low, -1.0) and np.allclose(high, 1.0)):
+        raise ValueError(f"{checkpoint_path}: the actor's actions span {low.tolist()} … {high.tolist()}; "
+                         f"a policy artifact's are [-1, 1] (SPEC §8)")
+    meta: dict[str, Any] = {"train_steps": ckpt.env_steps, "seed": ckpt.config.seed,
+                            "producer_version": producer_version(),
+                            "training_config": asdict(ckpt.config),
+                            "obs_normalization": "in_graph" if ckpt.actor.normalize else "none"}
+    meta |= ckpt.metadata
+    meta |= metadata
+    strings = {key: as_text(value) for key, value in meta.items()}
+    parsed = parse_metadata(strings)
+    obs_dim = int(ckpt.actor.obs_mean.shape[0])
+    if len(parsed["obs_layout"]) != obs_dim:
+        raise ValueError(f"metadata obs_layout has {len(parsed['obs_layout'])} names but the actor "
+                         f"takes {obs_dim} observations")
+    model = actor_to_onnx(ckpt.actor)
+    set_metadata(model, strings)
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(out_path))
+    return out_path
+
+
+def parse_meta_args(items: list[str]) -> dict[str, str]:
+    meta = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--meta {item!r}: expected KEY=VALUE")
+        meta[key.strip()] = value
+    return meta
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", metavar="CKPT", help="checkpoint written by training (torch .pt)")
+    parser.add_argument("--out", required=True, metavar="ACTOR.onnx", help="the ONNX file to write")
+    parser.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE",
+                        help="set or override one metadata entry (repeatable), e.g. --meta task=hover")
+
+
+def run(args: argparse.Namespace) -> int:
+    path = export_policy(args.checkpoint, args.out, parse_meta_args(args.meta))
+    from policy.loader import load_policy
+    policy = load_policy(path)
+    meta = policy.metadata
+    print(f"{path}: obs [N, {policy.obs_dim}] ({','.join(policy.obs_layout)}) → action [N, 4], "
+          f"{meta['action_low_rad_s']:g}…{meta['action_high_rad_s']:g} rad/s every "
+          f"{meta['control_period_s']:g} s; task {meta['task']}, reward {meta['reward']}, "
+          f"{meta['train_steps']} steps, seed {meta['seed']}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The `export-policy` console script."""
+    parser = argparse.ArgumentParser(prog="export-policy", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ValueError, OSError) as exc:
+        print(f"export-policy: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
