@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools import motors_cmd, replay_cmd, simulate_cmd, sysid_cmd
+from tools import export_policy_cmd, motors_cmd, replay_cmd, simulate_cmd, sysid_cmd
 
 # The explicit table of subcommands: name → module with `add_arguments(parser)` and `run(args)`.
 COMMANDS = {
@@ -13,6 +13,7 @@ COMMANDS = {
     "replay": replay_cmd,
     "sysid": sysid_cmd,
     "motors": motors_cmd,
+    "export-policy": export_policy_cmd,
 }
 
 
