@@ -34,7 +34,12 @@ _STAGE_EFFECTS = ("drag", "motor_lag", "ground_effect", "com_offset", "external_
 
 @dataclass(frozen=True, eq=False)
 class Model:
-    """A vehicle compiled for simulation: its constants as plain floats, no state."""
+    """A vehicle compiled for simulation: its constants as plain floats, no state.
+
+    For a batch of more than one, any float constant may instead be an array [N], one
+    value per vehicle: the arithmetic is over rows, so N different vehicles step at once
+    (training's domain randomisation does this, `training.randomisation.ModelBank`).
+    """
 
     vehicle: Vehicle
     dim: int
