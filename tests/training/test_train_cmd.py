@@ -1,0 +1,179 @@
+"""quad train (tools.train_cmd, training.run): every promised file, reproducibility, DDPG, refusals."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from policy.loader import load_policy
+from sim.vehicle import bundled_vehicle, load_vehicle
+from tools.cli import main
+from training import run as train_run
+from training.run import RunOptions, run_training, running_mean
+from training.td3 import load_checkpoint
+
+TINY = ["--preset", "fast", "--steps", "2000", "--learning-starts", "500", "--no-progress"]
+SPEC15 = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
+
+
+def quad(*argv) -> int:
+    """quad's exit code, whether argparse or the command reports the error."""
+    try:
+        return main(["train", *map(str, argv)])
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.reader(f))
+
+
+@pytest.fixture(scope="module")
+def hover_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hover")
+    assert quad("hover", *TINY, "--seed", 3, "--checkpoint-every", 1000, "--out", out) == 0
+    return out
+
+
+def test_a_tiny_hover_run_writes_checkpoints_csvs_plots_config_and_an_actor(hover_run):
+    out = hover_run
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["step_1008.pt", "step_2000.pt"]
+    for name in ("final.pt", "actor.onnx", "config.json", "summary.json", "episodes.png", "steps.png"):
+        assert (out / name).is_file(), name
+    for png in ("episodes.png", "steps.png"):
+        data = (out / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env_steps"] == 2000 and summary["updates"] > 0
+
+
+def test_the_episode_csv_has_one_row_per_finished_episode_in_order(hover_run):
+    table = rows(hover_run / "episodes.csv")
+    assert table[0] == ["episode", "end_step", "return", "length"]
+    body = table[1:]
+    assert len(body) == json.loads((hover_run / "summary.json").read_text())["episodes"] > 0
+    assert [int(r[0]) for r in body] == list(range(1, len(body) + 1))
+    ends = [int(r[1]) for r in body]
+    assert ends == sorted(ends) and ends[-1] <= 2000
+    assert all(float(r[2]) >= 0 and 1 <= int(r[3]) <= 500 for r in body)   # hover: r ≥ 0, 500 steps
+
+
+def test_the_step_csv_has_the_mean_reward_of_every_time_step(hover_run):
+    table = rows(hover_run / "steps.csv")
+    assert table[0] == ["step", "mean_reward"]
+    assert len(table) - 1 == 2000 // 16 and table[-1][0] == "125"
+    assert all(0.0 <= float(r[1]) <= 3.0 for r in table[1:])           # hover reward is in [0, 3]
+
+
+def test_checkpoints_carry_the_task_metadata_and_the_actor_loads_with_it(hover_run):
+    sha = load_vehicle(bundled_vehicle("thesis")).sha256()
+    ckpt = load_checkpoint(hover_run / "checkpoints" / "step_1008.pt")
+    assert ckpt.env_steps == 1008
+    meta = ckpt.metadata
+    assert (meta["task"], meta["reward"], meta["obs_layout"], meta["vehicle_sha256"]) == ("hover", "hover",
+                                                                                         SPEC15, sha)
+    assert (meta["action_low_rad_s"], meta["action_high_rad_s"], meta["control_period_s"]) == (100, 750, 0.02)
+    assert meta["task_config"]["episode_steps"] == 500
+    policy = load_policy(hover_run / "actor.onnx",
+                         expected={"task": "hover", "reward": "hover", "vehicle_sha256": sha,
+                                   "obs_layout": SPEC15, "control_period_s": 0.02, "train_steps": 2000,
+                                   "seed": 3, "action_low_rad_s": 100, "action_high_rad_s": 750})
+    final = load_checkpoint(hover_run / "final.pt")
+    obs = np.random.default_rng(0).normal(0, 1, (8, 15)).astype(np.float32)
+    with torch.no_grad():
+        expected = final.actor(torch.from_numpy(obs)).numpy()
+    assert np.abs(policy.act(obs) - expected).max() < 1e-5
+
+
+def test_config_json_records_the_command_and_both_configurations(hover_run):
+    record = json.loads((hover_run / "config.json").read_text())
+    assert record["command"].startswith("quad train hover --algo td3 --preset fast --seed 3 --steps 2000")
+    assert record["train_config"]["actor_hidden"] == [64, 64] and record["train_config"]["num_envs"] == 16
+    assert record["task_config"]["task"] == "hover" and record["options"]["learning_starts"] == 500
+
+
+def test_two_runs_with_the_same_arguments_give_identical_csvs_and_weights(hover_run, tmp_path):
+    assert quad("hover", *TINY, "--seed", 3, "--checkpoint-every", 1000, "--out", tmp_path / "again") == 0
+    for name in ("episodes.csv", "steps.csv", "config.json", "actor.onnx"):
+        if name == "config.json":   # the output folder is part of the recorded command
+            a, b = (json.loads((d / name).read_text()) for d in (hover_run, tmp_path / "again"))
+            assert a["train_config"] == b["train_config"] and a["task_config"] == b["task_config"]
+        else:
+            assert (hover_run / name).read_bytes() == (tmp_path / "again" / name).read_bytes(), name
+    first, second = (load_checkpoint(d / "final.pt") for d in (hover_run, tmp_path / "again"))
+    for key, value in first.actor.state_dict().items():
+        assert torch.equal(value, second.actor.state_dict()[key]), key
+    for key, value in first.critic.state_dict().items():
+        assert torch.equal(value, second.critic.state_dict()[key]), key
+
+
+def test_another_seed_gives_another_run(hover_run, tmp_path):
+    assert quad("hover", *TINY, "--seed", 4, "--out", tmp_path) == 0
+    assert (tmp_path / "steps.csv").read_bytes() != (hover_run / "steps.csv").read_bytes()
+
+
+def test_ddpg_on_position_type2_trains_one_critic_and_records_the_reward(tmp_path):
+    assert quad("position", "--reward", "type2", "--algo", "ddpg", *TINY, "--checkpoint-every", 0,
+                "--out", tmp_path) == 0
+    ckpt = load_checkpoint(tmp_path / "final.pt")
+    assert not ckpt.config.clipped_double_q and not ckpt.config.target_smoothing
+    assert ckpt.critic.weights[0].shape[0] == 1
+    assert not (tmp_path / "checkpoints").exists()
+    policy = load_policy(tmp_path / "actor.onnx", expected={"task": "position", "reward": "type2"})
+    assert policy.obs_dim == 15
+
+
+def test_the_python_api_trains_a_single_env_with_robustness_options_and_records_them(tmp_path):
+    options = RunOptions(task="position", reward="type1", steps=400, envs=1, learning_starts=200,
+                         layout="spec15+int_err", randomise=True, mocap_noise=True, latency_ticks=1,
+                         estimated_velocities=True, checkpoint_every=0, progress=False)
+    done = run_training(options, tmp_path)
+    assert done.result.env_steps == 400 and done.result.step_rewards.shape == (400, 1)
+    meta = load_policy(done.actor).metadata
+    assert meta["reward"] == "type1" and meta["obs_layout"][-3:] == ("ix", "iy", "iz")
+    task = json.loads(meta["task_config"])
+    assert task["estimated_velocities"] and task["noise"]["latency_ticks"] == 1
+    assert task["randomisation"]["mass_rel"] == 0.1 and task["noise"]["position_sigma_m"] == 0.0005
+    command = json.loads((tmp_path / "config.json").read_text())["command"]
+    assert command.endswith("--layout spec15+int_err --latency-ticks 1 --randomise --mocap-noise "
+                            f"--estimated-velocities --out {tmp_path}")
+
+
+def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path, monkeypatch):
+    class StopAt500(train_run.Monitor):
+        def __call__(self, progress):
+            self.stop = self.stop or progress.env_steps >= 500
+            return super().__call__(progress)
+
+    monkeypatch.setattr(train_run, "Monitor", StopAt500)
+    done = run_training(RunOptions(task="hover", steps=2000, learning_starts=100, progress=False), tmp_path)
+    assert done.summary["stopped_early"] and done.result.env_steps == 512
+    assert load_policy(done.actor).metadata["train_steps"] == 512
+    assert len(rows(tmp_path / "steps.csv")) == 1 + 32
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["hover", "--preset", "nope"], "invalid choice: 'nope'"),
+    (["hover", "--reward", "type1"], "the hover task has its own reward"),
+    (["hover", "--steps", "-5"], "steps must be positive"),
+    (["position", "--envs", "0"], "envs must be at least 1"),
+    (["hover", "--vehicle", "no/such/vehicle.yaml"], "no/such/vehicle.yaml"),
+], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "missing vehicle"])
+def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, message):
+    assert quad(*argv, "--out", tmp_path / "run") == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_folder_with_a_previous_run_is_refused_without_overwrite(hover_run, capsys):
+    assert quad("hover", *TINY, "--out", hover_run) == 2
+    assert "is not empty" in capsys.readouterr().err
+
+
+def test_running_mean_averages_the_last_window_values():
+    np.testing.assert_allclose(running_mean(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])

@@ -1,0 +1,84 @@
+"""Train a TD3 (or DDPG) policy on the hover or the position task and export it.
+
+The preset (training.presets: thesis = SPEC §7, fast = small networks over 16 vehicles
+at once) with the options over it; a progress bar shows the live 100-episode mean
+return and steps/s. DIR gets config.json (everything to reproduce the run),
+checkpoints/step_N.pt every --checkpoint-every steps, final.pt, actor.onnx (SPEC §8,
+ready for policy.loader), episodes.csv/.png (return per episode with its 100-episode
+mean, thesis fig. 7.1), steps.csv/.png (reward per time step, mean over the vehicles,
+with a moving mean, fig. 7.2) and summary.json (timings). Same arguments, same files:
+the run is reproducible from --seed. Ctrl-C stops early and still writes everything.
+
+example:
+  quad train hover --preset fast --seed 0 --out runs/hover
+  quad train position --reward type2 --steps 500000 --estimated-velocities --out runs/pos
+  quad train position --reward type2 --algo ddpg --preset thesis --out runs/ddpg
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from training.observation import LAYOUTS
+from training.presets import PRESETS
+from training.run import ALGOS, RANDOMISE, REWARDS, RunOptions, run_training
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("task", choices=("hover", "position"), help="SPEC §6 task")
+    parser.add_argument("--reward", choices=REWARDS,
+                        help="reward of the position task (default: type2); hover has its own")
+    parser.add_argument("--algo", choices=ALGOS, default="td3",
+                        help="td3, or ddpg: the preset with one critic, no delay, no target smoothing "
+                             "(default: td3)")
+    parser.add_argument("--preset", choices=list(PRESETS), default="fast",
+                        help="training recipe (default: fast)")
+    parser.add_argument("--vehicle", metavar="V.yaml",
+                        help="vehicle file (default: the bundled thesis vehicle)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of everything random (default: 0)")
+    parser.add_argument("--steps", type=int, metavar="N",
+                        help="environment steps, summed over vehicles (default: the preset's)")
+    parser.add_argument("--envs", type=int, metavar="N",
+                        help="vehicles collected from at once (default: the preset's)")
+    parser.add_argument("--learning-starts", type=int, metavar="N",
+                        help="steps of random actions before the first update (default: the preset's)")
+    parser.add_argument("--checkpoint-every", type=int, default=100_000, metavar="N",
+                        help="environment steps between checkpoints; 0: final.pt only (default: 100000)")
+    parser.add_argument("--layout", choices=list(LAYOUTS), default="spec15",
+                        help="observation layout (default: spec15, SPEC §6)")
+    parser.add_argument("--randomise", action="store_true",
+                        help=f"randomise the vehicle per episode: mass ±{RANDOMISE.mass_rel * 100:g} %%, "
+                             f"thrust gain ±{RANDOMISE.thrust_gain_rel * 100:g} %%, inertia "
+                             f"±{RANDOMISE.inertia_rel * 100:g} %%, motor lag "
+                             f"{RANDOMISE.motor_lag_tau_s[0] * 1e3:g}–{RANDOMISE.motor_lag_tau_s[1] * 1e3:g} ms")
+    parser.add_argument("--mocap-noise", action="store_true",
+                        help="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
+    parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",
+                        help="observe the measurement of N control periods ago (default: 0)")
+    parser.add_argument("--estimated-velocities", action="store_true",
+                        help="observe velocities and rates differenced from the poses, as the runtime does")
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the run into")
+    parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
+    bar = parser.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None,
+                     help="always show the progress bar (default: only on a terminal)")
+    bar.add_argument("--no-progress", dest="progress", action="store_false", help="never show it")
+
+
+def run(args: argparse.Namespace) -> int:
+    options = RunOptions(
+        task=args.task, reward=args.reward, algo=args.algo, preset=args.preset, vehicle=args.vehicle,
+        seed=args.seed, steps=args.steps, envs=args.envs, learning_starts=args.learning_starts,
+        checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
+        mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
+        estimated_velocities=args.estimated_velocities, progress=args.progress)
+    done = run_training(options, args.out, overwrite=args.overwrite)
+    s = done.summary
+    mean = s["mean_return_last_100"]
+    shown = "no episode finished" if mean is None else f"mean return of the last 100 episodes {mean:.1f}"
+    print(f"{args.algo} ({args.preset}) on {args.task}: {s['env_steps']:,} steps in {s['wall_s']:.1f} s "
+          f"({s['steps_per_s']:,.0f} steps/s), {s['episodes']} episodes, {shown}"
+          + (" (stopped early)" if s["stopped_early"] else ""))
+    print(f"written to {done.out}: final.pt, actor.onnx, episodes.csv/png, steps.csv/png, config.json, "
+          f"{len(done.checkpoints)} checkpoint(s)")
+    return 0

@@ -1,0 +1,387 @@
+"""One training run from start to artifact: what `quad train` does, importable and testable.
+
+    from training.run import RunOptions, run_training
+    result = run_training(RunOptions(task="hover", preset="fast", seed=0), "runs/hover")
+
+`build(options)` gives the environment (a `QuadVectorEnv` of `num_envs` vehicles, or one
+`QuadEnv`), the TD3/DDPG configuration (the preset with the options over it) and the task
+metadata every checkpoint carries (SPEC §8's task keys, the vehicle's SHA-256, the whole
+task configuration). `run_training` calls `training.td3.train` with a callback that drives
+a progress bar and writes periodic checkpoints, then writes into the output folder:
+
+    config.json                everything needed to reproduce the run (and the command line)
+    checkpoints/step_N.pt      every `checkpoint_every` environment steps
+    final.pt                   the last state
+    actor.onnx                 final.pt exported (training.export.export_policy)
+    episodes.csv, episodes.png return per episode with its 100-episode mean (thesis fig. 7.1)
+    steps.csv, steps.png       reward per time step, mean over the vehicles (thesis fig. 7.2)
+    summary.json               wall time, steps/s, episodes, the last 100-episode mean
+
+Everything but summary.json (timings) is a function of the options: two runs with the
+same options write identical CSVs and weights. Ctrl-C ends training early and still
+writes every file from the steps so far.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import platform
+import shlex
+import signal
+import threading
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training import td3
+from training.measurement import ObservationNoise
+from training.presets import PRESETS
+from training.randomisation import Randomisation
+from training.task_config import Task, TaskConfig
+from training.tasks import QuadEnv
+from training.vector import QuadVectorEnv
+
+ALGOS = ("td3", "ddpg")
+REWARDS = ("type1", "type2")
+
+RANDOMISE = Randomisation(mass_rel=0.1, thrust_gain_rel=0.1, inertia_rel=0.1, motor_lag_tau_s=(0.02, 0.06))
+"""What `randomise=True` draws per episode: mass, thrust gain and inertia ±10 %, motor lag 20–60 ms."""
+
+MOCAP_POSITION_SIGMA_M = 0.0005
+MOCAP_ATTITUDE_SIGMA_RAD = math.radians(0.2)
+"""`mocap_noise=True`: the motion-capture noise of `quad simulate --mocap-noise` (σ 0.5 mm, 0.2°)."""
+
+RETURN_WINDOW = 100
+"""Episodes in the running mean of the return (progress bar, episodes.png, summary)."""
+STEP_WINDOW = 1000
+"""Time steps in the moving mean of steps.png."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """One training run; None means "as the preset" (or as SPEC §6 for the task)."""
+
+    task: str = "hover"
+    """hover or position (SPEC §6)"""
+    reward: str | None = None
+    """type1 or type2, position only (default type2); hover has its own reward"""
+    algo: str = "td3"
+    """td3, or ddpg: the same preset with TD3's three tricks switched off"""
+    preset: str = "fast"
+    """a name in training.presets.PRESETS"""
+    vehicle: str | None = None
+    """vehicle.yaml path; None: the bundled thesis vehicle"""
+    seed: int = 0
+    """seeds torch, the sampling generator and the environments"""
+    steps: int | None = None
+    """environment steps, summed over vehicles (default: the preset's total_steps)"""
+    envs: int | None = None
+    """vehicles collected from at once (default: the preset's num_envs)"""
+    learning_starts: int | None = None
+    """steps of uniformly random actions before the first update (default: the preset's)"""
+    checkpoint_every: int = 100_000
+    """environment steps between checkpoints/step_N.pt; 0: only final.pt"""
+    layout: str = "spec15"
+    """observation layout (training.observation.LAYOUTS)"""
+    randomise: bool = False
+    """randomise the vehicle per episode (RANDOMISE)"""
+    mocap_noise: bool = False
+    """motion-capture noise on the observed pose"""
+    latency_ticks: int = 0
+    """control periods between a measurement and the observation built from it"""
+    estimated_velocities: bool = False
+    """observe velocities and rates differenced from the poses instead of the true ones"""
+    progress: bool | None = None
+    """progress bar: True, False, or None (only on a terminal)"""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """further TaskConfig fields (Python use; recorded in config.json)"""
+
+    def __post_init__(self):
+        Task(self.task)
+        checks = [
+            (self.algo in ALGOS, f"algo {self.algo!r}: must be one of {', '.join(ALGOS)}"),
+            (self.preset in PRESETS, f"preset {self.preset!r}: must be one of {', '.join(PRESETS)}"),
+            (self.steps is None or self.steps > 0, f"steps must be positive, got {self.steps}"),
+            (self.envs is None or self.envs >= 1, f"envs must be at least 1, got {self.envs}"),
+            (self.seed >= 0, f"seed must be >= 0, got {self.seed}"),
+            (self.learning_starts is None or self.learning_starts >= 0,
+             f"learning_starts must be >= 0, got {self.learning_starts}"),
+            (self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}"),
+            (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
+        ]
+        if self.task == Task.HOVER.value and self.reward is not None:
+            checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
+                                  f"type1/type2 are for position"))
+        elif self.reward is not None:
+            checks.append((self.reward in REWARDS, f"reward {self.reward!r}: must be one of "
+                                                   f"{', '.join(REWARDS)}"))
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+
+def task_config(options: RunOptions) -> TaskConfig:
+    """SPEC §6's task with the run's options over it."""
+    overrides: dict[str, Any] = dict(layout=options.layout, vehicle=options.vehicle,
+                                     estimated_velocities=options.estimated_velocities)
+    if options.reward is not None:
+        overrides["reward"] = options.reward
+    if options.randomise:
+        overrides["randomisation"] = RANDOMISE
+    if options.mocap_noise or options.latency_ticks:
+        sigmas = (MOCAP_POSITION_SIGMA_M, MOCAP_ATTITUDE_SIGMA_RAD) if options.mocap_noise else (0.0, 0.0)
+        overrides["noise"] = ObservationNoise(*sigmas, latency_ticks=options.latency_ticks)
+    return TaskConfig.for_task(options.task, **{**overrides, **options.extra})
+
+
+def train_config(options: RunOptions) -> td3.TD3Config:
+    """The preset (DDPG of it for algo ddpg) with seed, steps, envs and learning_starts over it."""
+    base = PRESETS[options.preset]
+    if options.algo == "ddpg":
+        base = td3.ddpg_config(base)
+    overrides: dict[str, Any] = {"seed": options.seed}
+    for name, key in (("steps", "total_steps"), ("envs", "num_envs"), ("learning_starts", "learning_starts")):
+        if getattr(options, name) is not None:
+            overrides[key] = getattr(options, name)
+    return replace(base, **overrides)
+
+
+def make_env(config: TaskConfig, num_envs: int):
+    """One QuadEnv for a single vehicle, a QuadVectorEnv for more."""
+    if num_envs == 1:
+        return QuadEnv(config.task, config=config)
+    return QuadVectorEnv(num_envs, config.task, config=config)
+
+
+def task_metadata(config: TaskConfig, env) -> dict[str, Any]:
+    """SPEC §8's task keys (and the task configuration) for the checkpoints and the artifact."""
+    fleet = env.fleet
+    return {"obs_layout": fleet.spec.obs_layout(), "action_low_rad_s": fleet.cmd_low,
+            "action_high_rad_s": fleet.cmd_high, "control_period_s": config.control_period_s,
+            "task": config.task.value, "reward": config.reward.value,
+            "vehicle_sha256": fleet.vehicle.sha256(), "vehicle_name": fleet.vehicle.name,
+            "task_config": config.to_dict()}
+
+
+def build(options: RunOptions) -> tuple[Any, td3.TD3Config, dict[str, Any]]:
+    """(environment, training configuration, task metadata) of a run."""
+    tconfig = task_config(options)
+    config = train_config(options)
+    env = make_env(tconfig, config.num_envs)
+    return env, config, task_metadata(tconfig, env)
+
+
+def command_line(options: RunOptions, out: str | Path) -> str:
+    """The `quad train` command that repeats this run."""
+    parts = ["quad", "train", options.task]
+    if options.reward is not None:
+        parts += ["--reward", options.reward]
+    parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
+    for name in ("vehicle", "steps", "envs", "learning_starts"):
+        if getattr(options, name) is not None:
+            parts += [f"--{name.replace('_', '-')}", str(getattr(options, name))]
+    parts += ["--checkpoint-every", str(options.checkpoint_every)]
+    if options.layout != "spec15":
+        parts += ["--layout", options.layout]
+    if options.latency_ticks:
+        parts += ["--latency-ticks", str(options.latency_ticks)]
+    for name in ("randomise", "mocap_noise", "estimated_velocities"):
+        if getattr(options, name):
+            parts.append(f"--{name.replace('_', '-')}")
+    return shlex.join([*parts, "--out", str(out)])
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import torch
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "torch": torch.__version__, "gymnasium": gymnasium.__version__}
+
+
+# --- during training -------------------------------------------------------------------------------
+
+
+class Monitor:
+    """The train() callback: progress bar (steps/s, the live mean return), periodic
+    checkpoints, and a stop request (Ctrl-C) honoured at the next step."""
+
+    def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
+                 show: bool | None):
+        from tqdm import tqdm
+
+        self.out, self.metadata, self.every = out, metadata, every
+        self.next_checkpoint = every if every else math.inf
+        self.checkpoints: list[Path] = []
+        self.stop = False
+        self.last_postfix, self.shown = 0.0, 0
+        self.bar = tqdm(total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True,
+                        disable=None if show is None else not show, mininterval=0.5)
+
+    def __call__(self, progress: td3.Progress) -> bool:
+        self.bar.update(progress.env_steps - self.shown)
+        self.shown = progress.env_steps
+        now = time.perf_counter()
+        if now - self.last_postfix > 0.5:
+            self.last_postfix = now
+            recent = progress.episode_returns[-RETURN_WINDOW:]
+            mean = f"{np.mean(recent):.1f}" if recent else "-"
+            episodes = len(progress.episode_returns)
+            self.bar.set_postfix_str(f"return{RETURN_WINDOW} {mean}, episodes {episodes}", refresh=False)
+        if progress.env_steps >= self.next_checkpoint:
+            path = self.out / "checkpoints" / f"step_{progress.env_steps}.pt"
+            # the running observation statistics are not in Progress; the networks' buffers hold them
+            td3.save_checkpoint(path, progress.state, env_steps=progress.env_steps, metadata=self.metadata)
+            self.checkpoints.append(path)
+            while self.next_checkpoint <= progress.env_steps:
+                self.next_checkpoint += self.every
+        return self.stop
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class stop_on_interrupt:
+    """Within the block, Ctrl-C sets monitor.stop instead of raising (main thread only)."""
+
+    def __init__(self, monitor: Monitor):
+        self.monitor, self.previous = monitor, None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            def handler(signum, frame):
+                self.monitor.stop = True
+            self.previous = signal.signal(signal.SIGINT, handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+
+# --- after training -------------------------------------------------------------------------------
+
+
+def write_episodes_csv(result: td3.TrainResult, path: Path) -> Path:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(["episode", "end_step", "return", "length"])
+        for i, (end, ret, length) in enumerate(zip(result.episode_end_steps, result.episode_returns,
+                                                   result.episode_lengths)):
+            writer.writerow([i + 1, int(end), repr(float(ret)), int(length)])
+    return path
+
+
+def step_means(result: td3.TrainResult) -> np.ndarray:
+    """Mean reward over the vehicles at every collection step (a time step of every vehicle)."""
+    rewards = result.step_rewards
+    if rewards.size == 0:
+        return np.zeros(0)
+    valid = ~np.isnan(rewards)
+    return np.where(valid, rewards, 0.0).sum(1) / np.maximum(valid.sum(1), 1)
+
+
+def write_steps_csv(means: np.ndarray, path: Path) -> Path:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(["step", "mean_reward"])
+        for i, value in enumerate(means):
+            writer.writerow([i + 1, repr(float(value))])
+    return path
+
+
+def running_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last `window` values at every index (fewer at the start)."""
+    if len(values) == 0:
+        return values
+    sums = np.cumsum(np.insert(np.asarray(values, float), 0, 0.0))
+    idx = np.arange(1, len(values) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (sums[idx] - sums[lo]) / (idx - lo)
+
+
+def plot_curve(values: np.ndarray, path: Path, *, window: int, xlabel: str, ylabel: str, label: str,
+               title: str) -> Path:
+    """Raw values (thin) and their running mean (thick), thesis figures 7.1/7.2; long series
+    are thinned to ≤ 20,000 drawn points."""
+    from tools.plots import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    if len(values):
+        x = np.arange(1, len(values) + 1)
+        stride = max(1, len(values) // 20_000)
+        ax.plot(x[::stride], values[::stride], color="C0", linewidth=0.6, alpha=0.45, label=ylabel)
+        ax.plot(x[::stride], running_mean(values, window)[::stride], color="C3", linewidth=1.8, label=label)
+        ax.legend(loc="lower right")
+    else:
+        ax.text(0.5, 0.5, "no data yet", transform=ax.transAxes, ha="center", va="center")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    return save_figure(plt, fig, [ax], path, title)
+
+
+@dataclass
+class RunResult:
+    out: Path
+    result: td3.TrainResult
+    checkpoints: list[Path]
+    """the periodic checkpoints, oldest first"""
+    final: Path
+    actor: Path
+    summary: dict[str, Any]
+
+
+def prepare_out(out: Path, overwrite: bool) -> None:
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise ValueError(f"{out} is not empty (a previous run?); choose another folder or overwrite")
+        for old in (out / "checkpoints").glob("step_*.pt"):
+            old.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = False) -> RunResult:
+    """Train as `options` say and write every file of the module docstring into `out`."""
+    from training.export import export_policy
+
+    out = Path(out)
+    env, config, metadata = build(options)
+    prepare_out(out, overwrite)
+    record = {"command": command_line(options, out), "options": asdict(options),
+              "task_config": metadata["task_config"], "train_config": asdict(config),
+              "metadata": {k: v for k, v in metadata.items() if k != "task_config"}, "versions": versions()}
+    (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+
+    monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress)
+    try:
+        with stop_on_interrupt(monitor):
+            result = td3.train(config, env, monitor)
+    finally:
+        monitor.close()
+    final = td3.save_checkpoint(out / "final.pt", result.state, obs_stats=result.obs_stats,
+                                env_steps=result.env_steps, metadata=metadata)
+    actor = export_policy(final, out / "actor.onnx", {})
+
+    write_episodes_csv(result, out / "episodes.csv")
+    means = step_means(result)
+    write_steps_csv(means, out / "steps.csv")
+    what = f"{options.task}" + (f" {metadata['reward']}" if options.task != "hover" else "")
+    title = f"{options.algo.upper()} ({options.preset}) on {what}, seed {options.seed}"
+    plot_curve(result.episode_returns, out / "episodes.png", window=RETURN_WINDOW, xlabel="episode",
+               ylabel="return per episode", label=f"mean of the last {RETURN_WINDOW} episodes", title=title)
+    plot_curve(means, out / "steps.png", window=STEP_WINDOW,
+               xlabel=f"time step (each: {config.num_envs} vehicle{'s' if config.num_envs > 1 else ''})",
+               ylabel="reward per time step", label=f"moving mean over {STEP_WINDOW} steps", title=title)
+
+    recent = result.episode_returns[-RETURN_WINDOW:]
+    summary = {"env_steps": result.env_steps, "episodes": len(result.episode_returns),
+               "wall_s": result.wall_s, "steps_per_s": result.env_steps / max(result.wall_s, 1e-9),
+               f"mean_return_last_{RETURN_WINDOW}": float(np.mean(recent)) if len(recent) else None,
+               "updates": result.state.n_updates, "stopped_early": result.env_steps < config.total_steps}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return RunResult(out, result, monitor.checkpoints, final, actor, summary)
