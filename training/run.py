@@ -317,7 +317,7 @@ def plot_curve(values: np.ndarray, path: Path, *, window: int, xlabel: str, ylab
         stride = max(1, len(values) // 20_000)
         ax.plot(x[::stride], values[::stride], color="C0", linewidth=0.6, alpha=0.45, label=ylabel)
         ax.plot(x[::stride], running_mean(values, window)[::stride], color="C3", linewidth=1.8, label=label)
-        ax.legend(loc="lower right")
+        ax.legend(loc="upper left")
     else:
         ax.text(0.5, 0.5, "no data yet", transform=ax.transAxes, ha="center", va="center")
     ax.set_xlabel(xlabel)
