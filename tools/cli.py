@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools import export_policy_cmd, motors_cmd, replay_cmd, simulate_cmd, sysid_cmd, train_cmd
+from tools import evaluate_cmd, export_policy_cmd, motors_cmd, replay_cmd, simulate_cmd, sysid_cmd, train_cmd
 
 # The explicit table of subcommands: name → module with `add_arguments(parser)` and `run(args)`.
 COMMANDS = {
@@ -14,6 +14,7 @@ COMMANDS = {
     "sysid": sysid_cmd,
     "motors": motors_cmd,
     "export-policy": export_policy_cmd,
+    "evaluate": evaluate_cmd,
     "train": train_cmd,
 }
 
