@@ -50,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"randomise the vehicle per episode: mass ±{RANDOMISE.mass_rel * 100:g} %%, "
                              f"thrust gain ±{RANDOMISE.thrust_gain_rel * 100:g} %%, inertia "
                              f"±{RANDOMISE.inertia_rel * 100:g} %%, motor lag "
-                             f"{RANDOMISE.motor_lag_tau_s[0] * 1e3:g}–{RANDOMISE.motor_lag_tau_s[1] * 1e3:g} ms")
+                             f"{RANDOMISE.motor_lag_tau_s[0] * 1e3:g}–"
+                             f"{RANDOMISE.motor_lag_tau_s[1] * 1e3:g} ms")
     parser.add_argument("--mocap-noise", action="store_true",
                         help="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
     parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",
