@@ -34,6 +34,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import cpu_name  # bench/ is on sys.path when run as a script
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers import open_driver  # noqa: E402
@@ -170,14 +172,6 @@ CASES = (("dryrun", case_dryrun, 20000), ("pigpio", case_pigpio, 3000),
          ("pigpio_per_command", lambda w, r: case_pigpio(w, r, batch=False), 3000),
          ("sysfs", case_sysfs, 10000), ("pca9685", case_pca9685, 10000),
          ("dshot", case_dshot, 5000), ("sim", case_sim, 10000))
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def main() -> None:

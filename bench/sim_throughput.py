@@ -15,12 +15,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
+from _machine import cpu_name  # bench/ is on sys.path when run as a script
 
 from sim.dynamics import Model, step
 from sim.state import initial_state
@@ -45,14 +45,6 @@ def measure(model: Model, batch: int, steps: int, runs: int) -> list[float]:
             x = step(model, x, command, 0.02)
         rates.append(batch * steps / (time.perf_counter() - start))
     return rates
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def measure_rotorpy(steps: int, runs: int) -> list[float] | None:

@@ -21,11 +21,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 from pathlib import Path
 
 import numpy as np
 import torch
+from _machine import cpu_name  # bench/ is on sys.path when run as a script
 
 from training.run import RunOptions, build
 from training.td3 import train
@@ -41,14 +41,6 @@ def measure(task: str, reward: str | None, steps: int, seed: int) -> dict[str, f
             "steps_per_s": result.env_steps / result.wall_s, "updates": result.state.n_updates,
             "episodes": len(result.episode_returns),
             "mean_return_100": float(np.mean(recent)) if len(recent) else float("nan")}
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def main() -> None:
