@@ -22,7 +22,6 @@ Run with no arguments; `--json OUT` also writes the figures as one flat JSON obj
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import multiprocessing
@@ -34,7 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from _machine import cpu_name  # bench/ is on sys.path when run as a script
+from _common import cpu_name
+from _common import parser as bench_parser  # bench/ is on sys.path when run as a script
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -175,10 +175,7 @@ CASES = (("dryrun", case_dryrun, 20000), ("pigpio", case_pigpio, 3000),
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", metavar="OUT", help="also write the figures as flat JSON")
-    parser.add_argument("--runs", type=int, default=5, help="timed runs per case (default: 5)")
+    parser = bench_parser(__doc__, runs=5)
     args = parser.parse_args()
     import logging
 

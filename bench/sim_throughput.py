@@ -12,7 +12,6 @@ on the same machine in the same run, as `rotorpy_single_steps_per_s`.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -20,7 +19,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _machine import cpu_name  # bench/ is on sys.path when run as a script
+from _common import cpu_name
+from _common import parser as bench_parser  # bench/ is on sys.path when run as a script
 
 from sim.dynamics import Model, step
 from sim.state import initial_state
@@ -69,10 +69,7 @@ def measure_rotorpy(steps: int, runs: int) -> list[float] | None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", metavar="OUT", help="also write the figures as flat JSON")
-    parser.add_argument("--runs", type=int, default=5, help="timed runs per case (default: 5)")
+    parser = bench_parser(__doc__, runs=5)
     args = parser.parse_args()
     model = Model.from_vehicle(load_vehicle(bundled_vehicle("thesis")))
     figures = {}

@@ -9,13 +9,14 @@ Run with no arguments; `--json OUT` also writes the figures as one flat JSON obj
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from _common import parser as bench_parser
 
 from sim.controllers.pid import PIDController
 from sim.dynamics import Model
@@ -27,10 +28,7 @@ from sysid.fit import fit
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", metavar="OUT", help="also write the figures as flat JSON")
-    parser.add_argument("--runs", type=int, default=3, help="timed runs (default: 3)")
+    parser = bench_parser(__doc__, runs=3)
     args = parser.parse_args()
     truth = load_vehicle(bundled_vehicle("thesis"))
     trajectory = Trajectory("square_z_60s", TRAJECTORIES["square_z"].waypoints, segment_s=12.0)

@@ -18,14 +18,14 @@ plus `*_steps_per_s`, `*_updates`, `*_episodes`, `*_mean_return_100`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 import torch
-from _machine import cpu_name  # bench/ is on sys.path when run as a script
+from _common import cpu_name
+from _common import parser as bench_parser  # bench/ is on sys.path when run as a script
 
 from training.run import RunOptions, build
 from training.td3 import train
@@ -44,9 +44,7 @@ def measure(task: str, reward: str | None, steps: int, seed: int) -> dict[str, f
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", metavar="OUT", help="also write the figures as flat JSON")
+    parser = bench_parser(__doc__)
     parser.add_argument("--steps", type=int, default=60_000,
                         help="environment steps per task (default: 60000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of both runs (default: 0)")

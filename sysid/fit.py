@@ -24,7 +24,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -157,7 +157,6 @@ class Windows:
     """[W, S] a measurement exists at the end of step s."""
     vbat: np.ndarray | None = None
     """[W, S] battery voltage over each step, where every log has it."""
-    sources: list[str] = field(default_factory=list)
 
     @property
     def count(self) -> int:
@@ -221,8 +220,7 @@ def cut_windows(logs: list[FlightLog], model: Model, config: FitConfig, window_s
                          f"the flights must stay above {config.min_altitude_m} m for that long")
     return Windows(dt, np.array(pieces["pose"]), np.array(pieces["vel"]), np.array(pieces["t0"]),
                    np.array(pieces["cmd"]), np.array(pieces["pos"]), np.array(pieces["quat"]),
-                   np.array(pieces["mask"]), np.array(pieces["vbat"]) if with_vbat else None,
-                   [str(log.path) for log in logs])
+                   np.array(pieces["mask"]), np.array(pieces["vbat"]) if with_vbat else None)
 
 
 def _tile(windows: Windows, reps: int) -> Windows:
@@ -232,7 +230,7 @@ def _tile(windows: Windows, reps: int) -> Windows:
     return Windows(windows.dt, rep(windows.start_pose), rep(windows.start_velocities),
                    rep(windows.start_time),
                    rep(windows.commands), rep(windows.measured_pos), rep(windows.measured_quat),
-                   rep(windows.mask), rep(windows.vbat), windows.sources)
+                   rep(windows.mask), rep(windows.vbat))
 
 
 def fly_windows(model: Model, windows: Windows, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
