@@ -3,33 +3,44 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+from types import ModuleType
 
-from tools import evaluate_cmd, export_policy_cmd, motors_cmd, replay_cmd, simulate_cmd, sysid_cmd, train_cmd
-
-# The explicit table of subcommands: name → module with `add_arguments(parser)` and `run(args)`.
-COMMANDS = {
-    "simulate": simulate_cmd,
-    "replay": replay_cmd,
-    "sysid": sysid_cmd,
-    "motors": motors_cmd,
-    "export-policy": export_policy_cmd,
-    "evaluate": evaluate_cmd,
-    "train": train_cmd,
+# The explicit table of subcommands: name → (module with `add_arguments(parser)` and `run(args)`,
+# one-line summary). Only the chosen subcommand's module is imported, so `quad simulate` does
+# not pay for torch and a subcommand's heavy imports stay its own.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("tools.simulate_cmd", "fly a controller through a trajectory in the simulator"),
+    "replay": ("tools.replay_cmd", "replay a flight log's motor commands through a vehicle model"),
+    "sysid": ("tools.sysid_cmd", "system identification: testbench fit, inertia, flight-log fit"),
+    "motors": ("tools.motors_cmd", "motor test: spin motors through a driver, one at a time"),
+    "train": ("tools.train_cmd", "train a TD3/DDPG policy on the hover or position task"),
+    "evaluate": ("tools.evaluate_cmd", "evaluate a policy with the thesis' protocol"),
+    "export-policy": ("tools.export_policy_cmd", "export a training checkpoint to an ONNX actor"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_module(name: str) -> ModuleType:
+    """The module behind subcommand `name`, imported on first use."""
+    return importlib.import_module(COMMANDS[name][0])
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    """Every subcommand is listed; only the one named in `argv` gets its options built."""
     parser = argparse.ArgumentParser(
         prog="quad",
         description="quadrl: simulate, train, evaluate and fly a reinforcement-learned quadcopter "
                     "controller, and find out why the real flight differs from the simulation.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, module in COMMANDS.items():
-        doc = (module.__doc__ or "").strip()
-        summary = doc.splitlines()[0] if doc else name
-        cmd = sub.add_parser(name, help=summary, description=doc,
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    for name, (_, summary) in COMMANDS.items():
+        if name != chosen:
+            sub.add_parser(name, help=summary)
+            continue
+        module = command_module(name)
+        cmd = sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip(),
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(cmd)
         cmd.set_defaults(run=module.run)
@@ -37,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args.run(args) or 0)
     except (ValueError, OSError) as exc:   # bad input: one clear line, no traceback

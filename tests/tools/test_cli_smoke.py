@@ -16,7 +16,7 @@ import pytest
 
 from sim.flightlog import read_log
 from sim.vehicle import bundled_vehicle
-from tools.cli import COMMANDS, main
+from tools.cli import COMMANDS, command_module, main
 
 THESIS = str(bundled_vehicle("thesis"))
 
@@ -93,7 +93,7 @@ def test_help_of_each_subcommand_exits_0_and_explains_every_option(command, caps
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     parser = argparse.ArgumentParser()
-    COMMANDS[command].add_arguments(parser)
+    command_module(command).add_arguments(parser)
     actions = [a for a in parser._actions if a.dest != "help"]
     assert actions
     for action in actions:
