@@ -18,6 +18,7 @@ so far). `TickTimer` keeps per-stage durations in preallocated arrays for the pe
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -26,6 +27,17 @@ import numpy as np
 
 SPIN_S = 0.0002
 """Default busy-wait before a deadline (see `bench/runtime_tick.py --spin` for its effect)."""
+
+SITL_CLOCK = struct.Struct("<Qq")
+"""`<prefix>sitl/<body>/clock`, SITL lockstep only: the simulated time of a frame [ns] and the
+frame number of the pose published just before it, or -1 when that frame was dropped."""
+
+
+def sitl_clock_key(body: str, key_prefix: str = "") -> str:
+    """The lockstep trigger's key, beside SPEC §9's `sitl/<body>/motors`."""
+    if key_prefix and not key_prefix.endswith("/"):
+        key_prefix += "/"
+    return f"{key_prefix}sitl/{body}/clock"
 
 
 class FixedRateScheduler:
@@ -82,14 +94,16 @@ class FixedRateScheduler:
 
 
 class LockstepScheduler:
-    """Ticks when `deliver(t_ns)` hands it a new time; `wait` returns it (FIFO of one)."""
+    """Ticks when `deliver(t_ns, frame)` hands it a new time; `wait` takes it (a slot of one)."""
 
     def __init__(self, timeout_s: float = 1.0):
         self.timeout_s = timeout_s
         self._cond = threading.Condition()
-        self._pending: int | None = None
+        self._pending: tuple[int, int] | None = None
         self.index = -1
         self.t_ns = 0
+        self.frame = -1
+        """The pose frame announced with this tick (-1: none was published)."""
         self.lateness_ns = 0
         self.missed = 0
         self.overwritten = 0
@@ -98,13 +112,20 @@ class LockstepScheduler:
     def start(self, start_ns: int | None = None) -> None:
         self.index, self.missed = -1, 0
 
-    def deliver(self, t_ns: int) -> None:
+    def deliver(self, t_ns: int, frame: int = -1) -> None:
         """Called from the transport's thread with the simulated time of a new frame."""
         with self._cond:
             if self._pending is not None:
                 self.overwritten += 1
-            self._pending = int(t_ns)
+            self._pending = (int(t_ns), int(frame))
             self._cond.notify()
+
+    def deliver_payload(self, payload: bytes) -> bool:
+        """`deliver` from a SITL_CLOCK message; False (and nothing delivered) if malformed."""
+        if len(payload) != SITL_CLOCK.size:
+            return False
+        self.deliver(*SITL_CLOCK.unpack(payload))
+        return True
 
     def wait(self, stop: threading.Event | None = None) -> bool:
         """The next delivered time, or False on `stop` or after `timeout_s` without one."""
@@ -117,11 +138,11 @@ class LockstepScheduler:
                 if left <= 0:
                     return False
                 self._cond.wait(min(left, 0.05))
-            t_ns, self._pending = self._pending, None
+            (t_ns, frame), self._pending = self._pending, None
         if stop is not None and stop.is_set():
             return False
         self.index += 1
-        self.t_ns = t_ns
+        self.t_ns, self.frame = t_ns, frame
         return True
 
 

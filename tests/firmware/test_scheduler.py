@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler, TickTimer
+from firmware_py.scheduler import SITL_CLOCK, FixedRateScheduler, LockstepScheduler, TickTimer, sitl_clock_key
 
 MS = 1_000_000
 
@@ -155,3 +155,15 @@ def test_the_tick_timer_reports_percentiles_per_stage_and_of_the_jitter():
     assert stats["total"] == pytest.approx([298.5, 447.0])
     assert stats["jitter"] == pytest.approx([0.0995, 0.149])
     np.testing.assert_array_equal(timer.last(), [149 * MS, 298 * MS, 447 * MS])
+
+
+def test_lockstep_takes_sitl_clock_messages_with_their_frame_and_refuses_malformed_ones():
+    sched = LockstepScheduler(timeout_s=0.1)
+    assert sitl_clock_key("drone1") == "sitl/drone1/clock"
+    assert sitl_clock_key("drone1", "lab") == "lab/sitl/drone1/clock"
+    assert not sched.deliver_payload(b"\x00" * 15)
+    assert not sched.wait()
+    assert sched.deliver_payload(SITL_CLOCK.pack(60 * MS, -1))
+    assert sched.wait() and (sched.t_ns, sched.frame) == (60 * MS, -1)
+    assert sched.deliver_payload(SITL_CLOCK.pack(80 * MS, 4))
+    assert sched.wait() and (sched.t_ns, sched.frame) == (80 * MS, 4)
