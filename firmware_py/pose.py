@@ -1,0 +1,243 @@
+"""Motion-capture pose messages (SPEC §9 `mocap/<body>/pose`): the wire format and its gatekeeper.
+
+A pose is `struct '<QI7d'`, 68 bytes, little-endian: source timestamp [ns, the sender's
+clock], frame number, x y z [m, NED], qw qx qy qz. `encode_pose` and `decode_pose` are
+the pure wire format; `PoseValidator.update(payload, t_receive_s)` is what the runtime
+calls per message. It returns a `PoseSample` or None, never raises, and counts every
+rejection by reason, so that bad input is reported in status instead of flown.
+
+Rules, in the order they are checked:
+
+- `type`, `size`: not bytes, or not exactly 68 of them;
+- `not_finite`: a NaN or Inf anywhere; `range`: a coordinate beyond ±1 km;
+- `quaternion`: |‖q‖ − 1| above the tolerance (smaller deviations are normalised away);
+- `duplicate`: the frame number or the timestamp of the last accepted pose again;
+- `out_of_order`: an older frame number or timestamp than the last accepted pose;
+- `future`: the timestamp is ahead of the stream's clock estimate by more than the tolerance;
+- `jump`: the position moved faster than `max_speed_mps` over the source time elapsed
+  (plus a margin for noise).
+
+A real relocation (the tracker re-identifies the body elsewhere) or a restarted sender
+would be rejected forever under the last three rules. So a run of `resync_frames`
+consecutive rejected poses that agree with each other — frame numbers and timestamps
+rising, positions within the speed limit of each other — re-seats the stream: the last
+of them is accepted and becomes the new reference (`resyncs` counts these). A stream
+interleaved with good poses never re-seats, because every accepted pose ends the run.
+
+Clocks: the sender's clock is not ours. The per-stream offset (receive time − source
+time) is tracked as a slowly drifting minimum, the arrival with the least delay; the
+pose's measurement time in our clock is its source time plus that offset minus the
+configured fixed latency (`t_measured_s`), which is what the estimator predicts from.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_py.config import MocapConfig
+
+POSE_FORMAT = "<QI7d"
+POSE_SIZE = struct.calcsize(POSE_FORMAT)
+assert POSE_SIZE == 68
+MAX_ABS_POSITION_M = 1000.0
+"""No arena is larger: a coordinate beyond this is garbage, whatever the rate."""
+CLOCK_DRIFT = 1e-4
+"""How fast the offset floor may rise per second of receive time (100 ppm of clock drift)."""
+LATENCY_WINDOW = 512
+"""Recent poses kept for the latency percentiles."""
+
+TYPE, SIZE, NOT_FINITE, RANGE, QUATERNION = "type", "size", "not_finite", "range", "quaternion"
+DUPLICATE, OUT_OF_ORDER, FUTURE, JUMP = "duplicate", "out_of_order", "future", "jump"
+REASONS = (TYPE, SIZE, NOT_FINITE, RANGE, QUATERNION, DUPLICATE, OUT_OF_ORDER, FUTURE, JUMP)
+"""Every rejection reason, in the order the checks run."""
+_RESYNCABLE = (OUT_OF_ORDER, FUTURE, JUMP)
+
+
+class PoseRejected(ValueError):
+    """A pose message that must not be used; `reason` is one of REASONS."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+@dataclass(frozen=True, slots=True)
+class PoseSample:
+    """One accepted motion-capture pose."""
+
+    t_source_ns: int
+    """Source timestamp [ns, the sender's clock]."""
+    frame: int
+    """The sender's frame number."""
+    position: np.ndarray
+    """x, y, z [m, NED] (3,)."""
+    quaternion: np.ndarray
+    """qw, qx, qy, qz, body → NED, unit (4,)."""
+    t_receive_s: float
+    """When it arrived [s, the runtime's clock]."""
+    t_measured_s: float
+    """When it was measured, in the runtime's clock (the estimate described above)."""
+
+
+def encode_pose(t_source_ns: int, frame: int, position, quaternion) -> bytes:
+    """The 68-byte message; a timestamp or frame number outside its field raises ValueError."""
+    if not 0 <= t_source_ns < 2**64:
+        raise ValueError(f"t_source_ns = {t_source_ns} does not fit an unsigned 64-bit field")
+    if not 0 <= frame < 2**32:
+        raise ValueError(f"frame = {frame} does not fit an unsigned 32-bit field")
+    x, y, z = (float(v) for v in position)
+    qw, qx, qy, qz = (float(v) for v in quaternion)
+    return struct.pack(POSE_FORMAT, int(t_source_ns), int(frame), x, y, z, qw, qx, qy, qz)
+
+
+def decode_pose(payload, t_receive_s: float = 0.0, quaternion_tolerance: float = 1e-3) -> PoseSample:
+    """A checked pose from one message (its own content only: size, finite, range, unit
+    quaternion, normalised); raises PoseRejected. t_measured_s is set to t_receive_s."""
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        raise PoseRejected(TYPE, f"payload is {type(payload).__name__}, not bytes")
+    if len(payload) != POSE_SIZE:
+        raise PoseRejected(SIZE, f"{len(payload)} bytes, not {POSE_SIZE}")
+    t_ns, frame, x, y, z, qw, qx, qy, qz = struct.unpack(POSE_FORMAT, payload)
+    values = (x, y, z, qw, qx, qy, qz)
+    if not all(math.isfinite(v) for v in values):
+        raise PoseRejected(NOT_FINITE, f"{values}")
+    if max(abs(x), abs(y), abs(z)) > MAX_ABS_POSITION_M:
+        raise PoseRejected(RANGE, f"position ({x}, {y}, {z}) m")
+    norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    if abs(norm - 1.0) > quaternion_tolerance:
+        raise PoseRejected(QUATERNION, f"|q| = {norm}")
+    quaternion = np.array((qw, qx, qy, qz)) / norm
+    return PoseSample(t_ns, frame, np.array((x, y, z)), quaternion, t_receive_s, t_receive_s)
+
+
+class _Track:
+    """The last pose of a run of rejected poses that agree with each other."""
+
+    __slots__ = ("count", "frame", "t_ns", "position")
+
+    def __init__(self, sample: PoseSample):
+        self.count, self.frame = 1, sample.frame
+        self.t_ns, self.position = sample.t_source_ns, sample.position
+
+
+class PoseValidator:
+    """Accepts, rejects and counts the poses of one stream (see the module docstring)."""
+
+    def __init__(self, config: MocapConfig | None = None):
+        self.config = config or MocapConfig()
+        self.rejected: dict[str, int] = dict.fromkeys(REASONS, 0)
+        """Rejections by reason."""
+        self.accepted = 0
+        self.dropped_frames = 0
+        """Frame numbers skipped between consecutive accepted poses."""
+        self.resyncs = 0
+        """Times a run of agreeing rejected poses re-seated the stream."""
+        self.last: PoseSample | None = None
+        self._track: _Track | None = None
+        self._t0_ns = 0
+        self._offset_s = 0.0
+        self._last_receive_s = 0.0
+        self._jitter = np.zeros(LATENCY_WINDOW)
+        self._delay = np.zeros(LATENCY_WINDOW)
+        self._count = 0
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+    def update(self, payload, t_receive_s: float) -> PoseSample | None:
+        """The pose if it passes every rule, else None (and the reason counted)."""
+        try:
+            sample = decode_pose(payload, t_receive_s, self.config.quaternion_tolerance)
+        except PoseRejected as exc:
+            self.rejected[exc.reason] += 1
+            return None
+        if self.last is None:
+            return self._accept(sample, reseat=True)
+        reason = self._reason(sample)
+        if reason is None:
+            self._track = None
+            return self._accept(sample, reseat=False)
+        self.rejected[reason] += 1
+        if reason in _RESYNCABLE and self._extend_track(sample):
+            self.rejected[reason] -= 1          # the run's last pose is accepted after all
+            self.resyncs += 1
+            self._track = None
+            return self._accept(sample, reseat=True)
+        return None
+
+    def _reason(self, sample: PoseSample) -> str | None:
+        last, cfg = self.last, self.config
+        if sample.frame == last.frame or sample.t_source_ns == last.t_source_ns:
+            return DUPLICATE
+        if sample.frame < last.frame or sample.t_source_ns < last.t_source_ns:
+            return OUT_OF_ORDER
+        if self._sample_offset(sample) < self._offset_s - cfg.future_tolerance_s:
+            return FUTURE
+        if not self._plausible(last.position, sample.position, sample.t_source_ns - last.t_source_ns):
+            return JUMP
+        return None
+
+    def _plausible(self, a: np.ndarray, b: np.ndarray, dt_ns: int) -> bool:
+        cfg = self.config
+        dt = max(dt_ns * 1e-9, 0.5 / cfg.rate_hz)
+        dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        return math.sqrt(dx * dx + dy * dy + dz * dz) <= cfg.max_speed_mps * dt + cfg.jump_margin_m
+
+    def _extend_track(self, sample: PoseSample) -> bool:
+        """Add a rejected pose to the run; True when the run is long enough to re-seat."""
+        track = self._track
+        if (track is not None and sample.frame > track.frame and sample.t_source_ns > track.t_ns
+                and self._plausible(track.position, sample.position, sample.t_source_ns - track.t_ns)):
+            track.count += 1
+            track.frame, track.t_ns, track.position = sample.frame, sample.t_source_ns, sample.position
+        else:
+            self._track = track = _Track(sample)
+        return track.count >= self.config.resync_frames
+
+    def _sample_offset(self, sample: PoseSample) -> float:
+        return sample.t_receive_s - (sample.t_source_ns - self._t0_ns) * 1e-9
+
+    def _accept(self, sample: PoseSample, reseat: bool) -> PoseSample:
+        if reseat:
+            self._t0_ns = sample.t_source_ns
+            self._offset_s = sample.t_receive_s
+        else:
+            self.dropped_frames += sample.frame - self.last.frame - 1
+            risen = self._offset_s + CLOCK_DRIFT * max(sample.t_receive_s - self._last_receive_s, 0.0)
+            self._offset_s = min(risen, self._sample_offset(sample))
+        self._last_receive_s = sample.t_receive_s
+        offset = self._sample_offset(sample)
+        slot = self._count % LATENCY_WINDOW
+        self._jitter[slot] = offset - self._offset_s
+        self._delay[slot] = sample.t_receive_s - sample.t_source_ns * 1e-9
+        self._count += 1
+        self.accepted += 1
+        measured = sample.t_receive_s - (offset - self._offset_s) - self.config.latency_s
+        sample = PoseSample(sample.t_source_ns, sample.frame, sample.position, sample.quaternion,
+                            sample.t_receive_s, measured)
+        self.last = sample
+        return sample
+
+    def latency(self) -> dict[str, float]:
+        """Over the recent poses: `jitter_*` is the delay beyond the stream's least delay (the
+        clock offset cancels); `delay_*` is receive − source time, meaningful only when both
+        clocks are one (SITL on one machine, PTP-synchronised hosts)."""
+        n = min(self._count, LATENCY_WINDOW)
+        if n == 0:
+            return {}
+        jitter, delay = self._jitter[:n], self._delay[:n]
+        j50, j99 = np.percentile(jitter, (50, 99))
+        d50, d99 = np.percentile(delay, (50, 99))
+        return {"jitter_p50_s": float(j50), "jitter_p99_s": float(j99), "jitter_max_s": float(jitter.max()),
+                "delay_p50_s": float(d50), "delay_p99_s": float(d99)}
+
+    def report(self) -> dict:
+        """Plain data for status and logs."""
+        return {"accepted": self.accepted, "rejected": dict(self.rejected),
+                "rejected_total": self.rejected_total, "dropped_frames": self.dropped_frames,
+                "resyncs": self.resyncs, "latency": self.latency()}
