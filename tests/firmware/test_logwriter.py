@@ -1,0 +1,198 @@
+"""The background flight-log writer: SPEC §10 files that survive SIGTERM and SIGKILL, new file per
+flight, rotation, never an overwrite (firmware_py.logwriter)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_py.logwriter import BackgroundLogWriter
+from sim.flightlog import REQUIRED, read_log
+
+CHILD = Path(__file__).parent / "peers" / "log_child.py"
+RATE_HZ = 250.0
+EXTRA = ("mode", "tick_ms")
+NOON = dt.datetime(2024, 5, 17, 12, 0, 0)
+
+
+def child_row(k):
+    """What tests/firmware/peers/log_child.py writes in row k."""
+    return {"t": 1.0 + k / RATE_HZ, "x": k * 1e-3, "m1": 400.0 + k % 7, "mode": (k % 5) * 1.0}
+
+
+def assert_rows_are_the_first(log, count):
+    k = np.arange(count)
+    for name, values in child_row(k).items():
+        np.testing.assert_array_equal(log[name], values, err_msg=name)
+
+
+def start_child(log_dir):
+    child = subprocess.Popen([sys.executable, str(CHILD), str(log_dir), str(RATE_HZ)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = child.stdout.readline()
+    assert first.startswith("started "), first + child.stderr.read()
+    return child, Path(first.split(" ", 1)[1].strip())
+
+
+def appended_until(child, rows):
+    """Read the child's progress until it has appended `rows` rows; the last count seen."""
+    count = 0
+    while count < rows:
+        line = child.stdout.readline()
+        assert line, child.stderr.read()
+        count = int(line.split()[1])
+    return count
+
+
+def spec_columns():
+    return list(REQUIRED) + list(EXTRA)
+
+
+def row_values(k):
+    return [float(k), k * 0.5, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, 400.0, 400.0, 400.0, 400.0, 2.0, 0.125]
+
+
+def test_sigterm_leaves_a_complete_file_with_every_row_appended_before_the_handler(tmp_path):
+    child, path = start_child(tmp_path)
+    appended_until(child, 150)
+    child.send_signal(signal.SIGTERM)
+    out, err = child.communicate(timeout=20)
+    assert child.returncode == 0, err
+    closed = [line for line in out.splitlines() if line.startswith("closed ")]
+    assert closed, out[-500:]
+    count = int(closed[-1].split()[1])
+    log = read_log(path)
+    assert len(log) == count >= 150 and not log.truncated_last_row
+    assert_rows_are_the_first(log, count)
+    assert log.sidecar["log"]["complete"] is True and log.sidecar["log"]["rows"] == count
+    assert log.sidecar["log"]["dropped_rows"] == 0
+    assert log.sidecar["vehicle"] == "test" and log.sidecar["policy"] == {"task": "hover"}
+
+
+def test_sigkill_leaves_a_parseable_file_missing_at_most_the_last_second(tmp_path):
+    child, path = start_child(tmp_path)
+    count = appended_until(child, 2 * int(RATE_HZ))            # two seconds of flight
+    child.kill()
+    child.communicate(timeout=20)
+    log = read_log(path)                                       # a cut last row is tolerated
+    assert count - int(RATE_HZ) <= len(log) <= count
+    assert_rows_are_the_first(log, len(log))
+    assert log.sidecar["log"]["complete"] is False             # the start-time sidecar is there
+
+
+def test_header_puts_spec_columns_first_and_rows_follow_the_callers_order(tmp_path):
+    columns = ["mode", "m4", "m3", "m2", "m1", "qz", "qy", "qx", "qw", "z", "y", "x", "t", "vbat"]
+    with BackgroundLogWriter(tmp_path, columns, {}, now=NOON) as writer:
+        writer.append([3.0, 4.0, 3.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, -1.0, 0.25, 0.5, 10.0, 12.6])
+        writer.append([3.0, 4.0, 3.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, -1.0, 0.25, 0.5, 10.02, 12.5])
+    header = writer.path.read_text().splitlines()[0].split(",")
+    assert header == list(REQUIRED) + ["vbat", "mode"]
+    log = read_log(writer.path)
+    assert list(log.t) == [10.0, 10.02] and list(log["m4"]) == [4.0, 4.0]
+    assert list(log["vbat"]) == [12.6, 12.5]
+    assert writer.path.name == "flight-20240517-120000-1.csv"
+
+
+def test_full_precision_survives_the_round_trip(tmp_path):
+    t0 = 9_876_543.210987654                                  # a monotonic clock after 114 days
+    with BackgroundLogWriter(tmp_path, spec_columns(), {}) as writer:
+        for k in range(3):
+            writer.append([t0 + k * 0.004] + row_values(k)[1:])
+    assert list(read_log(writer.path).t) == [t0, t0 + 0.004, t0 + 0.008]
+
+
+def test_each_flight_gets_a_new_file_and_an_existing_one_is_never_overwritten(tmp_path):
+    taken = tmp_path / "flight-20240517-120000-1.csv"
+    taken.write_text("not ours\n")
+    first = BackgroundLogWriter(tmp_path, spec_columns(), {"n": 1}, now=NOON)
+    second = BackgroundLogWriter(tmp_path, spec_columns(), {"n": 2}, now=NOON)
+    for writer in (first, second):
+        writer.append(row_values(0))
+        writer.append(row_values(1))
+        writer.close()
+    assert taken.read_text() == "not ours\n"
+    assert first.path.name == "flight-20240517-120000-2.csv"
+    assert second.path.name == "flight-20240517-120000-3.csv"
+    assert [read_log(w.path).sidecar["n"] for w in (first, second)] == [1, 2]
+
+
+def test_rotation_continues_in_numbered_parts_each_readable_with_its_sidecar(tmp_path):
+    writer = BackgroundLogWriter(tmp_path, spec_columns(), {"vehicle": "v"}, rotate_bytes=4096,
+                                 poll_period_s=0.01, now=NOON)
+    for k in range(400):
+        writer.append(row_values(k))
+        if k % 40 == 39:
+            time.sleep(0.03)                                  # let the writer drain in chunks
+    writer.close()
+    assert len(writer.parts) >= 3
+    assert writer.parts[1].name == "flight-20240517-120000-1-part2.csv"
+    logs = [read_log(p) for p in writer.parts]
+    t = np.concatenate([log.t for log in logs])
+    np.testing.assert_array_equal(t, np.arange(400.0))
+    for number, (path, log) in enumerate(zip(writer.parts, logs), start=1):
+        assert path.stat().st_size <= 4096 + 256 * 80
+        assert log.sidecar["log"]["part"] == number and log.sidecar["log"]["complete"] is True
+        assert log.sidecar["log"]["rows"] == len(log) and log.sidecar["vehicle"] == "v"
+
+
+def test_a_full_ring_drops_and_counts_rows_instead_of_blocking(tmp_path):
+    writer = BackgroundLogWriter(tmp_path, spec_columns(), {}, capacity=8, poll_period_s=60)
+    accepted = [writer.append(row_values(k)) for k in range(20)]
+    assert accepted == [True] * 8 + [False] * 12 and writer.dropped_rows == 12
+    writer.close()
+    log = read_log(writer.path)
+    assert list(log.t) == [float(k) for k in range(8)]
+    assert log.sidecar["log"]["dropped_rows"] == 12
+
+
+def test_a_bad_row_is_rejected_and_counted_and_an_append_after_close_is_dropped(tmp_path):
+    writer = BackgroundLogWriter(tmp_path, spec_columns(), {})
+    assert writer.append(row_values(0)) and writer.append(row_values(1))
+    assert not writer.append([1.0, 2.0])                       # too short
+    assert not writer.append(["x"] * len(spec_columns()))      # not numbers
+    writer.close()
+    writer.close()                                             # twice is fine
+    assert not writer.append(row_values(2))
+    assert (writer.rejected_rows, writer.dropped_rows) == (2, 1)
+    assert len(read_log(writer.path)) == 2
+
+
+def test_append_is_cheap_enough_for_the_hot_path(tmp_path):
+    writer = BackgroundLogWriter(tmp_path, spec_columns(), {}, capacity=8192)
+    values = row_values(1)
+    start = time.perf_counter()
+    for _ in range(2000):
+        writer.append(values)
+    per_row_us = (time.perf_counter() - start) / 2000 * 1e6
+    writer.close()
+    assert writer.rows_written == 2000
+    assert per_row_us < 50, per_row_us                          # ~2 us here
+
+
+def test_a_sidecar_that_is_not_json_fails_at_start_and_missing_columns_are_named(tmp_path):
+    with pytest.raises(TypeError, match="object"):
+        BackgroundLogWriter(tmp_path / "a", spec_columns(), {"bad": object()})
+    with pytest.raises(ValueError, match="m4"):
+        BackgroundLogWriter(tmp_path / "b", [c for c in spec_columns() if c != "m4"], {})
+
+
+def test_the_sidecar_records_start_time_columns_and_serialises_numpy_and_paths(tmp_path):
+    sidecar = {"config": {"log_dir": tmp_path, "gains": np.array([1.0, 2.0])}, "seed": np.int64(3)}
+    with BackgroundLogWriter(tmp_path, spec_columns(), sidecar, now=NOON) as writer:
+        start = json.loads(writer.path.with_suffix(".json").read_text())
+        assert start["log"]["complete"] is False
+        writer.append(row_values(0))
+        writer.append(row_values(1))
+    final = json.loads(writer.path.with_suffix(".json").read_text())
+    assert final["config"] == {"log_dir": str(tmp_path), "gains": [1.0, 2.0]} and final["seed"] == 3
+    assert final["log"]["columns"] == spec_columns()
+    assert final["log"]["flight_start_time"].startswith("2024-05-17T12:00:00")
+    assert final["log"]["complete"] is True and "end_time" in final["log"]
