@@ -1,0 +1,302 @@
+"""The runtime's Zenoh link (SPEC §9): pose, commands and setpoints in, status out.
+
+Zenoh calls the subscriber callbacks on its own threads; they only copy the payload into a
+slot and count, so the control loop never waits on the network:
+
+- `mocap/<body>/pose`: latest-value semantics (a channel of one). The callback stores the newest
+  raw 68-byte payload with its receive time (`time.monotonic()`), counting a pose that is
+  replaced before the loop took it. Decoding and checking the contents (NaN, quaternion norm,
+  jumps, frame order) is `firmware_py.pose`'s job; payloads of the wrong size never reach it.
+- `quad/<body>/command`: UTF-8 `arm`, `disarm` or `terminate` (surrounding whitespace ignored),
+  queued in order, anything else rejected and counted.
+- `quad/<body>/setpoint`: `'<Q3d'` (timestamp [ns], x y z [m, NED]), the newest kept.
+
+`publish_status(dict)` puts UTF-8 JSON on `quad/<body>/status` through a publisher that drops
+rather than blocks under congestion. Keys are prefixed with the configured `key_prefix`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+import struct
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+POSE_SIZE = struct.calcsize("<QI7d")                  # 68 bytes, SPEC §9
+SETPOINT_FORMAT = struct.Struct("<Q3d")               # 32 bytes
+COMMANDS = ("arm", "disarm", "terminate")
+MAX_COMMAND_BYTES = 64
+STATUS_KEYS = ("mode", "t", "pose_age_s", "tick_p99_ms", "rejected_messages")
+
+
+def spec_key(kind: str, body: str, leaf: str, key_prefix: str = "") -> str:
+    """`<prefix>/<kind>/<body>/<leaf>`, refusing body names that would change the key's shape."""
+    if not body or "/" in body or any(c in body for c in "*$?#"):
+        raise ValueError(f"a rigid-body name without '/' or wildcards is needed, got {body!r}")
+    if key_prefix and not key_prefix.endswith("/"):
+        key_prefix += "/"
+    return f"{key_prefix}{kind}/{body}/{leaf}"
+
+
+def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = (),
+                 multicast_scouting: bool = False):
+    """A zenoh.Config with explicit endpoints; multicast scouting off unless asked for."""
+    import zenoh
+
+    if mode not in ("peer", "client"):
+        raise ValueError(f"zenoh mode {mode!r}: expected 'peer' or 'client'")
+    if mode == "client" and not connect:
+        raise ValueError("zenoh mode 'client' needs at least one 'connect' endpoint (a router)")
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    return config
+
+
+def open_session(zenoh_cfg: Any):
+    """A Zenoh session from the runtime config's zenoh section (a ZenohConfig or a mapping)."""
+    import zenoh
+
+    def get(name: str, default: Any) -> Any:
+        if isinstance(zenoh_cfg, Mapping):
+            return zenoh_cfg.get(name, default)
+        return getattr(zenoh_cfg, name, default)
+
+    config = zenoh_config(get("mode", "peer"), tuple(get("connect", ())), tuple(get("listen", ())),
+                          bool(get("multicast_scouting", False)))
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise OSError(f"zenoh session (mode {get('mode', 'peer')}, connect {list(get('connect', ()))}, "
+                      f"listen {list(get('listen', ()))}) could not be opened: {exc}") from exc
+
+
+class CommandInbox:
+    """A bounded, ordered queue of commands shared with the network thread.
+
+    When full, a new command is dropped and counted; `terminate` is never dropped: it pushes
+    the oldest other command out instead.
+    """
+
+    def __init__(self, limit: int = 32):
+        self._queue: deque = deque()
+        self._lock = threading.Lock()
+        self.limit = limit
+        self.dropped = 0
+
+    def put(self, command: Any, urgent: bool = False) -> bool:
+        with self._lock:
+            if len(self._queue) >= self.limit:
+                self.dropped += 1
+                if not urgent:
+                    return False
+                self._queue.popleft()
+            self._queue.append(command)
+            return True
+
+    def take(self) -> list:
+        with self._lock:
+            taken = list(self._queue)
+            self._queue.clear()
+        return taken
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A position target from the ground station."""
+
+    stamp_ns: int
+    """The sender's timestamp [ns]."""
+    position_ned: tuple[float, float, float]
+    """x, y, z [m, NED]."""
+    t_receive: float
+    """time.monotonic() when it arrived."""
+
+
+@dataclass
+class LinkCounters:
+    """What the link received, kept and refused since it opened."""
+
+    poses_received: int = 0
+    poses_overwritten: int = 0
+    """Valid-size poses replaced by a newer one before the loop took them."""
+    poses_rejected: int = 0
+    commands_received: int = 0
+    commands_rejected: int = 0
+    commands_dropped: int = 0
+    setpoints_received: int = 0
+    setpoints_rejected: int = 0
+    status_published: int = 0
+    status_errors: int = 0
+    callback_errors: int = 0
+
+    @property
+    def rejected(self) -> int:
+        """Every message refused by this link (for the status' rejected_messages)."""
+        return self.poses_rejected + self.commands_rejected + self.setpoints_rejected
+
+
+class ZenohLink:
+    """Subscribes the SPEC §9 inputs of one body and publishes its status, on a caller's session."""
+
+    def __init__(self, session, body: str, key_prefix: str = "", command_limit: int = 32,
+                 clock: Callable[[], float] = time.monotonic):
+        import zenoh
+
+        self.keys = {leaf: spec_key(kind, body, leaf, key_prefix) for kind, leaf in
+                     (("mocap", "pose"), ("quad", "command"), ("quad", "setpoint"), ("quad", "status"))}
+        self.counters = LinkCounters()
+        self._clock = clock
+        self._pose_lock = threading.Lock()
+        self._pose: tuple[bytes, float] | None = None
+        self._setpoint: Setpoint | None = None
+        self._commands = CommandInbox(command_limit)
+        self._entities = [
+            session.declare_subscriber(self.keys["pose"], self._guarded(self._on_pose)),
+            session.declare_subscriber(self.keys["command"], self._guarded(self._on_command)),
+            session.declare_subscriber(self.keys["setpoint"], self._guarded(self._on_setpoint)),
+        ]
+        self._status = session.declare_publisher(self.keys["status"],
+                                                 congestion_control=zenoh.CongestionControl.DROP)
+        self._entities.append(self._status)
+
+    # -- callbacks (Zenoh's threads) ------------------------------------------------------------
+
+    def _guarded(self, handler: Callable) -> Callable:
+        def callback(sample) -> None:
+            try:
+                handler(sample)
+            except Exception:                    # never let a message kill Zenoh's thread
+                self.counters.callback_errors += 1
+        return callback
+
+    def _on_pose(self, sample) -> None:
+        t_receive = self._clock()
+        if len(sample.payload) != POSE_SIZE:     # checked before copying: huge payloads cost nothing
+            self.counters.poses_rejected += 1
+            return
+        payload = sample.payload.to_bytes()
+        with self._pose_lock:
+            if self._pose is not None:
+                self.counters.poses_overwritten += 1
+            self._pose = (payload, t_receive)
+            self.counters.poses_received += 1
+
+    def _on_command(self, sample) -> None:
+        small = len(sample.payload) <= MAX_COMMAND_BYTES
+        command = parse_command(sample.payload.to_bytes() if small else None)
+        if command is None:
+            self.counters.commands_rejected += 1
+            return
+        self.counters.commands_received += 1
+        self._commands.put(command, urgent=command == "terminate")
+        self.counters.commands_dropped = self._commands.dropped
+
+    def _on_setpoint(self, sample) -> None:
+        t_receive = self._clock()
+        setpoint = parse_setpoint(sample.payload.to_bytes() if len(sample.payload) == SETPOINT_FORMAT.size
+                                  else None, t_receive)
+        if setpoint is None:
+            self.counters.setpoints_rejected += 1
+            return
+        self._setpoint = setpoint
+        self.counters.setpoints_received += 1
+
+    # -- the loop's side ------------------------------------------------------------------------
+
+    def take_pose(self) -> tuple[bytes, float] | None:
+        """The newest pose payload and its receive time, once; None when nothing new arrived."""
+        with self._pose_lock:
+            pose, self._pose = self._pose, None
+        return pose
+
+    def take_commands(self) -> list[str]:
+        """Commands received since the last call, oldest first."""
+        return self._commands.take()
+
+    def latest_setpoint(self) -> Setpoint | None:
+        """The newest valid setpoint (kept until a newer one arrives)."""
+        return self._setpoint
+
+    def publish_status(self, status: Mapping[str, Any]) -> bool:
+        """Put `status` as UTF-8 JSON on quad/<body>/status; False (and counted) when it failed.
+
+        It must hold SPEC §9's keys (a missing one is a programming error and raises). Enums
+        are sent by name, non-finite numbers as null (JSON has no NaN).
+        """
+        missing = [k for k in STATUS_KEYS if k not in status]
+        if missing:
+            raise ValueError(f"status for {self.keys['status']} lacks the SPEC §9 key(s) "
+                             f"{', '.join(missing)}")
+        try:
+            text = json.dumps(_plain(status), allow_nan=False, separators=(",", ":"))
+            self._status.put(text.encode("utf-8"))
+        except Exception:                        # a closed session, a value JSON cannot hold
+            self.counters.status_errors += 1
+            return False
+        self.counters.status_published += 1
+        return True
+
+    def close(self) -> None:
+        """Undeclare the subscribers and the publisher; the session stays the caller's."""
+        entities, self._entities = self._entities, []
+        for entity in entities:
+            try:
+                entity.undeclare()
+            except Exception:                    # the session was closed first: nothing left to do
+                pass
+
+
+def parse_command(payload: bytes | None) -> str | None:
+    """`arm`, `disarm` or `terminate` from a UTF-8 payload; None for anything else."""
+    if payload is None or len(payload) > MAX_COMMAND_BYTES:
+        return None
+    try:
+        text = payload.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        return None
+    return text if text in COMMANDS else None
+
+
+def parse_setpoint(payload: bytes | None, t_receive: float) -> Setpoint | None:
+    """A '<Q3d' NED setpoint with finite coordinates; None otherwise."""
+    if payload is None or len(payload) != SETPOINT_FORMAT.size:
+        return None
+    stamp, x, y, z = SETPOINT_FORMAT.unpack(payload)
+    if not all(math.isfinite(v) for v in (x, y, z)):
+        return None
+    return Setpoint(stamp, (x, y, z), t_receive)
+
+
+def encode_setpoint(stamp_ns: int, position_ned: Iterable[float]) -> bytes:
+    """The '<Q3d' wire form (for ground-station tools and tests)."""
+    x, y, z = position_ned
+    return SETPOINT_FORMAT.pack(stamp_ns, x, y, z)
+
+
+def _plain(value: Any) -> Any:
+    """JSON-ready: enums by name, dataclasses as dicts, numpy scalars/arrays as numbers/lists."""
+    if isinstance(value, enum.Enum):
+        return value.name
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _plain(dataclasses.asdict(value))
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist"):                 # numpy arrays and scalars, without importing numpy
+        return _plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
