@@ -116,12 +116,14 @@ class EstimatorConfig:
     """Measurement noise of the position, per axis."""
     attitude_sigma_rad: float = 0.0035
     """Measurement noise of the attitude, per body axis."""
-    position_jerk_psd: float = 400.0
+    position_jerk_psd: float = 1.0
     """Process noise: spectral density of the jerk [m²/s⁵]."""
-    attitude_jerk_psd: float = 4.0e4
+    attitude_jerk_psd: float = 10.0
     """Process noise: spectral density of the angular jerk [rad²/s⁵]."""
-    accel_tau_s: float = 0.3
-    """Predicted (angular) accelerations decay with this time constant (Singer model)."""
+    position_accel_tau_s: float = 0.3
+    """The acceleration decays with this time constant (Singer model) [s]."""
+    attitude_accel_tau_s: float = 0.1
+    """The angular acceleration decays with this time constant [s]."""
     max_predict_s: float = 0.5
     """Predict at most this far past the last pose; an older estimate is not valid."""
     reinit_position_m: float = 0.5

@@ -101,13 +101,13 @@ def test_keys_left_out_take_their_documented_defaults(config_dir):
 def test_a_cut_failsafe_and_the_optional_keys_are_read(config_dir):
     path = write(config_dir, failsafe={"action": "cut"}, lockstep=True, cpu_affinity=[2, 3],
                  setpoint=[0.5, -0.5, -1.5], status_rate_hz=20, mavlink=None, control_period_s=0.004,
-                 mocap={"max_speed_mps": 5, "resync_frames": 3}, estimator={"accel_tau_s": 0.2},
+                 mocap={"max_speed_mps": 5, "resync_frames": 3}, estimator={"position_accel_tau_s": 0.2},
                  zenoh={"mode": "client", "connect": "tcp/127.0.0.1:7447", "key_prefix": "lab/a"})
     config = load_runtime_config(path)
     assert config.failsafe.action is FailsafeAction.CUT
     assert config.lockstep and config.cpu_affinity == (2, 3) and config.setpoint == (0.5, -0.5, -1.5)
     assert config.mocap.max_speed_mps == 5.0 and config.mocap.resync_frames == 3
-    assert config.estimator.accel_tau_s == 0.2 and config.control_period_s == 0.004
+    assert config.estimator.position_accel_tau_s == 0.2 and config.control_period_s == 0.004
     assert config.zenoh.connect == ("tcp/127.0.0.1:7447",) and config.zenoh.key_prefix == "lab/a"
 
 
