@@ -1,0 +1,537 @@
+"""The SITL simulator process: the vehicle, its motion-capture system and a scripted ground station.
+
+It integrates `sim.dynamics.step` and talks to the flight runtime only over Zenoh, exactly as a
+real arena would: it publishes `mocap/<body>/pose` (SPEC §9, with noise, latency and lost
+frames), applies what arrives on `sitl/<body>/motors` (zero-order hold), sends the scenario's
+position targets on `quad/<body>/setpoint` and `arm` on `quad/<body>/command` once the
+runtime's status says it is ready, and reads nothing else of the runtime.
+
+Two modes:
+- real time: physics every `physics_dt_s` against absolute deadlines, poses at `pose_rate_hz`,
+  the latest motor command applied at each physics step; source timestamps are
+  `time.monotonic_ns()`, the clock the runtime's ticks use.
+- lockstep: one frame per control period. Frame k publishes its pose (unless lost), then
+  `sitl/<body>/clock` (time and frame number, `firmware_py.scheduler.SITL_CLOCK`), waits for
+  the motor command stamped with that time (or `answer_timeout_s`), then steps the physics
+  one period with it. Simulated time starts at 0 ns; runs are deterministic for a seed.
+
+Faults (scenarios) act on trajectory time, which starts when `arm` is sent: a pose dropout
+(no frames), a latency spike (frames reach the runtime `value` s after they were measured,
+in order: a gap, old poses, then a burst; `latency_s` is the same delay all the time), a weak
+motor (its thrust and torque scaled by `value` through the `motor_imbalance` effect), a gust
+(`value` N northwards through `external_force`). A disarmed runtime sends 0 rad/s, which the
+model clips to its minimum speed: the vehicle rests on the floor. The true state at every frame
+goes to `OUT/truth.csv` (a SPEC §10 log, true pose, with u v w p q r) and its sidecar.
+
+    python -m tools.sitl_sim CONFIG.json     (written by `quad sitl`)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import struct
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from firmware_py.scheduler import SITL_CLOCK, FixedRateScheduler, sitl_clock_key
+from sim.dynamics import Model, step
+from sim.flight import MocapNoise, out_of_limits
+from sim.flightlog import write_log
+from sim.state import POS, QUAT, RATE, VEL, initial_state
+from sim.trajectories import START_POSITION, TRAJECTORIES, Trajectory
+from sim.vehicle import Vehicle, load_vehicle
+
+POSE_FORMAT = struct.Struct("<QI7d")          # SPEC §9 mocap/<body>/pose
+SETPOINT_FORMAT = struct.Struct("<Q3d")       # SPEC §9 quad/<body>/setpoint
+MOTORS_FORMAT = struct.Struct("<Q4d")         # SPEC §9 sitl/<body>/motors
+HOVER_POINT = (0.0, 0.0, -1.0)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault, active over [start_s, start_s + duration_s) of trajectory time."""
+
+    kind: str
+    """dropout | latency | weak_motor | gust."""
+    start_s: float
+    duration_s: float = math.inf
+    value: float = 0.0
+    """latency: the extra delay [s]; weak_motor: the thrust factor; gust: the force north [N]."""
+    motor: int = 1
+    """weak_motor: which motor (SPEC §2 numbering)."""
+
+    def active(self, tau: float) -> bool:
+        return self.start_s <= tau < self.start_s + self.duration_s
+
+
+FAULT_KINDS = ("dropout", "latency", "weak_motor", "gust")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A trajectory to fly and the faults that hit it."""
+
+    name: str
+    trajectory: Trajectory
+    faults: tuple[Fault, ...] = ()
+    description: str = ""
+
+
+def _hover(name: str, faults: tuple[Fault, ...], description: str) -> Scenario:
+    return Scenario(name, Trajectory(name, (HOVER_POINT,)), faults, description)
+
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
+    _hover("hover", (), "take off to 1 m and hold"),
+    *(Scenario(name, traj, (), f"the SPEC §7 evaluation trajectory {name}")
+      for name, traj in TRAJECTORIES.items()),
+    _hover("dropout", (Fault("dropout", 6.0, 1.0),),
+           "hover; no pose for 1 s from t = 6 s: predicted flight, then the failsafe"),
+    _hover("dropout_short", (Fault("dropout", 6.0, 0.2),),
+           "hover; no pose for 0.2 s: predicted flight, recovered before the failsafe"),
+    _hover("latency_spike", (Fault("latency", 6.0, 1.0, value=0.1),),
+           "hover; poses 100 ms old for 1 s from t = 6 s"),
+    _hover("weak_motor", (Fault("weak_motor", 6.0, value=0.8, motor=1),),
+           "hover; motor 1 loses 20 % of its thrust at t = 6 s"),
+    _hover("gust", (Fault("gust", 6.0, 0.5, value=8.0),),
+           "hover; 8 N northwards for 0.5 s from t = 6 s"),
+)}
+
+
+def get_scenario(name: str, segment_s: float | None = None) -> Scenario:
+    """The scenario called `name`, its waypoints held `segment_s` each (default: its own)."""
+    try:
+        scenario = SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})") from None
+    if segment_s is not None:
+        if not segment_s > 0:
+            raise ValueError(f"--segment-s must be positive, got {segment_s}")
+        scenario = dataclasses.replace(
+            scenario, trajectory=dataclasses.replace(scenario.trajectory, segment_s=segment_s))
+    return scenario
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the simulator process needs; `quad sitl` writes it as JSON."""
+
+    vehicle: str
+    scenario: str
+    out_dir: str
+    endpoint: str
+    """The Zenoh endpoint this process listens on (tcp/127.0.0.1:PORT)."""
+    body: str = "drone1"
+    key_prefix: str = ""
+    lockstep: bool = True
+    control_period_s: float = 0.02
+    """Lockstep frame period: one frame per control tick."""
+    pose_rate_hz: float = 100.0
+    """Real time: motion-capture frames per second."""
+    physics_dt_s: float = 0.002
+    """Largest integration step (real time: the physics loop's period)."""
+    segment_s: float | None = None
+    duration_s: float | None = None
+    """Trajectory time to fly; None: the whole trajectory."""
+    arm_at_s: float = 0.5
+    """Simulated time at which `arm` goes out (once the runtime reports ready)."""
+    ready_timeout_s: float = 10.0
+    """Wall time to wait for the runtime's first status and for its readiness."""
+    answer_timeout_s: float = 2.0
+    """Lockstep: wall time to wait for the motor command answering a frame."""
+    position_sigma_m: float = 0.0005
+    attitude_sigma_rad: float = math.radians(0.2)
+    latency_s: float = 0.0
+    drop_fraction: float = 0.0
+    seed: int = 0
+    faults: tuple[Fault, ...] = field(default_factory=tuple)
+    """Extra faults on top of the scenario's."""
+
+    @classmethod
+    def from_json(cls, text: str) -> SimConfig:
+        data = json.loads(text)
+        data["faults"] = tuple(Fault(**f) for f in data.get("faults", ()))
+        return cls(**data)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2)
+
+
+class SitlWorld:
+    """The simulated vehicle, its faults and what the motion-capture system sees; no I/O.
+
+    Time `t` is simulated seconds; trajectory time τ = t − flight_start_s (set at arming).
+    """
+
+    def __init__(self, vehicle: Vehicle, scenario: Scenario, *, physics_dt_s: float,
+                 noise: MocapNoise | None, latency_s: float = 0.0, drop_fraction: float = 0.0,
+                 extra_faults: tuple[Fault, ...] = (), seed: int = 0):
+        if not 0.0 <= drop_fraction < 1.0:
+            raise ValueError(f"drop_fraction must be in [0, 1), got {drop_fraction}")
+        for fault in (*scenario.faults, *extra_faults):
+            if fault.kind not in FAULT_KINDS:
+                raise ValueError(f"unknown fault {fault.kind!r} (known: {', '.join(FAULT_KINDS)})")
+        self.vehicle, self.scenario = vehicle, scenario
+        self.faults = (*scenario.faults, *extra_faults)
+        self.physics_dt_s, self.noise = physics_dt_s, noise
+        self.latency_s, self.drop_fraction = latency_s, drop_fraction
+        self.rng = np.random.default_rng(seed)
+        self._models: dict[tuple[bool, bool], Model] = {}
+        nominal = self.model(False, False)
+        self.state = initial_state(1, position=START_POSITION,
+                                   motor=None if nominal.dim == 13 else nominal.cmd_min)
+        self.t = 0.0
+        self.command = np.zeros((1, 4))
+        self.flight_start_s: float | None = None
+        self.completed = True
+
+    def model(self, weak: bool, gust: bool) -> Model:
+        """The model with the weak motor and/or the gust switched in (built once each)."""
+        key = (weak, gust)
+        if key not in self._models:
+            effects = self.vehicle.effects
+            for fault in self.faults:
+                if fault.kind == "weak_motor" and weak:
+                    effects = effects.with_effect("motor_imbalance", motor=fault.motor, k=fault.value)
+                if fault.kind == "gust" and gust:
+                    effects = effects.with_effect("external_force", fx_n=fault.value)
+            self._models[key] = Model.from_vehicle(dataclasses.replace(self.vehicle, effects=effects))
+        return self._models[key]
+
+    def tau(self, t: float | None = None) -> float:
+        """Trajectory time (negative before arming)."""
+        t = self.t if t is None else t
+        return -math.inf if self.flight_start_s is None else t - self.flight_start_s
+
+    def _active(self, kind: str, tau: float) -> Fault | None:
+        return next((f for f in self.faults if f.kind == kind and f.active(tau)), None)
+
+    def target(self) -> np.ndarray:
+        tau = self.tau()
+        return self.scenario.trajectory.target(max(tau, 0.0))
+
+    def advance(self, dt: float) -> None:
+        """Integrate dt with the held command, in steps of at most physics_dt_s."""
+        tau = self.tau()
+        model = self.model(self._active("weak_motor", tau) is not None,
+                           self._active("gust", tau) is not None)
+        substeps = max(1, math.ceil(dt / self.physics_dt_s - 1e-9))
+        self.state = step(model, self.state, self.command, dt, t=self.t, substeps=substeps)
+        self.t += dt
+        if self.completed and out_of_limits(self.state):
+            self.completed = False
+
+    def capture(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """What the motion-capture system measures now: (position, quaternion) with noise, or
+        None when this frame is lost (at random, or in a dropout)."""
+        lost = self.rng.random() < self.drop_fraction
+        if lost or self._active("dropout", self.tau()) is not None:
+            return None
+        pos, quat = self.state[:, POS], self.state[:, QUAT]
+        if self.noise is not None:
+            pos, quat = self.noise.apply(self.rng, pos, quat)
+        return pos[0].copy(), quat[0].copy()
+
+    def delivery_delay(self) -> float:
+        """How long a frame measured now takes to reach the runtime [s]."""
+        spike = self._active("latency", self.tau())
+        return self.latency_s + (0.0 if spike is None else spike.value)
+
+
+class MocapQueue:
+    """Frames in flight: measured, stamped, delivered after their delay in measurement order
+    (a link delays, it does not reorder), so a latency spike shows as a gap in arrivals, old
+    poses, then a burst at its end — frame numbers and timestamps keep rising."""
+
+    def __init__(self):
+        self.pending: deque[tuple[float, bytes, int]] = deque()
+        self.frame = 0
+
+    def measure(self, world: SitlWorld, stamp_ns: int) -> bool:
+        """Frame `self.frame` measured now (if not lost); True when it was not lost."""
+        seen = world.capture()
+        frame, self.frame = self.frame, self.frame + 1
+        if seen is None:
+            return False
+        payload = POSE_FORMAT.pack(stamp_ns, frame & 0xFFFFFFFF, *seen[0], *seen[1])
+        self.pending.append((world.t + world.delivery_delay(), payload, frame))
+        return True
+
+    def due(self, now: float):
+        """The (payload, frame) of every frame due by `now`, oldest first."""
+        while self.pending and self.pending[0][0] <= now + 1e-9:
+            _, payload, frame = self.pending.popleft()
+            yield payload, frame
+
+
+# --- the network side ------------------------------------------------------------------------
+
+class MotorInbox:
+    """The newest motor command, and a wait for the one answering a given time stamp."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self.stamp, self.omega = -1, (0.0, 0.0, 0.0, 0.0)
+        self.received = self.malformed = 0
+
+    def on_sample(self, sample) -> None:
+        payload = bytes(sample.payload.to_bytes())
+        if len(payload) != MOTORS_FORMAT.size:
+            self.malformed += 1
+            return
+        stamp, *omega = MOTORS_FORMAT.unpack(payload)
+        with self._cond:
+            self.stamp, self.omega = stamp, tuple(omega)
+            self.received += 1
+            self._cond.notify_all()
+
+    def wait_for(self, stamp: int, timeout_s: float) -> tuple[float, ...] | None:
+        with self._cond:
+            if self._cond.wait_for(lambda: self.stamp == stamp, timeout_s):
+                return self.omega
+        return None
+
+
+class StatusInbox:
+    """The runtime's latest status (SPEC §9 JSON), and whether it said it is ready to arm."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self.latest: dict = {}
+        self.count = 0
+
+    def on_sample(self, sample) -> None:
+        try:
+            status = json.loads(bytes(sample.payload.to_bytes()).decode())
+        except (UnicodeDecodeError, ValueError):
+            return
+        if isinstance(status, dict):
+            with self._cond:
+                self.latest, self.count = status, self.count + 1
+                self._cond.notify_all()
+
+    def wait(self, predicate, timeout_s: float) -> bool:
+        with self._cond:
+            return self._cond.wait_for(lambda: predicate(self.latest) if self.count else False, timeout_s)
+
+
+def _is_ready(status: dict) -> bool:
+    return bool(status.get("ready")) or status.get("mode") in ("ARMED", "FLYING")
+
+
+class SimNet:
+    """The simulator's Zenoh peer: publishers of poses, clock, setpoints, commands."""
+
+    def __init__(self, config: SimConfig):
+        import zenoh
+
+        from drivers.sim import motors_key, peer_config
+
+        self.session = zenoh.open(peer_config(listen=[config.endpoint]))
+        prefix = config.key_prefix + "/" if config.key_prefix and not config.key_prefix.endswith("/") \
+            else config.key_prefix
+        body = config.body
+        self.motors, self.status = MotorInbox(), StatusInbox()
+        declare = self.session.declare_publisher
+        options = {"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
+        self.pose = declare(f"{prefix}mocap/{body}/pose", **options)
+        self.clock = declare(sitl_clock_key(body, config.key_prefix), **options)
+        self.setpoint = declare(f"{prefix}quad/{body}/setpoint", **options)
+        self.command = declare(f"{prefix}quad/{body}/command", **options)
+        self._subs = [
+            self.session.declare_subscriber(motors_key(body, config.key_prefix), self.motors.on_sample),
+            self.session.declare_subscriber(f"{prefix}quad/{body}/status", self.status.on_sample),
+        ]
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self.session.close()
+
+
+class Ground:
+    """The scripted ground station: the trajectory's setpoints, and `arm` once ready."""
+
+    def __init__(self, net: SimNet, world: SitlWorld, config: SimConfig):
+        self.net, self.world, self.config = net, world, config
+        self.last_target: np.ndarray | None = None
+        self.last_sent_t = -math.inf
+        self.arm_sent_t: float | None = None
+        self.ready_seen = False
+
+    def frame(self, t: float, stamp_ns: int, block: bool) -> None:
+        """Before frame publication: arm when due, and the target on change (and every second)."""
+        world = self.world
+        if self.arm_sent_t is None and t >= self.config.arm_at_s - 1e-9:
+            if self.ready_seen or self.net.status.wait(_is_ready, self.config.ready_timeout_s if block
+                                                       else 0.0):
+                self.ready_seen = True
+                world.flight_start_s = t
+                self._send_target(stamp_ns)
+                self.net.command.put(b"arm")
+                self.arm_sent_t = t
+            elif block:                      # never ready: arm anyway, the runtime says why not
+                world.flight_start_s = t
+                self._send_target(stamp_ns)
+                self.net.command.put(b"arm")
+                self.arm_sent_t = t
+        target = world.target()
+        if self.last_target is None or (target != self.last_target).any() or t - self.last_sent_t >= 1.0:
+            self._send_target(stamp_ns)
+            self.last_sent_t = t
+
+    def _send_target(self, stamp_ns: int) -> None:
+        target = self.world.target()
+        self.net.setpoint.put(SETPOINT_FORMAT.pack(stamp_ns, *target))
+        self.last_target = target
+
+
+class TruthRecorder:
+    """The true state and the applied command at every frame, written as a SPEC §10 log."""
+
+    NAMES = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4",
+             "u", "v", "w", "p", "q", "r", "target_x", "target_y", "target_z", "tau", "pose_measured")
+
+    def __init__(self):
+        self.rows: list[list[float]] = []
+
+    def record(self, t_log: float, world: SitlWorld, measured: bool) -> None:
+        x = world.state[0]
+        tau = world.tau()
+        self.rows.append([t_log, *x[POS], *x[QUAT], *world.command[0], *x[VEL], *x[RATE],
+                          *world.target(), tau if math.isfinite(tau) else math.nan, float(measured)])
+
+    def write(self, path: Path, sidecar: dict) -> Path:
+        data = np.array(self.rows, dtype=float).reshape(-1, len(self.NAMES))
+        return write_log(path, {name: data[:, i] for i, name in enumerate(self.NAMES)}, sidecar)
+
+
+def _publish_due(net: SimNet, queue: MocapQueue, now: float) -> int:
+    """Publish the frames due by `now`; the newest frame number sent, or -1."""
+    newest = -1
+    for payload, frame in queue.due(now):
+        net.pose.put(payload)
+        newest = frame
+    return newest
+
+
+def _end_time(world: SitlWorld, config: SimConfig) -> float:
+    length = world.scenario.trajectory.duration_s if config.duration_s is None else config.duration_s
+    start = world.flight_start_s if world.flight_start_s is not None else config.arm_at_s
+    return start + length
+
+
+def run_lockstep(net: SimNet, world: SitlWorld, ground: Ground, config: SimConfig,
+                 recorder: TruthRecorder) -> dict:
+    period = config.control_period_s
+    period_ns = int(round(period * 1e9))
+    queue = MocapQueue()
+    stats = {"frames": 0, "poses_sent": 0, "answer_timeouts": 0}
+    k = 0
+    while world.t < _end_time(world, config) - 1e-9 and world.completed:
+        stamp = k * period_ns
+        world.t = k * period                        # no float drift over long flights
+        ground.frame(world.t, stamp, block=True)
+        measured = queue.measure(world, stamp)
+        newest = _publish_due(net, queue, world.t)
+        net.clock.put(SITL_CLOCK.pack(stamp, newest))
+        omega = net.motors.wait_for(stamp, config.answer_timeout_s)
+        if omega is None:
+            stats["answer_timeouts"] += 1
+        else:
+            world.command[0] = omega
+        recorder.record(world.t, world, measured)
+        world.advance(period)
+        stats["frames"] += 1
+        stats["poses_sent"] += newest >= 0
+        k += 1
+    return stats
+
+
+def run_realtime(net: SimNet, world: SitlWorld, ground: Ground, config: SimConfig,
+                 recorder: TruthRecorder) -> dict:
+    dt = config.physics_dt_s
+    frame_every = max(1, round(1.0 / (config.pose_rate_hz * dt)))
+    clock = FixedRateScheduler(dt, spin_s=0.0)
+    clock.start()
+    t0_ns = clock.start_ns
+    queue = MocapQueue()
+    stats = {"frames": 0, "poses_sent": 0, "physics_steps": 0}
+    while world.t < _end_time(world, config) - 1e-9 and world.completed:
+        clock.wait()
+        world.t = clock.index * dt
+        world.command[0] = net.motors.omega
+        stamp = t0_ns + int(round(world.t * 1e9))
+        if clock.index % frame_every == 0:
+            ground.frame(world.t, stamp, block=False)
+            recorder.record(stamp / 1e9, world, queue.measure(world, stamp))
+            stats["frames"] += 1
+        stats["poses_sent"] += _publish_due(net, queue, world.t) >= 0
+        world.advance(dt)
+        stats["physics_steps"] += 1
+    stats["physics_missed_deadlines"] = clock.missed
+    stats["t0_monotonic_s"] = t0_ns / 1e9
+    return stats
+
+
+def serve(config: SimConfig) -> dict:
+    """Run one SITL flight; returns (and writes to the truth sidecar) its summary."""
+    vehicle = load_vehicle(config.vehicle)
+    scenario = get_scenario(config.scenario, config.segment_s)
+    noise = None if config.position_sigma_m == 0 and config.attitude_sigma_rad == 0 else \
+        MocapNoise(config.position_sigma_m, config.attitude_sigma_rad)
+    world = SitlWorld(vehicle, scenario, physics_dt_s=config.physics_dt_s, noise=noise,
+                      latency_s=config.latency_s, drop_fraction=config.drop_fraction,
+                      extra_faults=config.faults, seed=config.seed)
+    net = SimNet(config)
+    recorder = TruthRecorder()
+    wall = time.monotonic()
+    try:
+        if not net.status.wait(lambda status: True, config.ready_timeout_s):
+            raise TimeoutError(f"no status from the flight runtime within {config.ready_timeout_s} s "
+                               f"(is it connected to {config.endpoint}?)")
+        ground = Ground(net, world, config)
+        run = run_lockstep if config.lockstep else run_realtime
+        stats = run(net, world, ground, config, recorder)
+    finally:
+        net.close()
+    summary = {
+        "kind": "sitl-truth", "scenario": scenario.name, "description": scenario.description,
+        "trajectory": scenario.trajectory.name, "segment_s": scenario.trajectory.segment_s,
+        "waypoints": scenario.trajectory.waypoints, "faults": [dataclasses.asdict(f) for f in world.faults],
+        "lockstep": config.lockstep, "completed": world.completed,
+        "arm_sent_t": ground.arm_sent_t, "flight_start_s": world.flight_start_s,
+        "ready_seen": ground.ready_seen, "wall_s": time.monotonic() - wall,
+        "vehicle_file": vehicle.source, "vehicle_sha256": vehicle.sha256(),
+        "config": json.loads(config.to_json()), "motor_messages": net.motors.received,
+        "malformed_motor_messages": net.motors.malformed, **stats,
+    }
+    recorder.write(Path(config.out_dir) / "truth.csv", summary)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m tools.sitl_sim CONFIG.json", file=sys.stderr)
+        return 2
+    config = SimConfig.from_json(Path(argv[0]).read_text())
+    try:
+        summary = serve(config)
+    except (TimeoutError, ValueError, OSError) as exc:
+        print(f"sitl simulator: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps({k: summary[k] for k in ("scenario", "completed", "frames", "poses_sent")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
