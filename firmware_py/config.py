@@ -157,6 +157,8 @@ class RuntimeConfig:
     """|roll| or |pitch| beyond this terminates the flight."""
     arm_level_limit_rad: float = 0.2
     """Largest |roll| or |pitch| at which arming is allowed."""
+    spin_up_s: float = 0.0
+    """ARMED → FLYING after the motors idled this long (0: on the tick after arming)."""
     log_dir: Path = Path("logs")
     mavlink: str | None = None
     """pymavlink connection string towards the ground station, or None."""
@@ -434,6 +436,7 @@ def parse_runtime_config(data: Any, source: str = "<memory>", base_dir: str | Pa
         failsafe_timeout_s=r.positive("failsafe_timeout_s"),
         attitude_limit_rad=r.positive("attitude_limit_rad", high=math.pi),
         arm_level_limit_rad=r.positive("arm_level_limit_rad", high=math.pi / 2),
+        spin_up_s=r.non_negative("spin_up_s"),
         log_dir=_path(r, "log_dir", base, must_exist=False, required=False),
         mavlink=_mavlink(r),
         lockstep=r.boolean("lockstep"),

@@ -1,0 +1,265 @@
+"""The safety supervisor (firmware_py.supervisor): every transition from a table, failsafes, arming
+checks and the policy-metadata match."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from firmware_py.config import default_config
+from firmware_py.estimator import StateEstimate
+from firmware_py.supervisor import Decision, Mode, PolicyMismatch, Supervisor, check_policy_matches
+from sim import rotations
+from sim.vehicle import bundled_vehicle, load_vehicle
+
+PERIOD = 0.02
+LAYOUT = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle(bundled_vehicle("thesis"))
+
+
+def estimate(t: float = 0.0, position=(0.0, 0.0, -0.02), euler=(0.0, 0.0, 0.0), age: float = 0.0,
+             valid: bool = True) -> StateEstimate:
+    zero = np.zeros(3)
+    return StateEstimate(t, np.array(position, float), rotations.from_euler(*euler), np.array(euler, float),
+                         zero, zero, zero, age, valid)
+
+
+GOOD = {}
+STALE = {"age": 0.1}                                 # beyond the pose timeout (0.04), within the failsafe one
+LOST = {"age": 0.6}                                  # beyond failsafe_timeout_s
+INVALID = {"age": math.inf, "valid": False}
+OUTSIDE = {"position": (3.5, 0.0, -1.0)}
+TILTED_ARM = {"euler": (0.3, 0.0, 0.0)}              # above arm_level_limit_rad 0.2
+TILTED_FLY = {"euler": (0.0, -1.3, 0.0)}             # above attitude_limit_rad 1.2
+
+
+def supervisor_in(mode: Mode, vehicle, **config) -> tuple[Supervisor, float]:
+    """A supervisor brought to `mode` the way a flight gets there; returns it and the time."""
+    sup = Supervisor(default_config(**config), vehicle, PERIOD)
+    t = 0.0
+    if mode is Mode.TERMINATED:
+        sup.update(t, estimate(t), ["terminate"])
+    elif mode is not Mode.DISARMED:
+        sup.update(t, estimate(t), ["arm"])
+        if mode is not Mode.ARMED:
+            t += PERIOD
+            sup.update(t, estimate(t))
+        if mode is Mode.FAILSAFE:
+            t += PERIOD
+            sup.update(t, estimate(t, **OUTSIDE))
+    assert sup.mode is mode
+    return sup, t + PERIOD
+
+
+TABLE = [
+    # start mode, estimate, commands, expected mode, reason of the (last) transition or None
+    (Mode.DISARMED, GOOD, ["arm"], Mode.ARMED, "arm command: checks passed"),
+    (Mode.DISARMED, STALE, ["arm"], Mode.DISARMED, "arm refused: no fresh pose"),
+    (Mode.DISARMED, INVALID, ["arm"], Mode.DISARMED, "arm refused: no fresh pose"),
+    (Mode.DISARMED, TILTED_ARM, ["arm"], Mode.DISARMED, "arm refused: not level"),
+    (Mode.DISARMED, OUTSIDE, ["arm"], Mode.DISARMED, "arm refused: outside the geofence (x"),
+    (Mode.DISARMED, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
+    (Mode.DISARMED, GOOD, ["disarm"], Mode.DISARMED, None),
+    (Mode.DISARMED, GOOD, [], Mode.DISARMED, None),
+    (Mode.ARMED, GOOD, [], Mode.FLYING, "spin-up done"),
+    (Mode.ARMED, STALE, [], Mode.DISARMED, "pose lost while armed"),
+    (Mode.ARMED, OUTSIDE, [], Mode.DISARMED, "outside the geofence"),
+    (Mode.ARMED, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
+    (Mode.ARMED, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
+    (Mode.ARMED, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
+    (Mode.FLYING, GOOD, [], Mode.FLYING, None),
+    (Mode.FLYING, STALE, [], Mode.FLYING, None),
+    (Mode.FLYING, LOST, [], Mode.FAILSAFE, "pose lost for 0.600 s"),
+    (Mode.FLYING, INVALID, [], Mode.FAILSAFE, "pose lost"),
+    (Mode.FLYING, OUTSIDE, [], Mode.FAILSAFE, "outside the geofence (x"),
+    (Mode.FLYING, {"position": (0.0, 0.0, -3.5)}, [], Mode.FAILSAFE, "outside the geofence (altitude"),
+    (Mode.FLYING, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
+    (Mode.FLYING, {**TILTED_FLY, **STALE}, [], Mode.FLYING, None),      # not judged on a prediction
+    (Mode.FLYING, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
+    (Mode.FLYING, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
+    (Mode.FLYING, GOOD, ["arm"], Mode.FLYING, None),
+    (Mode.FLYING, GOOD, ["takeoff", "", "ARM "], Mode.FLYING, None),
+    (Mode.FAILSAFE, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
+    (Mode.FAILSAFE, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
+    (Mode.FAILSAFE, GOOD, [], Mode.FAILSAFE, None),                     # a good pose does not end it
+    (Mode.FAILSAFE, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
+    (Mode.TERMINATED, GOOD, ["arm"], Mode.TERMINATED, "arm refused: terminated"),
+    (Mode.TERMINATED, GOOD, ["disarm"], Mode.TERMINATED, None),
+    (Mode.TERMINATED, TILTED_FLY, [], Mode.TERMINATED, None),
+]
+
+
+@pytest.mark.parametrize("start, state, commands, expected, reason", TABLE,
+                         ids=[f"{r[0].name}-{r[2]}-{r[3].name}-{i}" for i, r in enumerate(TABLE)])
+def test_each_transition_of_the_table(vehicle, start, state, commands, expected, reason):
+    sup, t = supervisor_in(start, vehicle)
+    decision = sup.update(t, estimate(t, **state), commands)
+    assert decision.mode is expected is sup.mode
+    if reason is None:
+        assert decision.transitions == ()
+    else:
+        last = decision.transitions[-1]
+        assert last.reason.startswith(reason) and last.t == t
+        assert last.from_mode is decision.transitions[0].from_mode is start and last.to_mode is expected
+    assert decision.run_policy == (expected is Mode.FLYING)
+    assert decision.motors_off == (expected in (Mode.DISARMED, Mode.TERMINATED))
+
+
+def test_unknown_commands_are_counted_and_change_nothing(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle)
+    sup.update(t, estimate(t), ["takeoff", "", 7, None])
+    assert sup.rejected_commands == 4 and sup.mode is Mode.FLYING
+
+
+def test_armed_idles_for_the_spin_up_then_flies_the_policy(vehicle):
+    sup, t = supervisor_in(Mode.ARMED, vehicle, spin_up_s=0.1)
+    t0 = sup.since_s
+    modes = []
+    for k in range(8):
+        now = t0 + PERIOD * (k + 1)
+        decision = sup.update(now, estimate(now))
+        modes.append(decision.mode)
+        if decision.mode is Mode.ARMED:
+            np.testing.assert_array_equal(decision.override, [vehicle.actuator.min] * 4)
+            assert not decision.run_policy
+    assert modes.index(Mode.FLYING) == 4                                # at t0 + 0.1 s
+
+
+def test_the_pose_timeout_is_two_control_periods_unless_configured(vehicle):
+    assert Supervisor(default_config(), vehicle, 0.02).pose_timeout_s == pytest.approx(0.04)
+    assert Supervisor(default_config(), vehicle, 0.004).pose_timeout_s == pytest.approx(0.008)
+    assert Supervisor(default_config(pose_timeout_s=0.1), vehicle, 0.004).pose_timeout_s == 0.1
+
+
+def fly_through_a_dropout(sup: Supervisor, t: float, seconds: float) -> tuple[list[Decision], float]:
+    """Ticks without a pose for `seconds`, then with poses again for 0.2 s."""
+    decisions, t_lost = [], t
+    for k in range(int(round((seconds + 0.2) / PERIOD))):
+        now = t + k * PERIOD
+        age = now - t_lost if now - t < seconds else 0.0
+        decisions.append(sup.update(now, estimate(now, position=(0.0, 0.0, -1.0), age=age)))
+    return decisions, t + len(decisions) * PERIOD
+
+
+def test_a_pose_returning_before_the_failsafe_timeout_recovers_without_a_transition(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle)
+    decisions, _ = fly_through_a_dropout(sup, t, 0.3)
+    assert all(d.mode is Mode.FLYING and d.run_policy and not d.transitions for d in decisions)
+    predicted = [d.predicted for d in decisions]
+    assert predicted[:3] == [False, False, False] and predicted[3] is True     # age 0.06 > 0.04
+    assert predicted[-10:] == [False] * 10 and sup.predicted_ticks == sum(predicted)
+
+
+def test_a_long_dropout_descends_at_the_fixed_thrust_for_the_set_time_then_disarms(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe={"action": "descend", "thrust_fraction": 0.9,
+                                                           "seconds": 1.0})
+    decisions = [sup.update(t + k * PERIOD, estimate(t + k * PERIOD, age=k * PERIOD)) for k in range(100)]
+    modes = [d.mode for d in decisions]
+    start = modes.index(Mode.FAILSAFE)
+    assert start * PERIOD == pytest.approx(0.52)                            # first tick with age > 0.5 s
+    end = modes.index(Mode.DISARMED)
+    assert (end - start) * PERIOD == pytest.approx(1.0)
+    descent = decisions[start].override
+    thrust = vehicle.actuator.thrust(descent)
+    np.testing.assert_allclose(thrust, 0.9 * vehicle.mass_kg * vehicle.gravity_mps2 / 4)
+    np.testing.assert_allclose(descent, vehicle.hover_command() * math.sqrt(0.9))
+    assert all(d.override is descent and not d.run_policy for d in decisions[start:end])
+    assert decisions[end].motors_off and decisions[end].override is None
+    reasons = [(tr.from_mode, tr.to_mode) for tr in sup.transitions]
+    assert reasons == [(Mode.DISARMED, Mode.ARMED), (Mode.ARMED, Mode.FLYING), (Mode.FLYING, Mode.FAILSAFE),
+                       (Mode.FAILSAFE, Mode.DISARMED)]
+    with pytest.raises(ValueError):
+        descent[0] = 0.0                                                    # shared, so read-only
+
+
+def test_a_cut_failsafe_turns_the_motors_off_on_the_same_tick(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe={"action": "cut"})
+    decision = sup.update(t, estimate(t, **OUTSIDE))
+    assert decision.mode is Mode.DISARMED and decision.motors_off
+    assert [(tr.from_mode, tr.to_mode) for tr in decision.transitions] == [
+        (Mode.FLYING, Mode.FAILSAFE), (Mode.FAILSAFE, Mode.DISARMED)]
+    assert decision.transitions[1].reason == "failsafe: motors cut"
+
+
+def test_arming_refusals_name_the_reason_and_are_counted(vehicle):
+    sup = Supervisor(default_config(), vehicle, PERIOD)
+    assert sup.arming_refusal(estimate()) is None
+    assert sup.arming_refusal(estimate(), driver_healthy=False) == "driver not healthy"
+    decision = sup.update(0.0, estimate(), ["arm"], driver_healthy=False)
+    assert decision.mode is Mode.DISARMED
+    assert decision.transitions[0].reason == "arm refused: driver not healthy"
+    refusal = "policy: metadata vehicle_sha256 ..."
+    mismatch = Supervisor(default_config(), vehicle, PERIOD, arm_refusal=refusal)
+    decision = mismatch.update(0.0, estimate(), ["arm"])
+    assert decision.transitions[0].reason == "arm refused: policy: metadata vehicle_sha256 ..."
+    assert mismatch.refusals == 1 and mismatch.report()["last_refusal"].startswith("policy")
+
+
+def test_terminated_stays_until_an_explicit_reset(vehicle):
+    sup, t = supervisor_in(Mode.TERMINATED, vehicle)
+    for k in range(5):
+        assert sup.update(t + k * PERIOD, estimate(), ["disarm"]).mode is Mode.TERMINATED
+    sup.reset(t + 1.0)
+    assert sup.mode is Mode.DISARMED and sup.transitions[-1].reason == "reset after termination"
+    assert sup.update(t + 1.02, estimate(), ["arm"]).mode is Mode.ARMED
+
+
+def test_transitions_are_plain_data_for_logs_and_status(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle)
+    plain = [tr.to_dict() for tr in sup.transitions]
+    assert plain[0] == {"t": 0.0, "from_mode": "DISARMED", "to_mode": "ARMED", "mode": "ARMED",
+                        "reason": "arm command: checks passed"}
+    assert "DISARMED -> ARMED" in str(sup.transitions[0])
+    assert sup.report()["mode"] == "FLYING" and sup.report()["transitions"] == 2
+
+
+def metadata(vehicle, **changes) -> dict[str, str]:
+    meta = {"obs_layout": LAYOUT, "action_low_rad_s": "100", "action_high_rad_s": "750",
+            "control_period_s": "0.02", "task": "position", "reward": "type2",
+            "vehicle_sha256": vehicle.sha256(), "train_steps": "1000", "seed": "0",
+            "producer_version": "quadrl test"}
+    return meta | changes
+
+
+def test_a_policy_that_fits_the_vehicle_and_configuration_matches(vehicle):
+    assert check_policy_matches(metadata(vehicle), vehicle, default_config()) is None
+    assert check_policy_matches(metadata(vehicle), vehicle, default_config(control_period_s=0.02)) is None
+
+
+@pytest.mark.parametrize("changes, config, key", [
+    ({"vehicle_sha256": "0" * 64}, {}, "vehicle_sha256"),
+    ({"action_low_rad_s": "0"}, {}, "action_low_rad_s"),
+    ({"action_high_rad_s": "800"}, {}, "action_high_rad_s"),
+    ({}, {"control_period_s": 0.004}, "control_period_s"),
+    ({"obs_layout": "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz,a1,a2,a3,a4,ix,iy,iz"}, {}, "obs_layout"),
+    ({"obs_layout": "x,y,z,bogus"}, {}, "metadata"),
+    ({"seed": "zero"}, {}, "metadata"),
+])
+def test_a_policy_that_does_not_fit_is_refused_naming_the_key(vehicle, changes, config, key):
+    mismatch = check_policy_matches(metadata(vehicle, **changes), vehicle, default_config(**config))
+    assert isinstance(mismatch, PolicyMismatch) and mismatch.key == key
+    assert key in mismatch or key == "metadata"
+
+
+def test_parsed_metadata_as_the_loader_gives_it_is_checked_the_same_way(vehicle):
+    from policy.metadata import parse_metadata
+
+    parsed = parse_metadata(metadata(vehicle, vehicle_sha256="f" * 64))
+    mismatch = check_policy_matches(parsed, vehicle, default_config())
+    assert mismatch.key == "vehicle_sha256" and "f" * 64 in mismatch and vehicle.sha256() in mismatch
+
+
+def test_an_update_is_cheap(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle)
+    state = estimate(t, position=(0.0, 0.0, -1.0))
+    start = time.perf_counter()
+    for k in range(5000):
+        sup.update(t + k * PERIOD, state)
+    assert (time.perf_counter() - start) / 5000 < 30e-6
