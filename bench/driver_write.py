@@ -3,9 +3,12 @@ rotor speeds to the motors, through the whole `MotorOutput` path (clamp, calibra
 encoding, the back-end's client library) into a fake at the lowest level:
 
 - `dryrun_write_us`: dry-run://, nothing faked (records in memory);
-- `pigpio_write_us`: pwm+pigpio at 400 Hz through the real `pigpio` client, one script run
-  per tick, against `drivers.fakes.pigpiod` in another process over loopback TCP;
-- `pigpio_per_command_write_us`: the same, one command per GPIO (the fallback path);
+- `pigpio_write_us`: pwm+pigpio at 400 Hz, the four PWM requests of a tick pipelined in one
+  send on the driver's own connection (`drivers.pigpio_pipeline`; the real `pigpio`
+  client sets the GPIOs up), against `drivers.fakes.pigpiod` in another process over
+  loopback TCP;
+- `pigpio_per_command_write_us`: the same through the `pigpio` client, one command and one
+  round trip per GPIO (`pipeline=False`);
 - `sysfs_write_us`: pwm+sysfs, one `pwrite` per channel into files in a temp directory;
 - `pca9685_write_us`: pwm+pca9685, one 16-byte block write to `drivers.fakes.pca9685_bus`;
 - `dshot_write_us`: dshot+serial (bidirectional) through real pyserial to the firmware's
@@ -47,23 +50,31 @@ def _speeds(n: int) -> list[list[float]]:
     return [[400 + 200 * math.sin(0.01 * k + m) for m in range(4)] for k in range(n)]
 
 
-def measure(motors, writes: int, runs: int) -> tuple[float, float]:
-    """(median over runs of the mean per write, p99 of single writes), microseconds."""
+def measure(motors, writes: int, runs: int, tick_s: float = 0.0) -> tuple[float, float]:
+    """(median over runs of the mean per write, p99 of single writes), microseconds.
+
+    `tick_s` > 0 spaces the writes as a control loop does, so that the peer process
+    (daemon, bridge, subscriber) has gone idle when a write arrives, as it has in flight.
+    The gap is spun, not slept: sleeping would add this VM's wake-from-idle cost to every
+    write (dry-run goes from ~2 to ~15 us), which is the machine, not the driver.
+    0 writes back to back: a peer that cannot keep up then sets the pace."""
     speeds = _speeds(writes)
     motors.arm()
     for s in speeds[: writes // 10]:          # warm-up
         motors.write(s)
     means, singles = [], []
-    clock = time.perf_counter_ns
+    clock, tick_ns = time.perf_counter_ns, int(tick_s * 1e9)
     for _ in range(runs):
-        start = clock()
-        last = start
+        total = 0
         for s in speeds:
+            start = clock()
             motors.write(s)
-            now = clock()
-            singles.append(now - last)
-            last = now
-        means.append((last - start) / writes / 1000)
+            took = clock() - start
+            singles.append(took)
+            total += took
+            while clock() - start < tick_ns:
+                pass
+        means.append(total / writes / 1000)
     motors.disarm()
     singles.sort()
     return statistics.median(means), singles[int(0.99 * (len(singles) - 1))] / 1000
@@ -99,12 +110,12 @@ def _stop(process, conn) -> None:
     process.join(timeout=5)
 
 
-def case_dryrun(writes, runs):
+def case_dryrun(writes, runs, tick_s):
     with open_driver("dry-run://?maxlen=1000") as motors:
-        return measure(motors, writes, runs)
+        return measure(motors, writes, runs, tick_s)
 
 
-def case_pigpio(writes, runs, batch=True):
+def case_pigpio(writes, runs, tick_s, pipeline=True):
     from drivers.calibration import default_calibration
     from drivers.interface import Unit
     from drivers.output import MotorOutput
@@ -114,38 +125,38 @@ def case_pigpio(writes, runs, batch=True):
     process, conn, port = _in_process(_serve_pigpiod)
     try:
         backend = PigpioBackend((17, 18, 27, 22), PwmSignal(rate_hz=400), host="127.0.0.1",
-                                port=port, batch=batch)
+                                port=port, pipeline=pipeline)
         with MotorOutput(backend, default_calibration(Unit.PWM_US), uri="pwm+pigpio") as motors:
-            return measure(motors, writes, runs)
+            return measure(motors, writes, runs, tick_s)
     finally:
         _stop(process, conn)
 
 
-def case_sysfs(writes, runs):
+def case_sysfs(writes, runs, tick_s):
     from drivers.fakes.sysfs_pwm import FakeSysfsPwm
 
     with tempfile.TemporaryDirectory() as root, FakeSysfsPwm(root) as tree:
         with open_driver("pwm+sysfs://pwmchip0/0,1,2,3?rate=400", root=tree.root) as motors:
-            return measure(motors, writes, runs)
+            return measure(motors, writes, runs, tick_s)
 
 
-def case_pca9685(writes, runs):
+def case_pca9685(writes, runs, tick_s):
     from drivers.fakes.pca9685_bus import FakePca9685Bus
 
     with open_driver("pwm+pca9685://i2c-1/0x40/0,1,2,3?rate=400", bus=FakePca9685Bus()) as motors:
-        return measure(motors, writes, runs)
+        return measure(motors, writes, runs, tick_s)
 
 
-def case_dshot(writes, runs):
+def case_dshot(writes, runs, tick_s):
     process, conn, port = _in_process(_serve_bridge)
     try:
         with open_driver(f"dshot+serial://{port}?bidir=1") as motors:
-            return measure(motors, writes, runs)
+            return measure(motors, writes, runs, tick_s)
     finally:
         _stop(process, conn)
 
 
-def case_sim(writes, runs):
+def case_sim(writes, runs, tick_s):
     import zenoh
 
     from drivers.sim import peer_config
@@ -162,21 +173,27 @@ def case_sim(writes, runs):
             while not received and time.monotonic() < deadline:   # wait for the route
                 motors.write([400.0] * 4)
                 time.sleep(0.01)
-            return measure(motors, writes, runs)
+            return measure(motors, writes, runs, tick_s)
     finally:
         subscriber.undeclare()
         subscriber_session.close()
 
 
 CASES = (("dryrun", case_dryrun, 20000), ("pigpio", case_pigpio, 3000),
-         ("pigpio_per_command", lambda w, r: case_pigpio(w, r, batch=False), 3000),
+         ("pigpio_per_command", lambda w, r, t: case_pigpio(w, r, t, pipeline=False), 3000),
          ("sysfs", case_sysfs, 10000), ("pca9685", case_pca9685, 10000),
          ("dshot", case_dshot, 5000), ("sim", case_sim, 10000))
 
 
 def main() -> None:
     parser = bench_parser(__doc__, runs=5)
+    parser.add_argument("--tick-ms", type=float, default=0.0,
+                        help="space the writes this far apart, as a control loop does "
+                             "(default: 0, back to back)")
+    parser.add_argument("--paced-writes", type=int, default=500,
+                        help="writes per run when --tick-ms is given (default: 500)")
     args = parser.parse_args()
+    tick_s = args.tick_ms / 1000
     import logging
 
     logging.disable(logging.WARNING)         # the bundled-calibration notice, once per case
@@ -185,7 +202,7 @@ def main() -> None:
           f"{platform.python_version()}, median of {args.runs} runs; target <= {TARGET_US:g} us")
     print(f"{'case':<32}{'median us/write':>16}{'p99 us':>10}")
     for name, case, writes in CASES:
-        median, p99 = case(writes, args.runs)
+        median, p99 = case(writes if not tick_s else args.paced_writes, args.runs, tick_s)
         figures[f"{name}_write_us"], figures[f"{name}_write_p99_us"] = median, p99
         flag = "" if median <= TARGET_US else "   over target"
         print(f"{name + '_write_us':<32}{median:>16.1f}{p99:>10.1f}{flag}")

@@ -8,22 +8,23 @@
   and `set_PWM_dutycycle(pulse in us)`; the pulse resolution is the daemon's sample rate
   (5 us by default, `pigpiod -s 1` for 1 us).
 
-One tick is one socket round trip: at start the back-end stores a four-line pigpio script
-(`servo 17 p0 servo 18 p1 ...`) in the daemon and each `output` runs it with the four pulse
-widths as parameters (`run_script`), instead of four commands. Should the daemon refuse to
-run it (the previous run not finished, say), that tick falls back to one command per GPIO.
+The `pigpio.pi` client sets the GPIOs up. Each tick's four pulse commands go out on a
+second connection of our own as one pipelined write (`drivers.pigpio_pipeline`): the
+same SERVO/PWM requests the client sends, without waiting a round trip for each reply.
+The replies are checked on the next write, so an error surfaces one write late, named;
+the start-up disarm pulse and `close` wait for every reply, so a GPIO the daemon refuses
+fails at start and the disarm pulse has been applied when `close` returns.
+`pipeline=False` sends each command through the client and waits for its reply.
 """
 
 from __future__ import annotations
 
-import logging
-import time
+import struct
 from collections.abc import Sequence
 
 from drivers.interface import Unit
+from drivers.pigpio_pipeline import PWM, SERVO, CommandPipeline
 from drivers.pwm import DISARM_US, PwmProtocol, PwmSignal
-
-log = logging.getLogger(__name__)
 
 
 def _import_pigpio():
@@ -35,15 +36,18 @@ def _import_pigpio():
 
 
 class PigpioBackend:
-    """Four ESC outputs on GPIOs (BCM numbers, slot order) through pigpiod."""
+    """Four ESC outputs on GPIOs (BCM numbers, slot order) through pigpiod.
+
+    `timeout_s`: how long a write (or `close`) waits for a daemon that has fallen two
+    writes behind before it raises `TimeoutError`.
+    """
 
     unit = Unit.PWM_US
     disarm_value = DISARM_US
 
     def __init__(self, gpios: Sequence[int], signal: PwmSignal, host: str = "localhost",
-                 port: int = 8888, pi=None, batch: bool = True):
+                 port: int = 8888, pi=None, pipeline: bool = True, timeout_s: float = 0.1):
         pigpio = _import_pigpio()
-        self._error = pigpio.error
         gpios = tuple(int(g) for g in gpios)
         if len(set(gpios)) != len(gpios) or not all(0 <= g <= 31 for g in gpios):
             raise ValueError(f"pwm+pigpio needs distinct GPIOs 0-31, got {gpios}")
@@ -56,19 +60,33 @@ class PigpioBackend:
         if not self.pi.connected:
             raise OSError(f"cannot reach the pigpio daemon at {host}:{port} "
                           "(is it running? `sudo pigpiod`)")
-        self._params = [0] * len(gpios)
-        self._script = None
+        self._where = f"{host}:{port}"
+        self._pulses = [0] * len(gpios)
+        self._pipeline: CommandPipeline | None = None
+        op = SERVO if self.servo else PWM
+        self._fields = [word for gpio in gpios for word in (op, gpio, 0, 0)]
+        self._requests = struct.Struct("<" + "IIII" * len(gpios))
+        self._buffer = bytearray(self._requests.size)
         try:
             self._configure(pigpio)
-            if batch:
-                self._script = self._store_script(pigpio)
+            if pipeline:
+                daemon = self.pi.sl.s.getpeername()[:2]     # the daemon the client talks to
+                self._pipeline = CommandPipeline(*daemon, commands=frozenset({op}),
+                                                 timeout_s=timeout_s,
+                                                 max_unanswered=3 * len(gpios))
+            self.output([self.disarm_value] * len(gpios))
+            self.flush()
         except BaseException:
-            self.close()
+            self._release(confirm=False)
             raise
 
     def _configure(self, pigpio) -> None:
         for gpio in self.gpios:
-            self.pi.set_mode(gpio, pigpio.OUTPUT)
+            try:
+                self.pi.set_mode(gpio, pigpio.OUTPUT)
+            except pigpio.error as exc:
+                raise OSError(f"pigpio daemon {self._where}: GPIO {gpio} cannot be an output: "
+                              f"{exc} (is it in the daemon's -x permission mask?)") from None
             if self.servo:
                 continue
             rate = round(self.signal.rate_hz)
@@ -79,50 +97,58 @@ class PigpioBackend:
                                  "frequencies, e.g. 50, 100, 200, 250, 400, 500 Hz at 5 us)")
             self.pi.set_PWM_range(gpio, round(self.signal.period_us))
 
-    def _store_script(self, pigpio) -> int:
-        op = "servo" if self.servo else "pwm"
-        text = " ".join(f"{op} {g} p{i}" for i, g in enumerate(self.gpios))
-        script = self.pi.store_script(text.encode())
-        deadline = time.monotonic() + 2.0
-        while self.pi.script_status(script)[0] != pigpio.PI_SCRIPT_HALTED:  # it starts INITING
-            if time.monotonic() > deadline:
-                raise OSError(f"pigpio script {script} did not become ready")
-            time.sleep(0.001)
-        return script
+    @property
+    def command_errors(self) -> int:
+        """Error replies the daemon has sent to pipelined commands."""
+        return self._pipeline.errors if self._pipeline is not None else 0
 
     def output(self, commands: Sequence[float]) -> None:
-        params, scale = self._params, self.signal.scale
-        for i in range(len(params)):
-            params[i] = int(commands[i] * scale + 0.5)
-        if self._script is not None:
-            try:
-                self.pi.run_script(self._script, params)
-                return
-            except self._error as exc:
-                log.warning("pigpio run_script refused (%s): one command per GPIO this tick", exc)
-        self._output_each(params)
+        pulses, scale = self._pulses, self.signal.scale
+        for i in range(len(pulses)):
+            pulses[i] = int(commands[i] * scale + 0.5)
+        pipeline = self._pipeline
+        if pipeline is None:
+            self._output_each(pulses)
+            return
+        fields = self._fields
+        for i, pulse in enumerate(pulses):
+            fields[4 * i + 2] = pulse
+        self._requests.pack_into(self._buffer, 0, *fields)
+        pipeline.send(self._buffer, len(pulses))
 
-    def _output_each(self, params) -> None:
+    def _output_each(self, pulses) -> None:
         if self.servo:
-            for gpio, pulse in zip(self.gpios, params):
+            for gpio, pulse in zip(self.gpios, pulses):
                 self.pi.set_servo_pulsewidth(gpio, pulse)
         else:
-            for gpio, pulse in zip(self.gpios, params):
+            for gpio, pulse in zip(self.gpios, pulses):
                 self.pi.set_PWM_dutycycle(gpio, pulse)
+
+    def flush(self) -> None:
+        """Waits until the daemon has applied every pulse sent; raises any error reply."""
+        if self._pipeline is not None:
+            self._pipeline.sync()
 
     def rotor_speeds(self) -> None:
         return None
 
     def close(self) -> None:
-        """Leaves every GPIO at its last pulse (the disarm pulse, after `MotorOutput.close`)."""
+        """Waits for the daemon to apply the last pulses (the disarm pulse, after
+        `MotorOutput.close`), then disconnects; each GPIO keeps producing its last pulse.
+        Raises, after disconnecting, when the daemon refused or did not confirm them."""
+        self._release(confirm=True)
+
+    def _release(self, confirm: bool) -> None:
         pi, self.pi = self.pi, None
         if pi is None:
             return
-        if self._script is not None and pi.connected:
-            try:
-                pi.delete_script(self._script)
-            except self._error:
-                pass
-        self._script = None
-        if self._own_pi:
-            pi.stop()
+        try:
+            if self._pipeline is not None:
+                try:
+                    if confirm:
+                        self._pipeline.sync()
+                finally:
+                    self._pipeline.close()
+        finally:
+            if self._own_pi:
+                pi.stop()

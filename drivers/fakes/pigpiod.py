@@ -1,17 +1,22 @@
 """A fake pigpio daemon on loopback that speaks pigpiod's socket protocol, so the real
-`pigpio` Python client can be exercised without a Raspberry Pi.
+`pigpio` Python client (and `drivers.pigpio_pipeline`) can be exercised without a Pi.
 
-The protocol (pigpio's `pigpiod_if2.c`, `pigpio.py`): every request is 16 bytes,
-`struct 'IIII'` = (cmd, p1, p2, p3); for the commands with an extension p3 is its length
-in bytes and the extension follows. Every reply is 16 bytes, the request's cmd, p1, p2
-echoed and the signed result in the last word; a few commands (script status) send
-`result` further bytes after it. A connection that sends NOIB becomes the client's
-notification stream; the client closes it with NC.
+The protocol (pigpio's `pigpio.c` `pthSocketThreadHandler`, `pigpio.py`): every request is
+16 bytes, `struct '<IIII'` = (cmd, p1, p2, p3); when p3 is not 0 an extension of p3 bytes
+follows. Every reply is 16 bytes: the request's cmd, p1, p2 echoed and the signed result
+in the last word. pigpiod serves each connection with one thread that reads one request,
+executes it and writes its reply before reading the next, so requests sent back to back
+run in the order sent and are answered in that order; this fake does the same, one thread
+per connection (it writes the replies to everything one `recv` brought in with one
+`sendall`: the same byte stream, fewer system calls). A connection that sends NOIB
+becomes the client's notification stream; the client closes it with NC.
 
-Modelled: modes, servo pulses (0 or 500-2500 us), PWM frequency (pigpio's table at a
-5 us sample rate), range and duty cycle, and scripts made of `servo`/`s` and `pwm`/`p`
-lines with literal or p0-p9 arguments (stored INITING, HALTED once polled). Everything
-a client sends is kept in `log` as (cmd, p1, p2, extension) for tests.
+Modelled: modes, servo pulses (0 or 500-2500 us), PWM frequency (pigpio's table at a 5 us
+sample rate), range and duty cycle, the tick, and the daemon's permission mask (`pigpiod
+-x`: a write to a GPIO outside it answers PI_NOT_PERMITTED). For tests: `pause()` stops
+the daemon executing (requests queue in the socket, as behind a stalled pigpiod),
+`reply_chunk` sends replies in pieces of that many bytes, `log` keeps every request as
+(cmd, p1, p2, extension).
 """
 
 from __future__ import annotations
@@ -19,23 +24,25 @@ from __future__ import annotations
 import socket
 import struct
 import threading
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
 
 # command numbers (pigpio.py `_PI_CMD_*`)
 MODES, WRITE, PWM, PRS, PFS, SERVO, BR1, TICK, HWVER = 0, 4, 5, 6, 7, 8, 10, 16, 17
-NC, PRG, PFG, PRRG, PIGPV = 21, 22, 23, 24, 26
-PROC, PROCD, PROCR, PROCS, PROCP, GPW, NOIB = 38, 39, 40, 41, 45, 84, 99
-EXTENDED = {PROC, PROCR}
+NC, PRG, PFG, PRRG, PIGPV, GPW, NOIB = 21, 22, 23, 24, 26, 84, 99
+GPIO_WRITES = {MODES, WRITE, PWM, PRS, PFS, SERVO}       # refused outside the permission mask
+GPIO_COMMANDS = GPIO_WRITES | {PRG, PFG, PRRG, GPW}
 
 # error codes (pigpio.py)
 PI_BAD_USER_GPIO, PI_BAD_MODE, PI_BAD_PULSEWIDTH, PI_BAD_DUTYCYCLE = -2, -4, -7, -8
-PI_BAD_DUTYRANGE, PI_BAD_SCRIPT, PI_BAD_SCRIPT_ID, PI_UNKNOWN_COMMAND = -21, -47, -48, -88
-PI_SCRIPT_INITING, PI_SCRIPT_HALTED = 0, 1
+PI_BAD_DUTYRANGE, PI_NOT_PERMITTED, PI_UNKNOWN_COMMAND = -21, -41, -88
 
 # pigpio's PWM frequencies at the default 5 us sample rate, highest first
 FREQUENCIES_5US = (8000, 4000, 2000, 1600, 1000, 800, 500, 400, 320, 250, 200, 160, 100, 80,
                    50, 40, 20, 10)
 SAMPLE_US = 5
+_REQUEST = struct.Struct("<IIII")
+_REPLY = struct.Struct("<IIIi")
 
 
 @dataclass
@@ -58,22 +65,22 @@ class Gpio:
         return samples * SAMPLE_US
 
 
-@dataclass
-class Script:
-    lines: list[tuple[str, int, str]]          # (op, gpio, argument: literal or pN)
-    polled: int = 0
-    params: list[int] = field(default_factory=lambda: [0] * 10)
-
-
 class FakePigpiod:
-    """`with FakePigpiod() as daemon: pigpio.pi("127.0.0.1", daemon.port)`."""
+    """`with FakePigpiod() as daemon: pigpio.pi("127.0.0.1", daemon.port)`.
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0):
+    `permitted`: the GPIOs a client may write (None: all of 0-31); may be changed while
+    clients are connected.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, permitted: set[int] | None = None,
+                 reply_chunk: int = 0):
         self.gpios = {g: Gpio() for g in range(54)}
-        self.scripts: dict[int, Script] = {}
+        self.permitted = permitted
+        self.reply_chunk = reply_chunk
         self.log: list[tuple[int, int, int, bytes]] = []
-        self.refuse_script_runs = 0                  # answer PROCR with PI_NOT_HALTED n times
         self._lock = threading.Lock()
+        self._running_commands = threading.Event()
+        self._running_commands.set()
         self._server = socket.create_server((host, port))
         self.host, self.port = self._server.getsockname()[:2]
         self._threads: list[threading.Thread] = []
@@ -91,7 +98,9 @@ class FakePigpiod:
         self.close()
 
     def close(self) -> None:
+        """Stops serving and drops every connection (a daemon that went away)."""
         self._running = False
+        self._running_commands.set()
         try:
             socket.create_connection((self.host, self.port), timeout=1).close()  # wake accept
         except OSError:
@@ -104,6 +113,13 @@ class FakePigpiod:
                 pass
         for thread in [self._accept, *self._threads]:
             thread.join(timeout=2)
+
+    def pause(self) -> None:
+        """Stop executing requests: they queue in the sockets until `resume`."""
+        self._running_commands.clear()
+
+    def resume(self) -> None:
+        self._running_commands.set()
 
     def _accept_loop(self) -> None:
         while self._running:
@@ -120,57 +136,72 @@ class FakePigpiod:
             self._threads.append(thread)
             thread.start()
 
-    @staticmethod
-    def _recv_exactly(conn: socket.socket, n: int) -> bytes | None:
-        buf = bytearray()
-        while len(buf) < n:
-            chunk = conn.recv(n - len(buf))
-            if not chunk:
-                return None
-            buf.extend(chunk)
-        return bytes(buf)
-
     def _serve(self, conn: socket.socket) -> None:
+        inbox = bytearray()
         try:
             while True:
-                head = self._recv_exactly(conn, 16)
-                if head is None:
+                chunk = conn.recv(65536)
+                if not chunk:
                     return
-                cmd, p1, p2, p3 = struct.unpack("<IIII", head)
-                ext = b""
-                if cmd in EXTENDED and p3:
-                    ext = self._recv_exactly(conn, p3)
-                    if ext is None:
-                        return
-                with self._lock:
-                    self.log.append((cmd, p1, p2, ext))
-                    if cmd == NC:                 # the client ends its notification stream
-                        return
-                    result, extra = self._execute(cmd, p1, p2, ext)
-                conn.sendall(struct.pack("<IIIi", cmd, p1, p2, result) + extra)
+                inbox += chunk
+                self._running_commands.wait()
+                if not self._running:
+                    return
+                replies, used, stop = self._execute_all(inbox)
+                del inbox[:used]
+                self._send(conn, replies)
+                if stop:
+                    return
         except OSError:
             return
         finally:
             conn.close()
 
+    def _execute_all(self, inbox: bytearray) -> tuple[bytes, int, bool]:
+        """Runs every complete request in `inbox`, in order: (replies, bytes used, NC seen)."""
+        replies, offset = bytearray(), 0
+        while len(inbox) - offset >= 16:
+            cmd, p1, p2, p3 = _REQUEST.unpack_from(inbox, offset)
+            if len(inbox) - offset - 16 < p3:
+                break                              # the extension has not all arrived
+            ext = bytes(inbox[offset + 16:offset + 16 + p3])
+            offset += 16 + p3
+            with self._lock:
+                self.log.append((cmd, p1, p2, ext))
+                if cmd == NC:                      # the client ends its notification stream
+                    return bytes(replies), offset, True
+                result = self._execute(cmd, p1, p2)
+            replies += _REPLY.pack(cmd, p1, p2, result)
+        return bytes(replies), offset, False
+
+    def _send(self, conn: socket.socket, replies: bytes) -> None:
+        if not self.reply_chunk:
+            conn.sendall(replies)
+            return
+        for start in range(0, len(replies), self.reply_chunk):
+            conn.sendall(replies[start:start + self.reply_chunk])
+            time.sleep(0.0002)                     # let each piece arrive on its own
+
     # --- the GPIO model ----------------------------------------------------------------
 
-    def _execute(self, cmd: int, p1: int, p2: int, ext: bytes) -> tuple[int, bytes]:
-        if cmd in (BR1, TICK):
-            return 0, b""
+    def _execute(self, cmd: int, p1: int, p2: int) -> int:
+        if cmd == BR1:
+            return 0
+        if cmd == TICK:
+            return (time.monotonic_ns() // 1000) % 2**31    # microseconds, wrapping
         if cmd == HWVER:
-            return 0xA020D3, b""                   # Raspberry Pi 3B+
+            return 0xA020D3                        # Raspberry Pi 3B+
         if cmd == PIGPV:
-            return 79, b""
+            return 79
         if cmd == NOIB:
-            return 0, b""                          # notification handle 0
-        if cmd in (PROC, PROCR, PROCP, PROCD, PROCS):
-            return self._script_command(cmd, p1, ext)
-        if cmd in (MODES, WRITE, PWM, PRS, PFS, SERVO, PRG, PFG, PRRG, GPW):
+            return 0                               # notification handle 0
+        if cmd in GPIO_COMMANDS:
             if p1 > 31:
-                return PI_BAD_USER_GPIO, b""
-            return self._gpio_command(cmd, self.gpios[p1], p2), b""
-        return PI_UNKNOWN_COMMAND, b""
+                return PI_BAD_USER_GPIO
+            if cmd in GPIO_WRITES and self.permitted is not None and p1 not in self.permitted:
+                return PI_NOT_PERMITTED
+            return self._gpio_command(cmd, self.gpios[p1], p2)
+        return PI_UNKNOWN_COMMAND
 
     def _gpio_command(self, cmd: int, gpio: Gpio, value: int) -> int:
         if cmd == MODES:
@@ -204,57 +235,6 @@ class FakePigpiod:
         elif cmd == GPW:
             return gpio.servo_us
         return 0
-
-    def _script_command(self, cmd: int, script_id: int, ext: bytes) -> tuple[int, bytes]:
-        if cmd == PROC:
-            lines = self._parse_script(ext.decode("ascii", "replace"))
-            if lines is None:
-                return PI_BAD_SCRIPT, b""
-            new_id = max(self.scripts, default=-1) + 1
-            self.scripts[new_id] = Script(lines)
-            return new_id, b""
-        script = self.scripts.get(script_id)
-        if script is None:
-            return PI_BAD_SCRIPT_ID, b""
-        if cmd == PROCP:
-            script.polled += 1
-            status = PI_SCRIPT_INITING if script.polled == 1 else PI_SCRIPT_HALTED
-            return 44, struct.pack("<11i", status, *script.params)
-        if cmd == PROCD:
-            del self.scripts[script_id]
-            return 0, b""
-        if cmd == PROCS:
-            return 0, b""
-        # PROCR: run to completion at once (the real daemon runs it in its script thread)
-        if script.polled < 2:
-            return -62, b""                       # PI_NOT_HALTED: still initialising
-        if self.refuse_script_runs:
-            self.refuse_script_runs -= 1
-            return -62, b""
-        count = len(ext) // 4
-        script.params[:count] = struct.unpack(f"<{count}I", ext[:4 * count])
-        for op, gpio, arg in script.lines:
-            value = script.params[int(arg[1:])] if arg.startswith("p") else int(arg)
-            result = self._gpio_command(SERVO if op == "servo" else PWM, self.gpios[gpio], value)
-            if result < 0:
-                return 0, b""                      # the real daemon fails the script silently
-        return 0, b""
-
-    @staticmethod
-    def _parse_script(text: str) -> list[tuple[str, int, str]] | None:
-        words = text.split()
-        aliases = {"s": "servo", "servo": "servo", "p": "pwm", "pwm": "pwm"}
-        if len(words) % 3:
-            return None
-        lines = []
-        for i in range(0, len(words), 3):
-            op, gpio, arg = words[i].lower(), words[i + 1], words[i + 2].lower()
-            if op not in aliases or not gpio.isdigit() or int(gpio) > 31:
-                return None
-            if not (arg.isdigit() or (arg[0] == "p" and arg[1:].isdigit() and int(arg[1:]) < 10)):
-                return None
-            lines.append((aliases[op], int(gpio), arg))
-        return lines
 
     # --- what tests read ---------------------------------------------------------------
 

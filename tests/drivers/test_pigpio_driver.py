@@ -1,19 +1,35 @@
-"""pwm+pigpio through the real `pigpio` client against a fake daemon on loopback
-(drivers.pwm_pigpio, drivers.fakes.pigpiod)."""
+"""pwm+pigpio through the real `pigpio` client and the pipelined command connection
+against a fake daemon on loopback (drivers.pwm_pigpio, drivers.pigpio_pipeline,
+drivers.fakes.pigpiod)."""
 
 from __future__ import annotations
 
+import signal
 import socket
 import struct
+import subprocess
+import sys
+import textwrap
+import threading
 import time
+from pathlib import Path
 
 import pigpio
 import pytest
 
 from drivers import open_driver
+from drivers.calibration import default_calibration
 from drivers.fakes import pigpiod as fake
+from drivers.interface import Unit
+from drivers.output import MotorOutput
+from drivers.pigpio_pipeline import PigpioCommandError
+from drivers.pwm import PwmSignal
+from drivers.pwm_pigpio import PigpioBackend
 
+ROOT = Path(__file__).resolve().parents[2]
 GPIOS = (17, 18, 27, 22)
+SPEEDS = [100.0, 425.0, 750.0, 262.5]            # -> 1100, 1550, 2000, 1325 us by default
+WIDTHS = [1100, 1550, 2000, 1325]
 
 
 @pytest.fixture
@@ -26,8 +42,27 @@ def uri(daemon, query="") -> str:
     return f"pwm+pigpio://17,18,27,22?host=127.0.0.1&port={daemon.port}{query}"
 
 
+def motors_on(daemon, rate_hz=50.0, **backend_options) -> MotorOutput:
+    backend = PigpioBackend(GPIOS, PwmSignal(rate_hz=rate_hz), host="127.0.0.1",
+                            port=daemon.port, **backend_options)
+    return MotorOutput(backend, default_calibration(Unit.PWM_US), uri="pwm+pigpio")
+
+
+def resume_soon(daemon, after_s=0.02) -> None:
+    """Resume a paused daemon from another thread while this one is blocked on it."""
+    threading.Timer(after_s, daemon.resume).start()
+
+
 def pulses(daemon) -> list[float]:
     return [daemon.pulse_us(g) for g in GPIOS]
+
+
+def settle(daemon, expected, timeout=2.0) -> list[float]:
+    """The pulses once the daemon has run what was sent (a pipelined write returns first)."""
+    deadline = time.monotonic() + timeout
+    while pulses(daemon) != expected and time.monotonic() < deadline:
+        time.sleep(0.001)
+    return pulses(daemon)
 
 
 def test_the_fake_daemon_answers_the_real_client_in_pigpios_16_byte_format(daemon):
@@ -44,37 +79,174 @@ def test_the_fake_daemon_answers_the_real_client_in_pigpios_16_byte_format(daemo
         pi.stop()
 
 
+def test_the_fake_daemon_answers_requests_sent_back_to_back_in_order(daemon):
+    requests = b"".join(struct.pack("<IIII", fake.SERVO, g, w, 0) for g, w in zip(GPIOS, WIDTHS))
+    with socket.create_connection(("127.0.0.1", daemon.port)) as s:
+        s.sendall(requests + struct.pack("<IIII", fake.SERVO, 4, 3000, 0))
+        replies = b""
+        while len(replies) < 80:
+            replies += s.recv(80 - len(replies))
+    answered = [struct.unpack_from("<IIIi", replies, 16 * i) for i in range(5)]
+    assert answered == [(fake.SERVO, g, w, 0) for g, w in zip(GPIOS, WIDTHS)] + \
+        [(fake.SERVO, 4, 3000, fake.PI_BAD_PULSEWIDTH)]
+
+
 def test_50_hz_pwm_uses_servo_pulses_at_the_calibrated_widths(daemon):
     with open_driver(uri(daemon)) as motors:
-        assert pulses(daemon) == [1000.0] * 4
+        assert pulses(daemon) == [1000.0] * 4          # start-up waits for the disarm pulse
         assert {c[1] for c in daemon.commands(fake.MODES)} == set(GPIOS)
         motors.arm()
-        motors.write([100.0, 425.0, 750.0, 262.5])
-        assert pulses(daemon) == [1100.0, 1550.0, 2000.0, 1325.0]
+        motors.write(SPEEDS)
+        assert settle(daemon, WIDTHS) == WIDTHS
+    assert pulses(daemon) == [1000.0] * 4              # close waits for the disarm pulse
+
+
+def test_a_write_hands_the_daemon_four_servo_requests_without_waiting_for_a_reply(daemon):
+    with motors_on(daemon) as motors:
+        motors.arm()
+        motors.backend.flush()                         # the constructor's disarm pulse applied
+        before = len(daemon.log)
+        daemon.pause()                                 # nothing will be answered
+        start = time.perf_counter()
+        motors.write(SPEEDS)
+        took = time.perf_counter() - start
+        assert took < 0.05 and len(daemon.log) == before and pulses(daemon) == [1000.0] * 4
+        daemon.resume()
+        assert settle(daemon, WIDTHS) == WIDTHS
+        assert [c[:3] for c in daemon.log[before:]] == \
+            [(fake.SERVO, g, w) for g, w in zip(GPIOS, WIDTHS)]
+
+
+def test_writes_run_in_the_order_sent_and_the_last_one_stays(daemon):
+    with motors_on(daemon) as motors:
+        motors.arm()
+        motors.backend.flush()
+        before = len(daemon.log)
+        sent = []
+        for k in range(50):
+            motors.write([100.0 + 13 * k, 750.0 - 13 * k, 100.0 + 13 * k, 425.0])   # 18 us steps
+            sent += [(fake.SERVO, g, w) for g, w in zip(GPIOS, (1100 + 18 * k, 2000 - 18 * k,
+                                                                1100 + 18 * k, 1550))]
+        motors.backend.flush()
+        assert [c[:3] for c in daemon.log[before:] if c[0] == fake.SERVO] == sent
+        assert pulses(daemon) == [1982.0, 1118.0, 1982.0, 1550.0]
+
+
+def test_a_daemon_two_writes_behind_makes_the_next_write_wait_then_time_out(daemon):
+    with motors_on(daemon, timeout_s=0.05) as motors:
+        motors.arm()
+        motors.backend.flush()
+        daemon.pause()
+        motors.write([165.0] * 4)                      # 1190 us
+        motors.write([230.0] * 4)                      # 1280 us
+        motors.write([295.0] * 4)                      # 1370 us: three writes may be in flight
+        start = time.monotonic()
+        with pytest.raises(TimeoutError, match=r"pigpio daemon 127\.0\.0\.1:\d+ did not answer "
+                                               r"for 50 ms \(\d+ requests unanswered\)"):
+            motors.write([360.0] * 4)                  # 1460 us
+        assert 0.04 < time.monotonic() - start < 1.0
+        daemon.resume()                                 # every write was still sent, in order
+        motors.backend.flush()
+        widths = [c[2] for c in daemon.commands(fake.SERVO)][-16:]
+        assert widths == [1190] * 4 + [1280] * 4 + [1370] * 4 + [1460] * 4
     assert pulses(daemon) == [1000.0] * 4
 
 
-def test_one_tick_is_one_script_run_carrying_the_four_pulse_widths(daemon):
-    with open_driver(uri(daemon)) as motors:
-        (stored,) = daemon.commands(fake.PROC)
-        assert stored[3] == b"servo 17 p0 servo 18 p1 servo 27 p2 servo 22 p3"
-        before = len(daemon.log)
+def test_an_error_reply_is_raised_on_the_next_write_naming_the_gpio_and_value(daemon):
+    with motors_on(daemon) as motors:
         motors.arm()
-        motors.write([100.0, 425.0, 750.0, 262.5])
-        (run,) = daemon.log[before:]
-        assert run[0] == fake.PROCR and run[3] == struct.pack("<4I", 1100, 1550, 2000, 1325)
+        motors.write(SPEEDS)
+        motors.backend.flush()
+        daemon.permitted = {17, 18, 22}                 # GPIO 27 revoked in flight
+        with pytest.raises(PigpioCommandError, match=r"refused servo pulse 1550 on GPIO 27: .*"
+                                                     r"\(error -41\)") as caught:
+            for _ in range(100):                        # the reply arrives within a write or two
+                motors.write([425.0] * 4)
+                time.sleep(0.001)
+        assert (caught.value.gpio, caught.value.value, caught.value.code) == (27, 1550, -41)
+        assert motors.backend.command_errors >= 1
+        assert [daemon.pulse_us(g) for g in (17, 18, 22)] == [1550.0] * 3
+        daemon.permitted = None
+        try:
+            motors.backend.flush()                      # the failing write's own reply may be queued
+        except PigpioCommandError as late:
+            assert late.gpio == 27
+    assert pulses(daemon) == [1000.0] * 4
 
 
-def test_a_refused_script_run_falls_back_to_one_servo_command_per_gpio(daemon):
-    with open_driver(uri(daemon)) as motors:
+def test_an_error_reply_to_the_last_write_is_raised_by_flush_and_close(daemon):
+    motors = motors_on(daemon)
+    motors.arm()
+    motors.backend.flush()
+    daemon.permitted = {17, 18, 27}
+    daemon.pause()
+    motors.write(SPEEDS)                                # not answered yet: nothing to raise
+    daemon.resume()
+    with pytest.raises(PigpioCommandError, match="refused servo pulse 1325 on GPIO 22"):
+        motors.backend.flush()
+    daemon.pause()
+    with pytest.raises(PigpioCommandError, match="refused servo pulse 1000 on GPIO 22"):
+        resume_soon(daemon)
+        motors.close()                                  # the disarm pulse, refused on 22
+    assert [daemon.pulse_us(g) for g in (17, 18, 27)] == [1000.0] * 3
+
+
+def test_a_gpio_the_daemon_does_not_permit_fails_at_start_naming_it():
+    with fake.FakePigpiod(permitted={17, 18, 22}) as daemon:
+        with pytest.raises(OSError, match=r"GPIO 27 cannot be an output.*permission mask"):
+            open_driver(uri(daemon))
+
+
+def test_replies_that_arrive_in_pieces_are_reassembled(daemon):
+    with motors_on(daemon) as motors:
         motors.arm()
-        daemon.refuse_script_runs = 1
+        daemon.reply_chunk = 5          # (the pigpio client itself expects whole replies)
+        for k in range(30):
+            motors.write([100.0 + 13 * k] * 4)
+        motors.backend.flush()
+        assert pulses(daemon) == [1622.0] * 4 and motors.backend.command_errors == 0
+        daemon.permitted = {17, 18, 27}
+        daemon.pause()
+        motors.write(SPEEDS)
+        daemon.resume()
+        with pytest.raises(PigpioCommandError, match="refused servo pulse 1325 on GPIO 22"):
+            motors.backend.flush()
+        daemon.permitted = None
+        daemon.reply_chunk = 0
+
+
+def test_a_daemon_that_goes_away_is_a_connection_error_not_a_hang():
+    daemon = fake.FakePigpiod()
+    motors = motors_on(daemon)
+    motors.arm()
+    motors.write(SPEEDS)
+    daemon.close()
+    with pytest.raises(ConnectionError, match=r"pigpio daemon 127\.0\.0\.1:\d+"):
+        for _ in range(100):
+            motors.write(SPEEDS)
+            time.sleep(0.002)
+    with pytest.raises(ConnectionError, match="unusable"):
+        motors.backend.flush()
+
+
+def test_the_pipeline_connection_disables_nagle(daemon):
+    with motors_on(daemon) as motors:
+        fd = socket.socket(fileno=motors.backend._pipeline.fileno())
+        try:
+            assert fd.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 1
+        finally:
+            fd.detach()
+
+
+def test_one_command_per_reply_mode_sends_the_same_requests(daemon):
+    with motors_on(daemon, pipeline=False) as motors:
+        motors.arm()
+        motors.backend.flush()                          # nothing to wait for: no pipeline
         before = len(daemon.log)
-        motors.write([425.0] * 4)
-        sent = daemon.log[before:]
-        assert [c[0] for c in sent] == [fake.PROCR] + [fake.SERVO] * 4
-        assert [(c[1], c[2]) for c in sent[1:]] == [(g, 1550) for g in GPIOS]
-        assert pulses(daemon) == [1550.0] * 4
+        motors.write(SPEEDS)
+        assert pulses(daemon) == WIDTHS                 # each reply awaited: applied at once
+        assert [c[:3] for c in daemon.log[before:]] == \
+            [(fake.SERVO, g, w) for g, w in zip(GPIOS, WIDTHS)]
 
 
 def test_400_hz_uses_pigpio_pwm_with_the_range_set_to_the_period_in_us(daemon):
@@ -83,10 +255,10 @@ def test_400_hz_uses_pigpio_pwm_with_the_range_set_to_the_period_in_us(daemon):
             state = daemon.gpios[gpio]
             assert (state.frequency_hz, state.range_, state.real_range) == (400, 2500, 500)
         motors.arm()
-        motors.write([100.0, 425.0, 750.0, 262.5])
+        motors.write(SPEEDS)
         # the DMA makes 5 us steps: 1325 us is 265 samples exactly, 1550 is 310
-        assert pulses(daemon) == [1100.0, 1550.0, 2000.0, 1325.0]
-        assert b"pwm 17 p0" in daemon.commands(fake.PROC)[0][3]
+        assert settle(daemon, WIDTHS) == WIDTHS
+        assert daemon.commands(fake.PWM)[-4:] == [(fake.PWM, g, w, b"") for g, w in zip(GPIOS, WIDTHS)]
 
 
 def test_oneshot125_sends_an_eighth_of_the_pwm_pulse(daemon):
@@ -94,7 +266,7 @@ def test_oneshot125_sends_an_eighth_of_the_pwm_pulse(daemon):
         assert pulses(daemon) == [125.0] * 4
         motors.arm()
         motors.write([750.0] * 4)
-        assert pulses(daemon) == [250.0] * 4
+        assert settle(daemon, [250.0] * 4) == [250.0] * 4
         assert daemon.gpios[17].range_ == 500
 
 
@@ -118,11 +290,39 @@ def test_bad_gpio_lists_are_refused():
         open_driver("pwm+pigpio://17,17,27,22")
 
 
-def test_close_deletes_the_script_and_disconnects_both_sockets(daemon):
+def test_close_disconnects_all_three_sockets(daemon):
     with open_driver(uri(daemon)):
-        pass
-    assert daemon.scripts == {}
+        assert len(daemon._conns) == 3                  # client commands, notifications, pipeline
     deadline = time.monotonic() + 2
     while not daemon.commands(fake.NC) and time.monotonic() < deadline:
         time.sleep(0.005)                                 # NC is sent without an answer
     assert daemon.commands(fake.NC)                       # the notification stream closed
+    for thread in daemon._threads:
+        thread.join(timeout=2)
+        assert not thread.is_alive()                      # every connection ended
+
+
+def test_a_sigterm_to_a_flying_process_leaves_the_pigpio_outputs_at_the_disarm_pulse(daemon):
+    script = textwrap.dedent(f"""
+        import sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from drivers import open_driver
+        with open_driver("pwm+pigpio://17,18,27,22?host=127.0.0.1&port={daemon.port}") as motors:
+            motors.arm()
+            motors.write([750.0] * 4)
+            motors.backend.flush()
+            print("flying", flush=True)
+            while True:
+                motors.write([750.0] * 4)
+    """)
+    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "flying", child.stderr.read()
+        assert pulses(daemon) == [2000.0] * 4
+        time.sleep(0.05)                                  # in the middle of back-to-back writes
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(timeout=20) == 143, child.stderr.read()
+    finally:
+        child.kill()
+    assert pulses(daemon) == [1000.0] * 4
