@@ -28,9 +28,12 @@ import numpy as np
 SPIN_S = 0.0002
 """Default busy-wait before a deadline (see `bench/runtime_tick.py --spin` for its effect)."""
 
-SITL_CLOCK = struct.Struct("<Qq")
-"""`<prefix>sitl/<body>/clock`, SITL lockstep only: the simulated time of a frame [ns] and the
-frame number of the pose published just before it, or -1 when that frame was dropped."""
+SITL_CLOCK = struct.Struct("<QqI")
+"""`<prefix>sitl/<body>/clock`, SITL lockstep only: the simulated time of a frame [ns], the
+frame number of the newest pose published just before it (-1: none in this frame), and how
+many setpoints and commands the simulator has published so far. Zenoh keeps each key's
+messages in order but not the order between keys, so the loop waits for that pose and those
+messages before it ticks: what the simulator sent in a frame is seen in that frame."""
 
 
 def sitl_clock_key(body: str, key_prefix: str = "") -> str:
@@ -99,11 +102,13 @@ class LockstepScheduler:
     def __init__(self, timeout_s: float = 1.0):
         self.timeout_s = timeout_s
         self._cond = threading.Condition()
-        self._pending: tuple[int, int] | None = None
+        self._pending: tuple[int, int, int] | None = None
         self.index = -1
         self.t_ns = 0
         self.frame = -1
         """The pose frame announced with this tick (-1: none was published)."""
+        self.controls = 0
+        """Setpoints and commands the simulator had published by this tick."""
         self.lateness_ns = 0
         self.missed = 0
         self.overwritten = 0
@@ -112,12 +117,12 @@ class LockstepScheduler:
     def start(self, start_ns: int | None = None) -> None:
         self.index, self.missed = -1, 0
 
-    def deliver(self, t_ns: int, frame: int = -1) -> None:
+    def deliver(self, t_ns: int, frame: int = -1, controls: int = 0) -> None:
         """Called from the transport's thread with the simulated time of a new frame."""
         with self._cond:
             if self._pending is not None:
                 self.overwritten += 1
-            self._pending = (int(t_ns), int(frame))
+            self._pending = (int(t_ns), int(frame), int(controls))
             self._cond.notify()
 
     def deliver_payload(self, payload: bytes) -> bool:
@@ -138,11 +143,11 @@ class LockstepScheduler:
                 if left <= 0:
                     return False
                 self._cond.wait(min(left, 0.05))
-            (t_ns, frame), self._pending = self._pending, None
+            (t_ns, frame, controls), self._pending = self._pending, None
         if stop is not None and stop.is_set():
             return False
         self.index += 1
-        self.t_ns, self.frame = t_ns, frame
+        self.t_ns, self.frame, self.controls = t_ns, frame, controls
         return True
 
 

@@ -366,6 +366,8 @@ class Ground:
         self.last_sent_t = -math.inf
         self.arm_sent_t: float | None = None
         self.ready_seen = False
+        self.sent = 0
+        """Setpoints and commands published so far (announced with each lockstep frame)."""
 
     def frame(self, t: float, stamp_ns: int, block: bool) -> None:
         """Before frame publication: arm when due, and the target on change (and every second)."""
@@ -374,23 +376,25 @@ class Ground:
             if self.ready_seen or self.net.status.wait(_is_ready, self.config.ready_timeout_s if block
                                                        else 0.0):
                 self.ready_seen = True
-                world.flight_start_s = t
-                self._send_target(stamp_ns)
-                self.net.command.put(b"arm")
-                self.arm_sent_t = t
+                self._arm(t, stamp_ns)
             elif block:                      # never ready: arm anyway, the runtime says why not
-                world.flight_start_s = t
-                self._send_target(stamp_ns)
-                self.net.command.put(b"arm")
-                self.arm_sent_t = t
+                self._arm(t, stamp_ns)
         target = world.target()
         if self.last_target is None or (target != self.last_target).any() or t - self.last_sent_t >= 1.0:
             self._send_target(stamp_ns)
             self.last_sent_t = t
 
+    def _arm(self, t: float, stamp_ns: int) -> None:
+        self.world.flight_start_s = t
+        self._send_target(stamp_ns)
+        self.net.command.put(b"arm")
+        self.sent += 1
+        self.arm_sent_t = t
+
     def _send_target(self, stamp_ns: int) -> None:
         target = self.world.target()
         self.net.setpoint.put(SETPOINT_FORMAT.pack(stamp_ns, *target))
+        self.sent += 1
         self.last_target = target
 
 
@@ -442,7 +446,7 @@ def run_lockstep(net: SimNet, world: SitlWorld, ground: Ground, config: SimConfi
         ground.frame(world.t, stamp, block=True)
         measured = queue.measure(world, stamp)
         newest = _publish_due(net, queue, world.t)
-        net.clock.put(SITL_CLOCK.pack(stamp, newest))
+        net.clock.put(SITL_CLOCK.pack(stamp, newest, ground.sent))
         omega = net.motors.wait_for(stamp, config.answer_timeout_s)
         if omega is None:
             stats["answer_timeouts"] += 1

@@ -163,7 +163,7 @@ def test_lockstep_takes_sitl_clock_messages_with_their_frame_and_refuses_malform
     assert sitl_clock_key("drone1", "lab") == "lab/sitl/drone1/clock"
     assert not sched.deliver_payload(b"\x00" * 15)
     assert not sched.wait()
-    assert sched.deliver_payload(SITL_CLOCK.pack(60 * MS, -1))
-    assert sched.wait() and (sched.t_ns, sched.frame) == (60 * MS, -1)
-    assert sched.deliver_payload(SITL_CLOCK.pack(80 * MS, 4))
-    assert sched.wait() and (sched.t_ns, sched.frame) == (80 * MS, 4)
+    assert sched.deliver_payload(SITL_CLOCK.pack(60 * MS, -1, 0))
+    assert sched.wait() and (sched.t_ns, sched.frame, sched.controls) == (60 * MS, -1, 0)
+    assert sched.deliver_payload(SITL_CLOCK.pack(80 * MS, 4, 2))
+    assert sched.wait() and (sched.t_ns, sched.frame, sched.controls) == (80 * MS, 4, 2)

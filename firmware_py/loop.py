@@ -1,0 +1,288 @@
+"""The control loop: timing, I/O and logging only; the decisions are the plain objects' own.
+
+Per tick, in this order (each stage timed with `time.perf_counter_ns` into `TickTimer`):
+
+  pose        take the newest pose payload from the link, validate it (`PoseValidator`)
+  estimate    `PoseEstimator.update(sample | None, t_tick)`: predicted to the tick time
+  supervise   commands (Zenoh and MAVLink) and `Supervisor.update(...)`: mode, run the policy
+              or an override, transitions
+  observe     the controller builds its input (observation in the policy's layout, or the
+              PID's state vector) from the estimate and the target
+  policy      the controller's output: rotor speeds [rad/s] (only when the supervisor runs it)
+  write       the driver: arm/disarm on mode changes, `write(ω)` every tick
+
+then, off the timed path, the log row (one preallocated array handed to the background writer)
+and the snapshot the telemetry thread publishes (status at `status_rate_hz`, MAVLink). No
+dict or list is built per tick except the few the links hand over (commands, transitions).
+
+The tick time is `scheduler.t_ns` (the deadline, monotonic clock; in lockstep the simulated
+time), so a log's `t` is regular and a pose's `t_receive` is on the same clock. In lockstep a
+pose's receive time is the tick time (it arrived in this simulated frame).
+"""
+
+from __future__ import annotations
+
+import collections
+import struct
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from firmware_py.estimator import StateEstimate
+from firmware_py.scheduler import TickTimer
+
+try:
+    from firmware_py.supervisor import Mode
+except ImportError:                    # INTERIM until firmware_py.supervisor lands
+    import enum
+
+    class Mode(enum.Enum):
+        DISARMED = "DISARMED"
+        ARMED = "ARMED"
+        FLYING = "FLYING"
+        FAILSAFE = "FAILSAFE"
+        TERMINATED = "TERMINATED"
+
+STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write")
+POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE = range(len(STAGES))
+MODE_INDEX = {mode: i for i, mode in enumerate(Mode)}
+"""A mode's number in the log's `mode` column and in MAVLink's custom_mode."""
+
+_MEASURED = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4")
+_EXTRA = ("frame", "t_source", "pose_new", *StateEstimate.COLUMNS, "target_x", "target_y", "target_z",
+          "a1", "a2", "a3", "a4", "mode", "run_policy", "jitter_us",
+          *(f"{s}_us" for s in STAGES), "compute_us", "compute_p50_ms", "compute_p99_ms",
+          "deadline_misses", "rejected_poses")
+LOG_COLUMNS: tuple[str, ...] = _MEASURED + _EXTRA
+"""The flight log's columns: SPEC §10's, then the runtime's own."""
+_COL = {name: i for i, name in enumerate(LOG_COLUMNS)}
+
+
+def _span(first: str, count: int) -> slice:
+    return slice(_COL[first], _COL[first] + count)
+
+
+POS_COLS, QUAT_COLS, MOTOR_COLS = _span("x", 3), _span("qw", 4), _span("m1", 4)
+EST_COLS = _span(StateEstimate.COLUMNS[0], len(StateEstimate.COLUMNS))
+TARGET_COLS, ACTION_COLS = _span("target_x", 3), _span("a1", 4)
+STAGE_COLS = _span(f"{STAGES[0]}_us", len(STAGES) + 1)          # the stages, then compute_us
+
+
+class Controller(Protocol):
+    """The controller slot: an ONNX policy or the PID baseline (`firmware_py.runtime`)."""
+
+    name: str
+
+    def reset(self) -> None: ...
+
+    def observe(self, estimate: StateEstimate, target: np.ndarray) -> None: ...
+
+    def act(self) -> np.ndarray:
+        """Rotor speeds [rad/s] (4,) for the last observation; `self.action` holds the raw
+        action in [-1, 1]."""
+
+
+class FlightLoop:
+    """One tick per scheduler wake-up, until `stop` is set."""
+
+    def __init__(self, *, scheduler, link, validator, estimator, supervisor, controller: Controller,
+                 driver, log=None, setpoint: Sequence[float], geofence=None, lockstep: bool = False,
+                 pinger=None, extra_commands: collections.deque | None = None,
+                 on_transition: Callable[[Any], None] | None = None):
+        self.scheduler, self.link, self.validator = scheduler, link, validator
+        self.estimator, self.supervisor, self.controller = estimator, supervisor, controller
+        self.driver, self.log, self.pinger, self.lockstep = driver, log, pinger, lockstep
+        self.geofence = geofence
+        self.extra_commands = extra_commands if extra_commands is not None else collections.deque()
+        self.on_transition = on_transition
+        self.timer = TickTimer(STAGES)
+        self.target = np.array(setpoint, dtype=float)
+        self.omega = np.zeros(4)
+        self.action = np.zeros(4)
+        self.row = np.zeros(len(LOG_COLUMNS))
+        self.published = np.zeros(len(LOG_COLUMNS))
+        """The last tick's row, for the telemetry thread (copied in one go at the end of a tick)."""
+        self.tick_stats = np.zeros(2)
+        """compute p50, p99 [ms], refreshed by the telemetry thread (`refresh_stats`)."""
+        self.sample = None
+        self.estimate: StateEstimate | None = None
+        self.decision = None
+        self.mode = Mode.DISARMED
+        self.transitions: list = []
+        self.ticks = 0
+        self.rows_logged = 0
+        self.setpoints_rejected = 0
+        self._setpoint_seen = None
+        self._driver_armed = False
+        self.stopped_by: str | None = None
+        self.lockstep_waits_timed_out = 0
+
+    # --- the tick ------------------------------------------------------------------------------
+
+    def tick(self) -> None:
+        sched, timer, row = self.scheduler, self.timer, self.row
+        t = sched.t_ns * 1e-9
+        timer.begin(sched.lateness_ns)
+        taken = self._await_frame() if self.lockstep else self.link.take_pose()
+        sample = None
+        if taken is not None:
+            sample = self.validator.update(taken[0], t if self.lockstep else taken[1])
+            if sample is not None:
+                self.sample = sample
+        timer.mark(POSE)
+        estimate = self.estimator.update(sample, t)
+        self.estimate = estimate
+        timer.mark(ESTIMATE)
+        commands = self.link.take_commands()
+        extra = self.extra_commands
+        while extra:
+            command = extra.popleft()
+            if isinstance(command, str):
+                commands.append(command)
+            else:
+                self._take_setpoint(command)
+        self._follow_setpoint()
+        decision = self.supervisor.update(t, estimate, commands)
+        self.decision = decision
+        timer.mark(SUPERVISE)
+        controller = self.controller
+        if decision.run_policy:
+            controller.observe(estimate, self.target)
+            timer.mark(OBSERVE)
+            self.omega[:] = controller.act()
+            self.action[:] = controller.action
+            timer.mark(POLICY)
+        else:
+            timer.mark(OBSERVE)
+            if decision.override is None:
+                self.omega[:] = 0.0
+            else:
+                self.omega[:] = decision.override
+            self.action[:] = np.nan
+            timer.mark(POLICY)
+        self._drive(decision.mode)
+        timer.mark(WRITE)
+        total = timer.end()
+        if decision.transitions:
+            self._transitions(decision)
+        self.ticks += 1
+        if self.sample is not None:
+            self._fill_row(t, sample is not None, total)
+            if self.log is not None:
+                self.log.append(row)
+                self.rows_logged += 1
+        np.copyto(self.published, row)
+        if self.pinger is not None:
+            self.pinger.ping_if_due(time.monotonic())
+
+    def _await_frame(self, timeout_s: float = 0.2):
+        """Lockstep: the pose and the control messages the simulator announced with this tick
+        (Zenoh orders each key's messages, not messages of different keys); returns the pose."""
+        sched, link = self.scheduler, self.link
+        counters = link.counters
+        taken = link.take_pose()
+        newest = -1 if taken is None else _frame_of(taken[0])
+        deadline = 0.0
+        while (newest < sched.frame or counters.commands_received + counters.commands_rejected
+               + counters.setpoints_received + counters.setpoints_rejected < sched.controls):
+            now = time.monotonic()
+            if deadline == 0.0:
+                deadline = now + timeout_s
+            elif now > deadline:
+                self.lockstep_waits_timed_out += 1
+                break
+            time.sleep(2e-5)
+            newer = link.take_pose()
+            if newer is not None:
+                taken, newest = newer, _frame_of(newer[0])
+        return taken
+
+    def _drive(self, mode) -> None:
+        driver = self.driver
+        flying = mode is Mode.ARMED or mode is Mode.FLYING or mode is Mode.FAILSAFE
+        if flying and not self._driver_armed:
+            self.controller.reset()
+            driver.arm()
+            self._driver_armed = True
+        elif not flying and self._driver_armed:
+            driver.disarm()
+            self._driver_armed = False
+        driver.write(self.omega if flying else _DISARM)
+        if not flying:
+            self.omega[:] = 0.0
+        self.mode = mode
+
+    def _take_setpoint(self, position) -> None:
+        """A setpoint (x, y, z NED) from MAVLink or the link; refused outside the geofence."""
+        x, y, z = (float(v) for v in position)
+        if self.geofence is not None and self.geofence.violation(x, y, z) is not None:
+            self.setpoints_rejected += 1
+            return
+        self.target[0], self.target[1], self.target[2] = x, y, z
+
+    def _follow_setpoint(self) -> None:
+        setpoint = self.link.latest_setpoint()
+        if setpoint is not None and setpoint is not self._setpoint_seen:
+            self._setpoint_seen = setpoint
+            self._take_setpoint(setpoint.position_ned)
+
+    def _transitions(self, decision) -> None:
+        for transition in decision.transitions:
+            self.transitions.append(transition)
+            if self.on_transition is not None:
+                self.on_transition(transition)
+
+    def _fill_row(self, t: float, new_pose: bool, total_ns: int) -> None:
+        row, sample, timer = self.row, self.sample, self.timer
+        row[0] = t
+        row[POS_COLS] = sample.position
+        row[QUAT_COLS] = sample.quaternion
+        row[MOTOR_COLS] = self.omega
+        row[_COL["frame"]] = sample.frame
+        row[_COL["t_source"]] = sample.t_source_ns * 1e-9
+        row[_COL["pose_new"]] = new_pose
+        row[EST_COLS] = self.estimate.row()
+        row[TARGET_COLS] = self.target
+        row[ACTION_COLS] = self.action
+        row[_COL["mode"]] = MODE_INDEX[self.mode]
+        row[_COL["run_policy"]] = self.decision.run_policy
+        row[_COL["jitter_us"]] = self.scheduler.lateness_ns * 1e-3
+        row[STAGE_COLS] = timer.last()
+        row[STAGE_COLS] *= 1e-3
+        row[_COL["compute_p50_ms"]] = self.tick_stats[0]
+        row[_COL["compute_p99_ms"]] = self.tick_stats[1]
+        row[_COL["deadline_misses"]] = self.scheduler.missed
+        row[_COL["rejected_poses"]] = self.validator.rejected_total
+
+    # --- running -------------------------------------------------------------------------------
+
+    def refresh_stats(self) -> dict[str, list[float]]:
+        """Percentiles of the recent ticks (for the telemetry thread, not the loop)."""
+        stats = self.timer.percentiles()
+        if "total" in stats:
+            self.tick_stats[:] = stats["total"]
+        return stats
+
+    def run(self, stop: threading.Event, max_ticks: int | None = None) -> int:
+        """Tick until `stop` (or max_ticks); returns the ticks run."""
+        self.scheduler.start()
+        start = self.ticks
+        while not stop.is_set() and (max_ticks is None or self.ticks - start < max_ticks):
+            if not self.scheduler.wait(stop):
+                if stop.is_set():
+                    break
+                continue                    # lockstep: no frame yet, wait again
+            self.tick()
+        return self.ticks - start
+
+
+_DISARM = (0.0, 0.0, 0.0, 0.0)          # a disarmed driver sends its own disarm value anyway
+_FRAME = struct.Struct("<I")
+
+
+def _frame_of(payload: bytes) -> int:
+    """The frame number of a pose payload (offset 8 of SPEC §9's '<QI7d'); -1 if too short."""
+    return _FRAME.unpack_from(payload, 8)[0] if len(payload) >= 12 else -1

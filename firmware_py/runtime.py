@@ -1,0 +1,438 @@
+"""The flight runtime assembled from one RuntimeConfig: build, run, shut down cleanly.
+
+`build_runtime(config)` opens everything the loop needs — the vehicle, the controller (the
+ONNX policy, or `policy: pid`, the PID cascade of `sim.controllers.pid` on the estimate: a
+baseline before a trained position policy exists), the Zenoh session and link, the driver
+(`sim://` shares the session; in lockstep its time stamps are the tick's simulated time, so
+the simulator knows which frame a command answers), the pose validator, estimator,
+supervisor, the background log writer and MAVLink — and `Runtime.run()` ticks until SIGTERM
+or SIGINT: the driver's own SIGTERM handler puts the motors to the disarm value at once, the
+loop ends within one tick, the log is drained and closed, and `run` returns 0.
+
+A policy whose metadata does not match the vehicle or the configuration does not stop the
+runtime: the supervisor refuses to arm, naming the key (status `ready_reason`, STATUSTEXT).
+
+A telemetry thread, at `status_rate_hz` of wall time (so in lockstep too), publishes
+`quad/<body>/status`, sends MAVLink telemetry and STATUSTEXT on every transition, and
+collects MAVLink commands for the loop. systemd learns READY=1 when the loop starts and
+WATCHDOG=1 from the loop itself at half the watchdog interval.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers import open_driver
+from firmware_py import notify
+from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
+from firmware_py.estimator import PoseEstimator, StateEstimate
+from firmware_py.logwriter import BackgroundLogWriter
+from firmware_py.loop import LOG_COLUMNS, FlightLoop, Mode
+from firmware_py.pose import PoseValidator
+from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler, sitl_clock_key
+
+try:
+    from firmware_py.observer import ObservationBuilder
+    from firmware_py.supervisor import Supervisor, check_policy_matches
+except ImportError:                    # INTERIM until the core helper's modules land
+    from firmware_py._interim import ObservationBuilder, Supervisor, check_policy_matches
+from firmware_py.zenoh_link import ZenohLink, open_session
+from sim.errors import ConfigError, read_yaml
+from sim.vehicle import Vehicle, load_vehicle
+
+log = logging.getLogger("flight-runtime")
+
+PID = "pid"
+"""`policy: pid` in runtime.yaml: fly the PID baseline instead of an ONNX policy."""
+PID_PERIOD_S = 0.02
+PID_ATTITUDE_OMEGA, PID_YAW_OMEGA = 6.0, 1.0
+"""Roll/pitch and yaw natural frequencies of `policy: pid` [rad/s]. The simulator's PID (12 and
+3 rad/s) is tuned on true rates. Fed with rates estimated from 50 Hz poses with 0.2° noise,
+12 rad/s oscillates and falls, and the yaw derivative turns the noise of r into ±300 rad/s of
+motor chatter (yaw torque comes from thrust differences through cτ/ct ≈ 3 mm). At 6 and
+1 rad/s square_z's steady-state errors stay within 5 mm offline (sim dynamics, this
+estimator, σ 0.5 mm and 0.2°)."""
+
+
+# --- the controller slot ---------------------------------------------------------------------
+
+class PolicyController:
+    """The ONNX actor: observation in the layout its metadata names → action → rotor speeds."""
+
+    def __init__(self, policy, control_period_s: float):
+        from training.observation import layout_from_names
+
+        self.policy = policy
+        self.name = f"policy {policy.path}"
+        self.observer = ObservationBuilder(layout_from_names(",".join(policy.obs_layout)), control_period_s)
+        self.action = np.zeros(4, np.float32)
+        self._obs = None
+
+    def reset(self) -> None:
+        self.observer.reset()
+        self.action[:] = 0.0
+
+    def observe(self, estimate: StateEstimate, target: np.ndarray) -> None:
+        self._obs = self.observer.update(estimate, target, self.action)
+
+    def act(self) -> np.ndarray:
+        self.action[:] = self.policy.act(self._obs)[0]
+        return self.policy.rotor_speeds(self.action)
+
+
+class PidController:
+    """The PID cascade of `sim.controllers.pid` fed with the estimate (a baseline, and a way to
+    fly SITL before a trained position policy exists)."""
+
+    def __init__(self, vehicle: Vehicle, control_period_s: float):
+        from sim.controllers.pid import PIDConfig, PIDController
+
+        self.name = "pid"
+        gains = PIDConfig(period_s=control_period_s, attitude_omega=PID_ATTITUDE_OMEGA,
+                          yaw_omega=PID_YAW_OMEGA)
+        self.pid = PIDController(vehicle, gains)
+        self.low, self.high = float(vehicle.actuator.min), float(vehicle.actuator.max)
+        self.state = np.zeros((1, 13))
+        self.target = np.zeros((1, 3))
+        self.action = np.zeros(4)
+
+    def reset(self) -> None:
+        self.pid.reset()
+
+    def observe(self, estimate: StateEstimate, target: np.ndarray) -> None:
+        state = self.state[0]
+        state[0:3] = estimate.position
+        state[3:6] = estimate.velocity_body
+        state[6:10] = estimate.quaternion
+        state[10:13] = estimate.rates
+        self.target[0] = target
+
+    def act(self) -> np.ndarray:
+        omega = self.pid.update(self.state, self.target)[0]
+        self.action[:] = 2.0 * (omega - self.low) / (self.high - self.low) - 1.0
+        return omega
+
+
+# --- configuration -----------------------------------------------------------------------------
+
+def load_config(path: str | Path) -> RuntimeConfig:
+    """`load_runtime_config`, plus `policy: pid` (no file: the PID baseline)."""
+    data, source = read_yaml(path)
+    if isinstance(data, dict) and isinstance(data.get("policy"), str) and data["policy"].strip() == PID:
+        config = parse_runtime_config({**data, "policy": data.get("vehicle")}, source,
+                                      Path(path).resolve().parent)
+        return replace(config, policy=Path(PID))
+    return load_runtime_config(path)
+
+
+def is_pid(config: RuntimeConfig) -> bool:
+    return str(config.policy) == PID
+
+
+# --- the runtime -------------------------------------------------------------------------------
+
+@dataclass
+class Runtime:
+    """Everything built from a RuntimeConfig; `run()` flies, `close()` releases."""
+
+    config: RuntimeConfig
+    vehicle: Vehicle
+    control_period_s: float
+    loop: FlightLoop
+    session: Any
+    link: ZenohLink
+    driver: Any
+    log: BackgroundLogWriter
+    mavlink: Any = None
+    policy_metadata: dict | None = None
+    arm_refusal: str | None = None
+    """Why the policy may not be armed (the differing metadata key), or None."""
+    built_s: float = 0.0
+    started_monotonic: float = field(default_factory=time.monotonic)
+    stop: threading.Event = field(default_factory=threading.Event)
+    events: list = field(default_factory=list)
+    _subscribers: list = field(default_factory=list)
+    _telemetry: threading.Thread | None = None
+    _closed: bool = False
+
+    # --- running -----------------------------------------------------------------------------
+
+    def run(self, max_ticks: int | None = None) -> int:
+        """Fly until SIGTERM/SIGINT (or `stop`, or max_ticks); shuts down and returns 0."""
+        self._install_signals()
+        self.driver.__enter__()                   # its SIGTERM handler disarms at once, then ours
+        self._telemetry = threading.Thread(target=self._telemetry_loop, name="telemetry", daemon=True)
+        self._telemetry.start()
+        notify.ready()
+        notify.status(f"flying {self.config.body}: {self.loop.controller.name}")
+        try:
+            self.loop.run(self.stop, max_ticks)
+        finally:
+            self.close()
+        return 0
+
+    def _install_signals(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+
+        def on_term(signum, frame):
+            self.loop.stopped_by = signal.Signals(signum).name
+            self.stop.set()
+
+        def on_int(signum, frame):                 # the same path as SIGTERM: disarm at once
+            self.loop.stopped_by = "SIGINT"
+            signal.raise_signal(signal.SIGTERM)
+
+        signal.signal(signal.SIGTERM, on_term)
+        signal.signal(signal.SIGINT, on_int)
+
+    def on_transition(self, transition) -> None:
+        """From the loop: remember it; the telemetry thread sends STATUSTEXT."""
+        self.events.append(transition)
+        log.info("%s", transition)
+
+    # --- telemetry (its own thread) ----------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        loop = self.loop
+        row = loop.published
+        estimate = loop.estimate
+        stats = loop.refresh_stats()
+        total = stats.get("total", [float("nan")] * 2)
+        supervisor = loop.supervisor
+        ready, reason = self.ready()
+        return {
+            "mode": loop.mode.name, "t": loop.scheduler.t_ns * 1e-9,
+            "pose_age_s": float("inf") if estimate is None else estimate.age_s,
+            "tick_p50_ms": total[0], "tick_p99_ms": total[1],
+            "jitter_p99_ms": stats.get("jitter", [0.0, float("nan")])[1],
+            "deadline_misses": loop.scheduler.missed, "ticks": loop.ticks,
+            "rejected_messages": loop.validator.rejected_total + self.link.counters.rejected
+            + loop.setpoints_rejected,
+            "rejected_poses": dict(loop.validator.rejected),
+            "ready": ready, "ready_reason": reason,
+            "position": row[1:4].tolist(), "target": loop.target.tolist(),
+            "motors_rad_s": row[8:12].tolist(), "controller": loop.controller.name,
+            "lockstep": self.config.lockstep, "log": str(self.log.path),
+            "log_dropped_rows": self.log.dropped_rows,
+            "last_transition": None if not self.events else _plain_transition(self.events[-1]),
+            "supervisor": getattr(supervisor, "report", dict)(),
+        }
+
+    def ready(self) -> tuple[bool, str]:
+        """Would `arm` be accepted now? (the supervisor's checks; the policy's metadata)."""
+        if self.arm_refusal is not None:
+            return False, self.arm_refusal
+        check = getattr(self.loop.supervisor, "arming_refusal", None)
+        if check is None or self.loop.estimate is None:
+            return self.loop.estimate is not None, "" if self.loop.estimate is not None else "no tick yet"
+        reason = check(self.loop.estimate)
+        return reason is None, reason or ""
+
+    def _telemetry_loop(self) -> None:
+        period = 1.0 / self.config.status_rate_hz
+        sent = 0
+        next_t = time.monotonic()
+        while not self.stop.is_set():
+            try:
+                status = self.status()
+                self.link.publish_status(status)
+                if self.mavlink is not None:
+                    while sent < len(self.events):
+                        self.mavlink.statustext(_transition_text(self.events[sent]))
+                        sent += 1
+                    self.mavlink.send_telemetry(self._mavlink_snapshot(status))
+                    for command in self.mavlink.poll():
+                        self.loop.extra_commands.append(_mavlink_command(command))
+            except Exception:                          # telemetry must never take the loop down
+                log.exception("telemetry")
+            next_t += period
+            self.stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _mavlink_snapshot(self, status: dict):
+        from firmware_py.mavlink_link import Telemetry
+
+        row, estimate, loop = self.loop.published, self.loop.estimate, self.loop
+        fields = {}
+        if estimate is not None and estimate.valid:
+            fields = {"position_ned": estimate.position.tolist(),
+                      "velocity_ned": estimate.velocity_ned.tolist(),
+                      "euler_rad": estimate.euler.tolist(), "rates_rad_s": estimate.rates.tolist()}
+        load = status["tick_p50_ms"] * 1e-3 / self.control_period_s
+        return Telemetry(t_s=time.monotonic() - self.started_monotonic, mode=loop.mode.name,
+                         motors=row[8:12].tolist(), load_fraction=load if load == load else 0.0,
+                         healthy=bool(estimate is not None and estimate.valid), **fields)
+
+    # --- the end -----------------------------------------------------------------------------
+
+    def summary(self) -> dict[str, Any]:
+        loop = self.loop
+        return {
+            "body": self.config.body, "controller": loop.controller.name,
+            "control_period_s": self.control_period_s, "lockstep": self.config.lockstep,
+            "ticks": loop.ticks, "deadline_misses": loop.scheduler.missed,
+            "tick_ms": loop.refresh_stats(), "stopped_by": loop.stopped_by,
+            "events": [_plain_transition(e) for e in self.events],
+            "pose": loop.validator.report(), "link": vars(self.link.counters).copy(),
+            "setpoints_rejected": loop.setpoints_rejected, "rows_logged": loop.rows_logged,
+            "log_parts": [str(p) for p in self.log.parts], "log_dropped_rows": self.log.dropped_rows,
+            "startup_s": self.built_s, "arm_refusal": self.arm_refusal,
+        }
+
+    def close(self) -> None:
+        """Motors to the disarm value, log drained and closed, links released; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.stop.set()
+        notify.stopping()
+        try:
+            self.driver.close()
+        finally:
+            if self._telemetry is not None:
+                self._telemetry.join(timeout=2.0)
+            self.log.close()
+            summary_path = self.log.parts[0].with_suffix(".summary.json")
+            summary_path.write_text(json.dumps(self.summary(), indent=2, default=_jsonable) + "\n")
+            for subscriber in self._subscribers:
+                subscriber.undeclare()
+            self.link.close()
+            if self.mavlink is not None:
+                self.mavlink.close()
+            self.session.close()
+
+
+def _plain_transition(transition) -> dict:
+    if isinstance(transition, dict):
+        return transition
+    out = {}
+    for name in ("t", "from_mode", "to_mode", "mode", "reason"):
+        if hasattr(transition, name):
+            value = getattr(transition, name)
+            out[name] = value.name if isinstance(value, Mode) else value
+    return out
+
+
+def _transition_text(transition) -> str:
+    plain = _plain_transition(transition)
+    return f"{plain.get('from_mode', '?')} -> {plain.get('to_mode', plain.get('mode', '?'))}: " \
+           f"{plain.get('reason', '')}"[:50]
+
+
+def _mavlink_command(command):
+    """A MAVLink command as the loop takes it: the Zenoh command's text, or a setpoint position."""
+    kind = command.kind.value
+    return tuple(command.position_ned) if kind == "setpoint" else kind
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, Mode):
+        return value.name
+    return str(value)
+
+
+def _driver_uri(config: RuntimeConfig) -> str:
+    uri = config.driver
+    if uri.startswith("sim://") and config.zenoh.key_prefix and "key_prefix=" not in uri:
+        uri += ("&" if "?" in uri else "?") + f"key_prefix={config.zenoh.key_prefix}"
+    return uri
+
+
+def build_runtime(config: RuntimeConfig) -> Runtime:
+    """Open everything the configuration names; a bad file or value raises naming the key."""
+    started = time.perf_counter()
+    vehicle = load_vehicle(config.vehicle)
+    metadata, refusal = None, None
+    if is_pid(config):
+        period = config.control_period_s or PID_PERIOD_S
+        controller = PidController(vehicle, period)
+    else:
+        from policy.loader import load_policy
+        from policy.metadata import PolicyMetadataError
+
+        try:
+            policy = load_policy(config.policy)
+        except PolicyMetadataError as exc:
+            raise ConfigError(config.source, "policy", str(config.policy), str(exc)) from None
+        metadata = policy.metadata
+        period = config.control_period_s or policy.control_period_s
+        refusal = check_policy_matches(metadata, vehicle, config)
+        controller = PolicyController(policy, period)
+    session = open_session(config.zenoh)
+    resources: list = [session]
+    try:
+        link = ZenohLink(session, config.body, config.zenoh.key_prefix)
+        resources.insert(0, link)
+        subscribers = []
+        if config.lockstep:
+            scheduler = LockstepScheduler(timeout_s=0.5)
+            subscribers.append(session.declare_subscriber(
+                sitl_clock_key(config.body, config.zenoh.key_prefix),
+                lambda sample: scheduler.deliver_payload(bytes(sample.payload.to_bytes()))))
+        else:
+            scheduler = FixedRateScheduler(period)
+        extra = {}
+        if config.driver.startswith("sim://"):
+            extra = {"session": session, "body": config.body}
+            if config.lockstep:
+                extra["clock"] = lambda: scheduler.t_ns
+        driver = open_driver(_driver_uri(config), **extra)
+        resources.insert(0, driver)
+        mavlink = None
+        if config.mavlink:
+            from firmware_py.mavlink_link import MavlinkLink
+
+            mavlink = MavlinkLink(config.mavlink)
+            resources.insert(0, mavlink)
+        supervisor = Supervisor(config, vehicle, period, arm_refusal=refusal)
+        sidecar = {"kind": "runtime", "vehicle": vehicle.to_mapping(), "vehicle_file": vehicle.source,
+                   "vehicle_sha256": vehicle.sha256(), "policy_file": str(config.policy),
+                   "policy": metadata or PID, "controller": controller.name, "control_period_s": period,
+                   "config": config.to_mapping(), "modes": [m.name for m in Mode],
+                   "start_time_unix": time.time()}
+        writer = BackgroundLogWriter(config.log_dir, LOG_COLUMNS, sidecar,
+                                     rotate_bytes=int(config.log_rotate_mb * 2**20))
+    except BaseException:
+        for resource in resources:
+            resource.close()
+        raise
+    loop = FlightLoop(scheduler=scheduler, link=link, validator=PoseValidator(config.mocap),
+                      estimator=PoseEstimator(config.estimator), supervisor=supervisor,
+                      controller=controller, driver=driver, log=writer, setpoint=config.setpoint,
+                      geofence=config.geofence, lockstep=config.lockstep, pinger=notify.WatchdogPinger())
+    runtime = Runtime(config, vehicle, period, loop, session, link, driver, writer, mavlink, metadata,
+                      refusal, _subscribers=subscribers)
+    loop.on_transition = runtime.on_transition
+    if config.cpu_affinity:
+        os.sched_setaffinity(0, config.cpu_affinity)
+    runtime.built_s = time.perf_counter() - started
+    return runtime
+
+
+def run_config(path: str | Path) -> int:
+    """Load, build, fly: the body of `flight-runtime --config PATH`."""
+    runtime = build_runtime(load_config(path))
+    log.info("built in %.3f s: %s, %s, period %.4f s%s", runtime.built_s, runtime.loop.controller.name,
+             runtime.config.driver, runtime.control_period_s,
+             " (lockstep)" if runtime.config.lockstep else "")
+    if runtime.arm_refusal:
+        log.warning("arming will be refused: %s", runtime.arm_refusal)
+    return runtime.run()
+
+
