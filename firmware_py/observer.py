@@ -1,0 +1,151 @@
+"""The policy's input, built from the state estimate exactly as training built it.
+
+Layouts and their group order come from the one observation spec shared with training
+(`training.observation`, numpy only). What training feeds (`training.fleet.Fleet`) and this
+builder repeats:
+
+- position, Δ = target − position and the Euler angles in the world frame, u v w and
+  p q r in the body frame;
+- `int_err`: zero on the first observation after a reset; from then on, before each
+  observation, ∫ ← clip(∫ + Δ · dt, ±limit) per axis, with dt the control period and the
+  limit the policy's `integral_limit_m_s` (2 m s unless its task_config says otherwise);
+- `prev_action`: the action applied at the previous tick, zero after a reset;
+- the hover task (a gyro rig): position held at the rig's point, velocities zero, Δ zero.
+
+`reset()` belongs to arming: the integral and the previous action start from zero as
+they did at the start of every training episode.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from firmware_py.estimator import StateEstimate
+from training.observation import Layout, layout, layout_from_names
+
+DEFAULT_INTEGRAL_LIMIT_M_S = 2.0
+"""`training.task_config.TaskConfig.integral_limit_m_s`'s default (a test keeps them equal)."""
+DEFAULT_RIG_POSITION = (0.0, 0.0, -1.0)
+"""`TaskConfig.hover_position_m`'s default: where the hover rig holds the vehicle."""
+
+
+def resolve_layout(spec: str | Sequence[str] | Layout) -> Layout:
+    """A Layout from itself, a layout name ('spec15+int_err'), or SPEC §8 obs_layout names
+    (comma-separated, or a sequence as `Policy.obs_layout` holds them)."""
+    if isinstance(spec, Layout):
+        return spec
+    if not isinstance(spec, str):
+        return layout_from_names(",".join(spec))
+    if "," in spec:
+        return layout_from_names(spec)
+    return layout(spec)
+
+
+def _task_config(metadata: dict[str, Any]) -> dict[str, Any]:
+    raw = metadata.get("task_config")
+    if isinstance(raw, dict):
+        return raw
+    if isinstance(raw, str):
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            return {}
+        return value if isinstance(value, dict) else {}
+    return {}
+
+
+class ObservationBuilder:
+    """`update` once per policy tick: the observation [1, dim] float32 in the layout's order.
+
+    The returned array is the builder's own buffer, overwritten by the next update (the
+    policy copies it into its input); copy it to keep it.
+    """
+
+    def __init__(self, spec: str | Sequence[str] | Layout, control_period_s: float,
+                 integral_limit_m_s: float = DEFAULT_INTEGRAL_LIMIT_M_S,
+                 rig_position: Sequence[float] | None = None):
+        if not control_period_s > 0:
+            raise ValueError(f"control_period_s = {control_period_s!r}: must be positive")
+        if not integral_limit_m_s > 0:
+            raise ValueError(f"integral_limit_m_s = {integral_limit_m_s!r}: must be positive")
+        self.layout = resolve_layout(spec)
+        self.control_period_s = float(control_period_s)
+        self.integral_limit_m_s = float(integral_limit_m_s)
+        self.rig_position = None if rig_position is None else np.array(rig_position, dtype=float)
+        """The hover task: the rig's point, observed instead of the position (velocities zero)."""
+        self.int_err = np.zeros(3)
+        self.prev_action = np.zeros(4)
+        self._buffer = np.zeros((1, self.layout.dim), np.float32)
+        self._row = self._buffer[0]
+        self._slices = [(group, self.layout.slice(group)) for group in self.layout.groups]
+        self._fresh = True
+
+    @classmethod
+    def from_metadata(cls, metadata: dict[str, Any],
+                      control_period_s: float | None = None) -> ObservationBuilder:
+        """The builder a policy's metadata asks for: its obs_layout, its period (unless the
+        runtime runs another), its integral limit and, for the hover task, the rig."""
+        task_config = _task_config(metadata)
+        period = control_period_s if control_period_s is not None else float(metadata["control_period_s"])
+        limit = float(task_config.get("integral_limit_m_s", DEFAULT_INTEGRAL_LIMIT_M_S))
+        rig = None
+        if str(metadata.get("task", "")) == "hover":
+            rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
+        return cls(metadata["obs_layout"], period, limit, rig)
+
+    def reset(self) -> None:
+        """Start as a training episode starts: no integral, no previous action."""
+        self.int_err[:] = 0.0
+        self.prev_action[:] = 0.0
+        self._fresh = True
+
+    def update(self, estimate: StateEstimate, target_ned, last_action=None) -> np.ndarray:
+        """The observation for this tick. last_action: the action applied at the previous
+        tick (clipped to [−1, 1]; None or NaN count as zero, as after a reset)."""
+        rig = self.rig_position
+        if rig is None:
+            position, velocity = estimate.position, estimate.velocity_body
+            dx = float(target_ned[0]) - float(position[0])
+            dy = float(target_ned[1]) - float(position[1])
+            dz = float(target_ned[2]) - float(position[2])
+        else:
+            position, velocity = rig, _ZERO3
+            dx = dy = dz = 0.0
+        integral = self.int_err
+        if self._fresh:
+            self._fresh = False
+        else:
+            limit, dt = self.integral_limit_m_s, self.control_period_s
+            integral[0] = min(max(integral[0] + dx * dt, -limit), limit)
+            integral[1] = min(max(integral[1] + dy * dt, -limit), limit)
+            integral[2] = min(max(integral[2] + dz * dt, -limit), limit)
+        if last_action is None:
+            self.prev_action[:] = 0.0
+        else:
+            np.clip(last_action, -1.0, 1.0, out=self.prev_action)
+            np.nan_to_num(self.prev_action, copy=False, nan=0.0)
+        row = self._row
+        for group, where in self._slices:
+            if group == "position":
+                row[where] = position
+            elif group == "velocity":
+                row[where] = velocity
+            elif group == "euler":
+                row[where] = estimate.euler
+            elif group == "rates":
+                row[where] = estimate.rates
+            elif group == "delta":
+                row[where.start], row[where.start + 1], row[where.start + 2] = dx, dy, dz
+            elif group == "int_err":
+                row[where] = integral
+            elif group == "prev_action":
+                row[where] = self.prev_action
+        return self._buffer
+
+
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False

@@ -1,0 +1,148 @@
+"""The observation builder (firmware_py.observer): the same observation as training builds, from the
+same states, targets and actions, in every layout."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from firmware_py.estimator import StateEstimate
+from firmware_py.observer import (
+    DEFAULT_INTEGRAL_LIMIT_M_S,
+    DEFAULT_RIG_POSITION,
+    ObservationBuilder,
+    resolve_layout,
+)
+from sim import rotations
+from training.observation import LAYOUTS, integrate_error, layout, observe
+from training.task_config import TaskConfig
+from training.tasks import QuadEnv
+
+
+def as_estimate(position, velocity, euler, rates, t: float = 0.0) -> StateEstimate:
+    position, euler = np.asarray(position, float), np.asarray(euler, float)
+    quat = rotations.from_euler(*euler)
+    world = rotations.rotation_matrix(quat) @ np.asarray(velocity, float)
+    return StateEstimate(t, position, quat, euler, world, np.asarray(velocity, float),
+                         np.asarray(rates, float), 0.0, True)
+
+
+def test_the_defaults_are_training_s():
+    config = TaskConfig()
+    assert DEFAULT_INTEGRAL_LIMIT_M_S == config.integral_limit_m_s
+    assert DEFAULT_RIG_POSITION == tuple(config.hover_position_m)
+
+
+@pytest.mark.parametrize("name", list(LAYOUTS))
+def test_observations_equal_those_of_a_training_episode_step_by_step(name):
+    """A real training Fleet (true velocities) with targets changing every 7 steps; the builder sees
+    the Fleet's kinematics, its targets and the actions it applied."""
+    env = QuadEnv("position", layout=name, target_period_steps=7)
+    obs, _ = env.reset(seed=3)
+    fleet = env.fleet
+    builder = ObservationBuilder(name, env.config.control_period_s, env.config.integral_limit_m_s)
+    builder.reset()
+    rng = np.random.default_rng(0)
+    action = None
+    for k in range(40):
+        pos, vel, euler, rates = (a[0] for a in fleet._kinematics)
+        mine = builder.update(as_estimate(pos, vel, euler, rates), fleet.target[0], action)
+        assert mine.shape == (1, layout(name).dim) and mine.dtype == np.float32
+        np.testing.assert_array_equal(mine[0], obs, err_msg=f"step {k}")
+        action = np.clip(0.55 + 0.05 * rng.standard_normal(4), -1, 1)      # about hover, so it flies
+        obs, *_ = env.step(action)
+    if layout(name).has("int_err"):
+        assert np.abs(builder.int_err).max() > 0.1
+
+
+def test_the_hover_rig_observes_the_rig_point_and_no_velocity_as_training_does():
+    env = QuadEnv("hover", layout="spec15+int_err")
+    obs, _ = env.reset(seed=1)
+    meta = {"obs_layout": layout("spec15+int_err").obs_layout(), "control_period_s": "0.02", "task": "hover",
+            "task_config": json.dumps(env.config.to_dict())}
+    builder = ObservationBuilder.from_metadata(meta)
+    assert builder.rig_position is not None
+    for _ in range(10):
+        pos, vel, euler, rates = (a[0] for a in env.fleet._kinematics)
+        moved = as_estimate(pos + 0.3, vel + 1.0, euler, rates)        # the rig's real pose is elsewhere
+        np.testing.assert_array_equal(builder.update(moved, (5.0, 5.0, -2.0), None)[0], obs)
+        obs, *_ = env.step(np.full(4, 0.1))
+
+
+def test_the_integral_is_clipped_at_the_policy_s_limit_and_reset_on_arming():
+    builder = ObservationBuilder("spec15+int_err", 0.02, integral_limit_m_s=0.05)
+    state = as_estimate((0.0, 0.0, -1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    for _ in range(100):
+        obs = builder.update(state, (2.0, -1.0, -1.0))
+    ix = layout("spec15+int_err").slice("int_err")
+    np.testing.assert_allclose(obs[0, ix], [0.05, -0.05, 0.0], atol=1e-7)
+    builder.reset()
+    obs = builder.update(state, (2.0, -1.0, -1.0))
+    np.testing.assert_array_equal(obs[0, ix], 0.0)
+    obs = builder.update(state, (2.0, -1.0, -1.0))
+    np.testing.assert_allclose(obs[0, ix], [0.04, -0.02, 0.0], atol=1e-7)
+
+
+def test_the_integral_matches_training_s_integrate_error_over_a_sequence():
+    rng = np.random.default_rng(5)
+    builder = ObservationBuilder("spec15+int_err", 0.02, 0.3)
+    reference = np.zeros(3)
+    for k in range(200):
+        pos = rng.uniform(-1, 1, 3)
+        target = rng.uniform(-1, 1, 3)
+        obs = builder.update(as_estimate(pos, (0, 0, 0), (0, 0, 0), (0, 0, 0)), target)
+        if k:
+            reference = integrate_error(reference[None], (target - pos)[None], 0.02, 0.3)[0]
+        expected = observe(layout("spec15+int_err"), pos[None], np.zeros((1, 3)), np.zeros((1, 3)),
+                           np.zeros((1, 3)), target[None], int_err=reference[None])
+        np.testing.assert_array_equal(obs, expected)
+
+
+def test_the_previous_action_is_clipped_and_nan_counts_as_none():
+    builder = ObservationBuilder("spec15+prev_action", 0.02)
+    state = as_estimate((0, 0, -1), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    where = layout("spec15+prev_action").slice("prev_action")
+    obs = builder.update(state, (0, 0, -1), np.array([2.0, -3.0, 0.5, np.nan]))
+    np.testing.assert_array_equal(obs[0, where], [1.0, -1.0, 0.5, 0.0])
+    obs = builder.update(state, (0, 0, -1), None)
+    np.testing.assert_array_equal(obs[0, where], 0.0)
+
+
+def test_layouts_resolve_from_a_name_the_metadata_names_or_a_sequence():
+    spec = layout("spec15+int_err+prev_action")
+    assert resolve_layout("spec15+int_err+prev_action") is spec
+    assert resolve_layout(spec.obs_layout()) is spec and resolve_layout(spec.names) is spec
+    with pytest.raises(ValueError, match="unknown observation layout"):
+        resolve_layout("spec16")
+    with pytest.raises(ValueError, match="no known observation layout"):
+        resolve_layout("x,y,z")
+
+
+def test_from_metadata_takes_the_layout_period_and_integral_limit():
+    meta = {"obs_layout": layout("spec15+int_err").obs_layout(), "control_period_s": 0.004,
+            "task": "position", "task_config": json.dumps({"integral_limit_m_s": 0.7})}
+    builder = ObservationBuilder.from_metadata(meta)
+    assert builder.layout.name == "spec15+int_err" and builder.control_period_s == 0.004
+    assert builder.integral_limit_m_s == 0.7 and builder.rig_position is None
+    assert ObservationBuilder.from_metadata(meta | {"task_config": "not json"}).integral_limit_m_s == 2.0
+    assert ObservationBuilder.from_metadata(meta, control_period_s=0.02).control_period_s == 0.02
+
+
+def test_a_bad_period_or_limit_is_refused_naming_it():
+    with pytest.raises(ValueError, match="control_period_s"):
+        ObservationBuilder("spec15", 0.0)
+    with pytest.raises(ValueError, match="integral_limit_m_s"):
+        ObservationBuilder("spec15", 0.02, integral_limit_m_s=-1)
+
+
+def test_the_runtime_s_plain_objects_import_no_training_library():
+    import subprocess
+    import sys
+
+    code = ("import sys, firmware_py.config, firmware_py.pose, firmware_py.estimator, firmware_py.observer, "
+            "firmware_py.supervisor; "
+            "print(','.join(m for m in ('torch', 'scipy', 'gymnasium', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
