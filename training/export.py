@@ -2,7 +2,8 @@
 
 The graph is written node by node from the actor's weights (no tracing): `obs` float32
 [N, obs_dim] → (obs − mean) / std, clipped (only if the checkpoint normalises) → Gemm/ReLU
-layers → tanh → action scale and bias → `action` float32 [N, 4]. The batch axis is
+layers → tanh → action scale and bias → `action` float32 [N, 4]. A mirror-symmetric actor
+(training.symmetry) runs its layers on the stacked mirror images and averages the answers. The batch axis is
 dynamic. `metadata_props` carry the keys of SPEC §8, checked with the runtime's own
 `policy.metadata.parse_metadata` before anything is written, plus the training config.
 
@@ -48,16 +49,26 @@ def actor_to_onnx(actor: Actor) -> onnx.ModelProto:
         return out
 
     x = "obs"
+    if actor.mirrored:   # every mirror image at once: [N, D] @ [G, D, D] → [G, N, D]
+        x = node("MatMul", [x, const("mirror_obs", actor.mirror_obs)], "obs_images")
     if actor.normalize:
         x = node("Sub", [x, const("obs_mean", actor.obs_mean)], "obs_centred")
         x = node("Div", [x, const("obs_std", actor.obs_std)], "obs_scaled")
         x = node("Clip", [x, const("clip_low", -OBS_CLIP), const("clip_high", OBS_CLIP)], "obs_norm")
     linears = [m for m in actor.net if hasattr(m, "weight")]
     for i, layer in enumerate(linears):
-        x = node("Gemm", [x, const(f"w{i}", layer.weight), const(f"b{i}", layer.bias)], f"h{i}", transB=1)
+        if actor.mirrored:   # MatMul + Add broadcast over the images; Gemm is 2-D only
+            x = node("MatMul", [x, const(f"w{i}", layer.weight.mT)], f"h{i}_mm")
+            x = node("Add", [x, const(f"b{i}", layer.bias)], f"h{i}")
+        else:
+            x = node("Gemm", [x, const(f"w{i}", layer.weight), const(f"b{i}", layer.bias)], f"h{i}",
+                     transB=1)
         if i < len(linears) - 1:
             x = node("Relu", [x], f"h{i}_relu")
     x = node("Tanh", [x], "squashed")
+    if actor.mirrored:   # each image's answer mapped back, then their mean
+        x = node("MatMul", [x, const("mirror_act", actor.mirror_act)], "squashed_images")
+        x = node("ReduceMean", [x], "squashed_mean", axes=[0], keepdims=0)
     x = node("Mul", [x, const("action_scale", actor.action_scale)], "scaled")
     node("Add", [x, const("action_bias", actor.action_bias)], "action")
     graph = helper.make_graph(

@@ -42,6 +42,7 @@ from training import td3
 from training.measurement import ObservationNoise
 from training.presets import PRESETS
 from training.randomisation import Randomisation
+from training.symmetry import mirror_group
 from training.task_config import Task, TaskConfig
 from training.tasks import QuadEnv
 from training.vector import QuadVectorEnv
@@ -174,6 +175,13 @@ def build(options: RunOptions) -> tuple[Any, td3.TD3Config, dict[str, Any]]:
     config = train_config(options)
     env = make_env(tconfig, config.num_envs)
     return env, config, task_metadata(tconfig, env)
+
+
+def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The actor's mirror maps for the task's observation layout, if the preset asks for them."""
+    if not config.mirror_symmetry:
+        return None
+    return mirror_group(metadata["obs_layout"].split(","))
 
 
 def command_line(options: RunOptions, out: str | Path) -> str:
@@ -360,7 +368,7 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress)
     try:
         with stop_on_interrupt(monitor):
-            result = td3.train(config, env, monitor)
+            result = td3.train(config, env, monitor, mirror_maps(config, metadata))
     finally:
         monitor.close()
     final = td3.save_checkpoint(out / "final.pt", result.state, obs_stats=result.obs_stats,

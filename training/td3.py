@@ -61,6 +61,9 @@ class TD3Config:
     """add clipped noise to the target action"""
     normalize_observations: bool = False
     """running mean/std normalisation of observations (inside the actor, exported with it)"""
+    mirror_symmetry: bool = False
+    """average the actor over the vehicle's mirror images (training.symmetry): exactly
+    equivariant, no steady tilt at symmetric states; needs the observation names"""
     num_envs: int = 1
     """environments collected from at once; train() checks the env it is given"""
     torch_threads: int = 1
@@ -90,10 +93,15 @@ def mlp(sizes: list[int]) -> nn.Sequential:
 
 
 class Actor(nn.Module):
-    """obs → (normalise, clip) → MLP → tanh → scale to [action_low, action_high]."""
+    """obs → (normalise, clip) → MLP → tanh → scale to [action_low, action_high].
+
+    With `mirror` = (obs maps [G, D, D], action maps [G, A, A]) the MLP sees every mirror
+    image of the observation and its answers are mapped back and averaged (training.symmetry).
+    """
 
     def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray,
-                 hidden: tuple[int, ...], normalize: bool = False):
+                 hidden: tuple[int, ...], normalize: bool = False,
+                 mirror: tuple[np.ndarray, np.ndarray] | None = None):
         super().__init__()
         self.normalize = normalize
         low, high = (torch.as_tensor(np.asarray(b, np.float32)) for b in (action_low, action_high))
@@ -102,10 +110,26 @@ class Actor(nn.Module):
         self.register_buffer("obs_std", torch.ones(obs_dim))
         self.register_buffer("action_scale", (high - low) / 2)
         self.register_buffer("action_bias", (high + low) / 2)
+        self.mirrored = mirror is not None
+        if self.mirrored:
+            # stored transposed: row vectors are multiplied from the right
+            self.register_buffer("mirror_obs", torch.as_tensor(np.asarray(mirror[0], np.float32)).mT.clone())
+            self.register_buffer("mirror_act", torch.as_tensor(np.asarray(mirror[1], np.float32)).mT.clone())
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = normalized(self, obs)
-        return torch.tanh(self.net(x)) * self.action_scale + self.action_bias
+        if self.mirrored:
+            images = torch.matmul(obs, self.mirror_obs)                 # [G, N, D]
+            squashed = torch.tanh(self.net(normalized(self, images)))
+            squashed = torch.matmul(squashed, self.mirror_act).mean(0)  # [N, A]
+        else:
+            squashed = torch.tanh(self.net(normalized(self, obs)))
+        return squashed * self.action_scale + self.action_bias
+
+    def mirror_maps(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The (obs maps, action maps) it was built with, or None."""
+        if not self.mirrored:
+            return None
+        return self.mirror_obs.mT.numpy().copy(), self.mirror_act.mT.numpy().copy()
 
 
 def normalized(net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
@@ -223,13 +247,20 @@ class TD3State:
     n_updates: int = 0
 
 
-def make_state(config: TD3Config, obs_dim: int, action_low, action_high) -> TD3State:
-    """Fresh networks (torch's global RNG, seed it first), targets as copies, Adam optimisers."""
+def make_state(config: TD3Config, obs_dim: int, action_low, action_high,
+               mirror: tuple[np.ndarray, np.ndarray] | None = None) -> TD3State:
+    """Fresh networks (torch's global RNG, seed it first), targets as copies, Adam optimisers.
+
+    `mirror`: the symmetry maps of training.symmetry.mirror_group, required when
+    config.mirror_symmetry (and ignored otherwise)."""
     act_dim = len(action_low)
     n_critics, norm = (2 if config.clipped_double_q else 1), config.normalize_observations
-    actor = Actor(obs_dim, action_low, action_high, config.actor_hidden, norm)
+    if config.mirror_symmetry and mirror is None:
+        raise ValueError("mirror_symmetry needs the mirror maps of the observation layout")
+    mirror = mirror if config.mirror_symmetry else None
+    actor = Actor(obs_dim, action_low, action_high, config.actor_hidden, norm, mirror)
     critic = Critics(obs_dim, act_dim, config.critic_hidden, n_critics, norm)
-    actor_target = Actor(obs_dim, action_low, action_high, config.actor_hidden, norm)
+    actor_target = Actor(obs_dim, action_low, action_high, config.actor_hidden, norm, mirror)
     critic_target = Critics(obs_dim, act_dim, config.critic_hidden, n_critics, norm)
     actor_target.load_state_dict(actor.state_dict())
     critic_target.load_state_dict(critic.state_dict())
@@ -358,7 +389,8 @@ class TrainResult:
     wall_s: float
 
 
-def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | None = None) -> TrainResult:
+def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | None = None,
+          mirror: tuple[np.ndarray, np.ndarray] | None = None) -> TrainResult:
     """Train from scratch; reproducible from config.seed. A callback returning True stops early.
 
     `env` is a Gymnasium env or a batched one (attribute `num_envs`, arrays [N, ...], finished
@@ -376,7 +408,7 @@ def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | 
     half_range = (high - low) / 2
     obs, _ = venv.reset(seed=config.seed)
     obs = np.asarray(obs, np.float32)
-    state = make_state(config, obs.shape[1], low, high)
+    state = make_state(config, obs.shape[1], low, high, mirror)
     buffer = ReplayBuffer(min(config.buffer_size, config.total_steps), obs.shape[1], len(low))
     stats = RunningMeanStd(obs.shape[1]) if config.normalize_observations else None
 
@@ -464,6 +496,7 @@ def save_checkpoint(path: str | Path, state: TD3State, *, obs_stats: RunningMean
                 "actor_target": state.actor_target.state_dict(),
                 "critic_target": state.critic_target.state_dict(), "obs_stats": norm,
                 "env_steps": int(env_steps), "n_updates": state.n_updates,
+                "mirror": None if (maps := state.actor.mirror_maps()) is None else [m.tolist() for m in maps],
                 "metadata": dict(metadata or {})}, path)
     return path
 
@@ -478,7 +511,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
                           "critic_hidden": tuple(raw["critic_hidden"])})
     low, high = np.array(data["action_low"]), np.array(data["action_high"])
     norm = config.normalize_observations
-    actor = Actor(data["obs_dim"], low, high, config.actor_hidden, norm)
+    mirror = data.get("mirror")
+    mirror = None if mirror is None else tuple(np.array(m, np.float32) for m in mirror)
+    actor = Actor(data["obs_dim"], low, high, config.actor_hidden, norm, mirror)
     actor.load_state_dict(data["actor"])
     critic = Critics(data["obs_dim"], len(low), config.critic_hidden, 2 if config.clipped_double_q else 1,
                      norm)
