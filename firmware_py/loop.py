@@ -33,18 +33,7 @@ import numpy as np
 
 from firmware_py.estimator import StateEstimate
 from firmware_py.scheduler import TickTimer
-
-try:
-    from firmware_py.supervisor import Mode
-except ImportError:                    # INTERIM until firmware_py.supervisor lands
-    import enum
-
-    class Mode(enum.Enum):
-        DISARMED = "DISARMED"
-        ARMED = "ARMED"
-        FLYING = "FLYING"
-        FAILSAFE = "FAILSAFE"
-        TERMINATED = "TERMINATED"
+from firmware_py.supervisor import Mode
 
 STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write")
 POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE = range(len(STAGES))

@@ -37,15 +37,11 @@ from firmware_py import notify
 from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
 from firmware_py.estimator import PoseEstimator, StateEstimate
 from firmware_py.logwriter import BackgroundLogWriter
-from firmware_py.loop import LOG_COLUMNS, FlightLoop, Mode
+from firmware_py.loop import LOG_COLUMNS, FlightLoop
+from firmware_py.observer import ObservationBuilder
 from firmware_py.pose import PoseValidator
 from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler, sitl_clock_key
-
-try:
-    from firmware_py.observer import ObservationBuilder
-    from firmware_py.supervisor import Supervisor, check_policy_matches
-except ImportError:                    # INTERIM until the core helper's modules land
-    from firmware_py._interim import ObservationBuilder, Supervisor, check_policy_matches
+from firmware_py.supervisor import Mode, Supervisor, check_policy_matches
 from firmware_py.zenoh_link import ZenohLink, open_session
 from sim.errors import ConfigError, read_yaml
 from sim.vehicle import Vehicle, load_vehicle
@@ -70,11 +66,9 @@ class PolicyController:
     """The ONNX actor: observation in the layout its metadata names → action → rotor speeds."""
 
     def __init__(self, policy, control_period_s: float):
-        from training.observation import layout_from_names
-
         self.policy = policy
         self.name = f"policy {policy.path}"
-        self.observer = ObservationBuilder(layout_from_names(",".join(policy.obs_layout)), control_period_s)
+        self.observer = ObservationBuilder.from_metadata(policy.metadata, control_period_s)
         self.action = np.zeros(4, np.float32)
         self._obs = None
 
@@ -313,20 +307,12 @@ class Runtime:
 
 
 def _plain_transition(transition) -> dict:
-    if isinstance(transition, dict):
-        return transition
-    out = {}
-    for name in ("t", "from_mode", "to_mode", "mode", "reason"):
-        if hasattr(transition, name):
-            value = getattr(transition, name)
-            out[name] = value.name if isinstance(value, Mode) else value
-    return out
+    return transition.to_dict()
 
 
 def _transition_text(transition) -> str:
-    plain = _plain_transition(transition)
-    return f"{plain.get('from_mode', '?')} -> {plain.get('to_mode', plain.get('mode', '?'))}: " \
-           f"{plain.get('reason', '')}"[:50]
+    """STATUSTEXT: the new mode and why (long texts go out in chunks)."""
+    return f"{transition.from_mode.name} -> {transition.to_mode.name}: {transition.reason}"
 
 
 def _mavlink_command(command):
