@@ -103,3 +103,67 @@ def test_a_child_process_given_notify_socket_reaches_the_socket(systemd_socket):
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "0.5"
     assert received(sock, 2) == ["READY=1", "WATCHDOG=1"]
+
+
+# -- the systemd unit that expects these notifications ----------------------------------------
+
+UNIT = ROOT / "systemd" / "flight-runtime.service"
+
+
+def unit_sections():
+    """The unit as configparser reads it (keys case-kept), plus every value of repeated keys."""
+    import configparser
+
+    parser = configparser.ConfigParser(strict=False, interpolation=None, empty_lines_in_values=False)
+    parser.optionxform = str
+    parser.read_string(UNIT.read_text())
+    repeated: dict[str, list[str]] = {}
+    for line in UNIT.read_text().splitlines():
+        if "=" in line and not line.lstrip().startswith(("#", ";", "[")):
+            key, value = line.split("=", 1)
+            repeated.setdefault(key.strip(), []).append(value.strip())
+    return parser, repeated
+
+
+def test_the_unit_is_a_notify_service_with_a_watchdog_restart_and_a_dedicated_user():
+    unit, _ = unit_sections()
+    service = unit["Service"]
+    assert service["Type"] == "notify" and service["NotifyAccess"] == "main"
+    assert 0 < float(service["WatchdogSec"]) <= 2
+    assert service["Restart"] == "on-failure" and float(service["RestartSec"]) > 0
+    assert service["RestartPreventExitStatus"] == "2"             # a config error does not loop
+    assert service["User"] == "quadrl" and service["User"] != "root"
+    assert set(service["SupplementaryGroups"].split()) == {"gpio", "i2c", "dialout"}
+    assert service["ExecStart"] == ("/opt/quadrl/.venv/bin/flight-runtime --config "
+                                    "/etc/quadrl/runtime.yaml")
+    assert service["StandardOutput"] == "journal"
+    assert unit["Install"]["WantedBy"] == "multi-user.target"
+
+
+def test_the_unit_runs_real_time_on_pinned_cores_with_the_rtprio_limit_to_keep_it():
+    service = unit_sections()[0]["Service"]
+    assert service["CPUSchedulingPolicy"] == "fifo"
+    priority = int(service["CPUSchedulingPriority"])
+    assert 1 <= priority <= 99 and int(service["LimitRTPRIO"]) >= priority
+    assert {int(c) for c in service["CPUAffinity"].split()} <= {0, 1, 2, 3}      # a Pi 3B+ has four
+    assert "RestrictRealtime" not in service                       # it would forbid SCHED_FIFO
+
+
+def test_the_unit_is_hardened_but_can_write_its_logs_and_reach_the_driver_devices():
+    unit, repeated = unit_sections()
+    service = unit["Service"]
+    assert service["ProtectSystem"] == "strict" and service["NoNewPrivileges"] == "yes"
+    assert "/var/log/quadrl" in service["ReadWritePaths"].split()
+    assert service["DevicePolicy"] == "closed"
+    devices = {value.split()[0] for value in repeated["DeviceAllow"]}
+    assert {"/dev/ttyACM0", "/dev/i2c-1", "/dev/gpiomem"} <= devices
+    assert "AF_UNIX" in service["RestrictAddressFamilies"].split()   # sd_notify's socket
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
+def test_systemd_analyze_finds_nothing_wrong_but_the_missing_install():
+    result = subprocess.run(["systemd-analyze", "verify", str(UNIT)], capture_output=True, text=True,
+                            timeout=60, check=False)
+    problems = [line for line in (result.stdout + result.stderr).splitlines()
+                if line.strip() and "/opt/quadrl/.venv/bin/flight-runtime" not in line]
+    assert not problems, problems
