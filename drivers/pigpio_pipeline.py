@@ -85,8 +85,13 @@ class CommandPipeline:
         self._check_usable()
         self._send_all(requests)
         self.unanswered += count
-        self._read(block_until=self.max_unanswered)
-        self._raise_failures()
+        self._read_once(None)
+        if self.unanswered > self.max_unanswered:
+            deadline = time.monotonic() + self.timeout_s
+            while self.unanswered > self.max_unanswered:
+                self._read_once(deadline)
+        if self._failures:
+            self._raise_failures()
 
     def sync(self) -> None:
         """Waits until the daemon has run everything sent so far (up to `timeout_s`) and
@@ -115,30 +120,23 @@ class CommandPipeline:
                                   f"unusable ({self._broken})")
 
     def _send_all(self, data) -> None:
-        view, sent = memoryview(data), 0
-        deadline = time.monotonic() + self.timeout_s
-        while sent < len(view):
+        sent, deadline = 0, None
+        while True:
             try:
-                sent += self._sock.send(view[sent:])
-                continue
+                sent += self._sock.send(data[sent:] if sent else data)
             except BlockingIOError:
                 pass
             except OSError as exc:
                 self._broken = f"send failed: {exc}"
                 raise ConnectionError(f"pigpio daemon {self.where}: {self._broken}") from exc
+            if sent == len(data):
+                return
+            if deadline is None:                  # the socket buffer is full: wait for room
+                deadline = time.monotonic() + self.timeout_s
             left = deadline - time.monotonic()
             if left <= 0 or not select.select([], [self._sock], [], left)[1]:
-                self._broken = f"{sent} of {len(view)} bytes sent when the daemon stopped reading"
+                self._broken = f"{sent} of {len(data)} bytes sent when the daemon stopped reading"
                 raise TimeoutError(f"pigpio daemon {self.where}: {self._broken}")
-
-    def _read(self, block_until: int) -> None:
-        """Reads what has arrived; then, while more than `block_until` requests are
-        unanswered, waits for replies (up to `timeout_s`)."""
-        self._read_once(None)
-        if self.unanswered > block_until:
-            deadline = time.monotonic() + self.timeout_s
-            while self.unanswered > block_until:
-                self._read_once(deadline)
 
     def _read_once(self, deadline: float | None) -> None:
         """One non-blocking read (deadline None), or one read that waits until `deadline`."""

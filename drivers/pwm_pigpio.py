@@ -103,18 +103,14 @@ class PigpioBackend:
         return self._pipeline.errors if self._pipeline is not None else 0
 
     def output(self, commands: Sequence[float]) -> None:
-        pulses, scale = self._pulses, self.signal.scale
+        pulses, fields, scale = self._pulses, self._fields, self.signal.scale
         for i in range(len(pulses)):
-            pulses[i] = int(commands[i] * scale + 0.5)
-        pipeline = self._pipeline
-        if pipeline is None:
+            pulses[i] = fields[4 * i + 2] = int(commands[i] * scale + 0.5)
+        if self._pipeline is None:
             self._output_each(pulses)
             return
-        fields = self._fields
-        for i, pulse in enumerate(pulses):
-            fields[4 * i + 2] = pulse
         self._requests.pack_into(self._buffer, 0, *fields)
-        pipeline.send(self._buffer, len(pulses))
+        self._pipeline.send(self._buffer, len(pulses))
 
     def _output_each(self, pulses) -> None:
         if self.servo:

@@ -22,7 +22,7 @@ from drivers.calibration import default_calibration
 from drivers.fakes import pigpiod as fake
 from drivers.interface import Unit
 from drivers.output import MotorOutput
-from drivers.pigpio_pipeline import PigpioCommandError
+from drivers.pigpio_pipeline import CommandPipeline, PigpioCommandError
 from drivers.pwm import PwmSignal
 from drivers.pwm_pigpio import PigpioBackend
 
@@ -326,3 +326,61 @@ def test_a_sigterm_to_a_flying_process_leaves_the_pigpio_outputs_at_the_disarm_p
     finally:
         child.kill()
     assert pulses(daemon) == [1000.0] * 4
+
+
+class SilentServer:
+    """A TCP peer that accepts one connection and then only does what the test says."""
+
+    def __init__(self):
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        self.port = self.listener.getsockname()[1]
+        self.conn = None
+        self._accepted = threading.Thread(target=self._accept, daemon=True)
+        self._accepted.start()
+
+    def _accept(self):
+        self.conn, _ = self.listener.accept()
+
+    def connection(self) -> socket.socket:
+        self._accepted.join(timeout=2)
+        return self.conn
+
+    def close(self):
+        for s in (self.conn, self.listener):
+            if s is not None:
+                s.close()
+
+
+def test_a_reply_to_a_command_never_sent_gives_the_connection_up():
+    server = SilentServer()
+    pipeline = CommandPipeline("127.0.0.1", server.port, commands=frozenset({fake.SERVO}))
+    try:
+        server.connection().sendall(struct.pack("<IIIi", fake.PWM, 17, 1500, 0))
+        time.sleep(0.05)
+        with pytest.raises(ConnectionError, match="a reply to command 5, which was never sent"):
+            pipeline.send(struct.pack("<IIII", fake.SERVO, 17, 1500, 0), 1)
+        with pytest.raises(ConnectionError, match="unusable"):
+            pipeline.sync()
+    finally:
+        pipeline.close()
+        server.close()
+
+
+def test_a_daemon_that_stops_reading_times_the_send_out_and_the_connection_is_given_up():
+    server = SilentServer()
+    pipeline = CommandPipeline("127.0.0.1", server.port, commands=frozenset({fake.SERVO}),
+                               timeout_s=0.05, max_unanswered=10**9)
+    sock = socket.socket(fileno=pipeline.fileno())
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+    sock.detach()
+    request = struct.pack("<IIII", fake.SERVO, 17, 1500, 0) * 4096   # 64 KiB: more than fits
+    try:
+        server.connection()
+        with pytest.raises(TimeoutError, match=r"\d+ of 65536 bytes sent when the daemon stopped"):
+            pipeline.send(request, 4096)
+        with pytest.raises(ConnectionError, match="unusable"):
+            pipeline.send(request[:16], 1)
+    finally:
+        pipeline.close()
+        server.close()
