@@ -220,48 +220,37 @@ class PoseEstimator:
 
     def _correct_position(self, dt: float, measured: list[float]) -> None:
         f02, f12, e = self.position_model.predict(dt)
-        pos, vel, acc = self.pos, self.vel, self.acc
-        innovation = [0.0, 0.0, 0.0]
-        for i in range(3):
-            pos[i] += dt * vel[i] + f02 * acc[i]
-            vel[i] += f12 * acc[i]
-            acc[i] *= e
-            innovation[i] = measured[i] - pos[i]
-        ex, ey, ez = innovation
+        (x, y, z), (vx, vy, vz), (ax, ay, az) = self.pos, self.vel, self.acc
+        x, y, z = x + dt * vx + f02 * ax, y + dt * vy + f02 * ay, z + dt * vz + f02 * az
+        vx, vy, vz = vx + f12 * ax, vy + f12 * ay, vz + f12 * az
+        ax, ay, az = e * ax, e * ay, e * az
+        ex, ey, ez = measured[0] - x, measured[1] - y, measured[2] - z
         if ex * ex + ey * ey + ez * ez > self.config.reinit_position_m ** 2:
-            self.pos, self.acc = measured, [0.0, 0.0, 0.0]
+            self.pos, self.vel, self.acc = measured, [vx, vy, vz], [0.0, 0.0, 0.0]
             self.position_model.reset()
             self.reinits += 1
             return
         k0, k1, k2 = self.position_model.correct()
-        for i in range(3):
-            pos[i] += k0 * innovation[i]
-            vel[i] += k1 * innovation[i]
-            acc[i] += k2 * innovation[i]
+        self.pos = [x + k0 * ex, y + k0 * ey, z + k0 * ez]
+        self.vel = [vx + k1 * ex, vy + k1 * ey, vz + k1 * ez]
+        self.acc = [ax + k2 * ex, ay + k2 * ey, az + k2 * ez]
 
     def _correct_attitude(self, dt: float, measured: tuple[float, ...]) -> None:
         f02, f12, e = self.attitude_model.predict(dt)
-        rate, ang_acc = self.rate, self.ang_acc
-        turn = _exp(dt * rate[0] + f02 * ang_acc[0], dt * rate[1] + f02 * ang_acc[1],
-                    dt * rate[2] + f02 * ang_acc[2])
-        self.quat = _mul(self.quat, turn)
-        for i in range(3):
-            rate[i] += f12 * ang_acc[i]
-            ang_acc[i] *= e
-        ex, ey, ez = _log_of_difference(self.quat, measured)
+        (p, q, r), (bx, by, bz) = self.rate, self.ang_acc
+        predicted = _mul(self.quat, _exp(dt * p + f02 * bx, dt * q + f02 * by, dt * r + f02 * bz))
+        p, q, r = p + f12 * bx, q + f12 * by, r + f12 * bz
+        bx, by, bz = e * bx, e * by, e * bz
+        ex, ey, ez = _log_of_difference(predicted, measured)
         if ex * ex + ey * ey + ez * ez > self.config.reinit_attitude_rad ** 2:
-            self.quat, self.ang_acc = measured, [0.0, 0.0, 0.0]
+            self.quat, self.rate, self.ang_acc = measured, [p, q, r], [0.0, 0.0, 0.0]
             self.attitude_model.reset()
             self.reinits += 1
             return
         k0, k1, k2 = self.attitude_model.correct()
-        self.quat = _normalised(_mul(self.quat, _exp(k0 * ex, k0 * ey, k0 * ez)))
-        rate[0] += k1 * ex
-        rate[1] += k1 * ey
-        rate[2] += k1 * ez
-        ang_acc[0] += k2 * ex
-        ang_acc[1] += k2 * ey
-        ang_acc[2] += k2 * ez
+        self.quat = _normalised(_mul(predicted, _exp(k0 * ex, k0 * ey, k0 * ez)))
+        self.rate = [p + k1 * ex, q + k1 * ey, r + k1 * ez]
+        self.ang_acc = [bx + k2 * ex, by + k2 * ey, bz + k2 * ez]
 
     # --- the tick ----------------------------------------------------------------------------
 
