@@ -79,8 +79,13 @@ class PoseSample:
     """qw, qx, qy, qz, body → NED, unit (4,)."""
     t_receive_s: float
     """When it arrived [s, the runtime's clock]."""
-    t_measured_s: float
-    """When it was measured, in the runtime's clock (the estimate described above)."""
+    t_measured_s: float | None = None
+    """When it was measured, in the runtime's clock (the estimate described above); None:
+    taken as t_receive_s."""
+
+    def __post_init__(self):
+        if self.t_measured_s is None:
+            object.__setattr__(self, "t_measured_s", self.t_receive_s)
 
 
 def encode_pose(t_source_ns: int, frame: int, position, quaternion) -> bytes:

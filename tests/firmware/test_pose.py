@@ -53,6 +53,13 @@ def test_decode_reads_back_what_was_encoded_and_normalises_a_slightly_long_quate
     np.testing.assert_allclose(sample.quaternion, q / np.linalg.norm(q), atol=1e-15)
 
 
+def test_a_sample_without_a_measurement_time_was_measured_when_it_arrived():
+    from firmware_py.pose import PoseSample
+
+    sample = PoseSample(1, 2, np.zeros(3), np.array(LEVEL), 4.5)
+    assert sample.t_measured_s == 4.5
+
+
 @pytest.mark.parametrize("t_ns, frame", [(-1, 0), (2**64, 0), (0, -1), (0, 2**32)])
 def test_encode_refuses_a_timestamp_or_frame_that_does_not_fit_its_field(t_ns, frame):
     with pytest.raises(ValueError, match=str(t_ns if t_ns in (-1, 2**64) else frame)):
