@@ -16,7 +16,8 @@ their own measurement time (`PoseSample.t_measured_s`), so irregular arrivals an
 frames only change dt. `update(sample, t_tick_s)` then predicts from the last pose to
 the tick (latency compensation; with no new pose, flying on the prediction). Beyond
 `max_predict_s` the prediction is held and the estimate is not valid. A pose far from
-the prediction (a relocation) restarts that filter at the pose.
+the prediction restarts that filter at the pose; a pose the validator re-seated the
+stream on (`PoseSample.reseated`: a relocation, a restarted sender) restarts both.
 
 Plain floats, no per-tick numpy work except the arrays of the returned estimate: this
 runs every tick of a Raspberry Pi's control loop.
@@ -209,6 +210,9 @@ class PoseEstimator:
             self.t_last_s, self.pos, self.quat = t, measured_pos, measured_quat
             self.poses += 1
             return
+        if sample.reseated:
+            self._restart(t, measured_pos, measured_quat)
+            return
         dt = t - self.t_last_s
         if not dt > 0.0:
             self.stale += 1
@@ -217,6 +221,16 @@ class PoseEstimator:
         self.poses += 1
         self._correct_position(dt, measured_pos)
         self._correct_attitude(dt, measured_quat)
+
+    def _restart(self, t: float, position: list[float], quaternion: tuple[float, ...]) -> None:
+        """Both filters begin again at a pose the validator re-seated the stream on (velocity
+        and rates kept: the body did not change its motion, the stream its reference)."""
+        self.t_last_s, self.pos, self.quat = t, position, quaternion
+        self.acc, self.ang_acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        self.position_model.reset()
+        self.attitude_model.reset()
+        self.poses += 1
+        self.reinits += 1
 
     def _correct_position(self, dt: float, measured: list[float]) -> None:
         f02, f12, e = self.position_model.predict(dt)

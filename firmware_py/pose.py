@@ -82,6 +82,9 @@ class PoseSample:
     t_measured_s: float | None = None
     """When it was measured, in the runtime's clock (the estimate described above); None:
     taken as t_receive_s."""
+    reseated: bool = False
+    """The stream was re-seated on this pose (a relocation, a restarted sender): what came
+    before does not continue into it."""
 
     def __post_init__(self):
         if self.t_measured_s is None:
@@ -224,7 +227,7 @@ class PoseValidator:
         self.accepted += 1
         measured = sample.t_receive_s - (offset - self._offset_s) - self.config.latency_s
         sample = PoseSample(sample.t_source_ns, sample.frame, sample.position, sample.quaternion,
-                            sample.t_receive_s, measured)
+                            sample.t_receive_s, measured, reseat and self.last is not None)
         self.last = sample
         return sample
 

@@ -163,6 +163,17 @@ def test_a_pose_far_from_the_prediction_restarts_the_filter_there_and_an_older_o
     assert est.stale == 1 and est.poses == 51
 
 
+def test_a_pose_the_stream_was_re_seated_on_restarts_both_filters_keeping_the_motion():
+    est = PoseEstimator()
+    for k in range(100):
+        est.update(sample(k, 0.01 * k, (0.5 * 0.01 * k, 0.0, -1.0)), 0.01 * k)
+    moved = PoseSample(100 * 10_000_000, 100, np.array([0.8, 0.2, -1.0]), LEVEL, 1.0, 1.0, reseated=True)
+    estimate = est.update(moved, 1.0)
+    assert est.reinits == 1
+    np.testing.assert_allclose(estimate.position, [0.8, 0.2, -1.0])
+    np.testing.assert_allclose(estimate.velocity_ned, [0.5, 0.0, 0.0], atol=1e-3)
+
+
 def test_the_singer_transition_becomes_constant_acceleration_for_a_long_time_constant():
     f02, f12, e = singer_transition(0.02, 1e6)
     assert f02 == pytest.approx(0.5 * 0.02**2, rel=1e-4) and f12 == pytest.approx(0.02, rel=1e-4)

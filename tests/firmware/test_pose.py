@@ -90,7 +90,8 @@ def test_a_clean_stream_is_accepted_whole_and_gaps_in_frame_numbers_count_as_dro
     validator = PoseValidator()
     frames = [k for k in range(100) if k % 10 != 3]           # every tenth frame lost
     for k in frames:
-        assert validator.update(pose(k, position=(0.001 * k, 0, -1)), 0.01 * k + 0.002) is not None
+        sample = validator.update(pose(k, position=(0.001 * k, 0, -1)), 0.01 * k + 0.002)
+        assert sample is not None and not sample.reseated
     assert validator.accepted == len(frames) and validator.rejected_total == 0
     assert validator.dropped_frames == 10 and validator.last.frame == 99
 
@@ -127,6 +128,7 @@ def test_a_relocation_is_accepted_after_resync_frames_consecutive_agreeing_poses
     assert [o is not None for o in out] == [False, False, False, False, True, True]
     assert validator.rejected["jump"] == 4 and validator.resyncs == 1
     np.testing.assert_array_equal(validator.last.position, [2.0, 0, -1])
+    assert out[4].reseated and not out[5].reseated
 
 
 def test_jumps_interleaved_with_good_poses_never_re_seat_the_stream():
