@@ -81,7 +81,7 @@ class BackgroundLogWriter:
         self._stem = self._reserve_stem(start)
         self._part_rows = 0
         self._part_bytes = 0
-        self._fd = self._open_part(1)
+        self._fd = self._open_part(1, self._first_fd)
         self._last_sync = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="flight-log", daemon=True)
         self._thread.start()
@@ -115,9 +115,13 @@ class BackgroundLogWriter:
 
     def _run(self) -> None:
         while not self._stop.wait(self.poll_period_s):
-            self._drain()
-            if time.monotonic() - self._last_sync >= self.flush_period_s:
-                self._sync()
+            try:
+                self._drain()
+                if time.monotonic() - self._last_sync >= self.flush_period_s:
+                    self._sync()
+            except Exception as exc:             # the writer must outlive any one failure
+                self.write_errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
 
     def _drain(self) -> None:
         """Write every row appended so far, in chunks, rotating between chunks."""
@@ -134,7 +138,11 @@ class BackgroundLogWriter:
 
     def _write(self, data: bytes, rows: int) -> None:
         if self._part_rows and self._part_bytes + len(data) > self.rotate_bytes:
-            self._rotate()
+            try:
+                self._rotate()
+            except OSError as exc:               # no new part (disk full): stay in this one
+                self.write_errors += 1
+                self.last_error = f"{self.path}: rotation failed: {exc}"
         view = memoryview(data)
         while view:
             try:
@@ -161,21 +169,22 @@ class BackgroundLogWriter:
     # -- files ----------------------------------------------------------------------------------
 
     def _reserve_stem(self, start: dt.datetime) -> str:
-        """`flight-<stamp>-<n>`: the first n whose CSV does not exist yet (created, O_EXCL)."""
+        """`flight-<stamp>-<n>`: the first n whose CSV and sidecar do not exist yet (created, O_EXCL)."""
         stamp = start.strftime("%Y%m%d-%H%M%S")
         for n in range(1, 10_000):
             stem = f"flight-{stamp}-{n}"
             try:
-                fd = _create(self.log_dir / f"{stem}.csv")
+                self._first_fd = _claim(self.log_dir / f"{stem}.csv")
             except FileExistsError:
                 continue
-            self._first_fd = fd
             return stem
         raise FileExistsError(f"{self.log_dir}: no free flight-{stamp}-<n>.csv name")
 
-    def _open_part(self, number: int) -> int:
-        path = self.log_dir / (f"{self._stem}.csv" if number == 1 else f"{self._stem}-part{number}.csv")
-        fd = self._first_fd if number == 1 else _create(path)
+    def _part_path(self, number: int) -> Path:
+        return self.log_dir / (f"{self._stem}.csv" if number == 1 else f"{self._stem}-part{number}.csv")
+
+    def _open_part(self, number: int, fd: int) -> int:
+        path = self._part_path(number)
         header = (",".join(self.columns) + "\n").encode()
         os.write(fd, header)
         self.parts.append(path)
@@ -187,8 +196,16 @@ class BackgroundLogWriter:
         return fd
 
     def _rotate(self) -> None:
+        """Go on in the next free part number; the current part is finished only once it exists."""
+        number = self._part_number + 1
+        while True:
+            try:
+                fd = _claim(self._part_path(number))
+                break
+            except FileExistsError:              # someone else's file: skip the number
+                number += 1
         self._finish_part(complete=True)
-        self._fd = self._open_part(self._part_number + 1)
+        self._fd = self._open_part(number, fd)
 
     def _finish_part(self, complete: bool) -> None:
         self._sync()
@@ -247,6 +264,16 @@ class BackgroundLogWriter:
 
 def _create(path: Path) -> int:
     return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+
+
+def _claim(csv_path: Path) -> int:
+    """Create `csv_path` exclusively, refusing it (FileExistsError) when its sidecar name is taken."""
+    fd = _create(csv_path)
+    if sidecar_path(csv_path).exists():
+        os.close(fd)
+        os.unlink(csv_path)                      # the empty file we just made, nobody else's
+        raise FileExistsError(sidecar_path(csv_path))
+    return fd
 
 
 def _jsonable(value: Any) -> Any:

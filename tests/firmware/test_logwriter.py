@@ -196,3 +196,22 @@ def test_the_sidecar_records_start_time_columns_and_serialises_numpy_and_paths(t
     assert final["log"]["columns"] == spec_columns()
     assert final["log"]["flight_start_time"].startswith("2024-05-17T12:00:00")
     assert final["log"]["complete"] is True and "end_time" in final["log"]
+
+
+def test_taken_part_and_sidecar_names_are_skipped_not_overwritten(tmp_path):
+    (tmp_path / "flight-20240517-120000-1.json").write_text("{}")         # a sidecar without its log
+    (tmp_path / "flight-20240517-120000-2-part2.csv").write_text("mine\n")
+    writer = BackgroundLogWriter(tmp_path, spec_columns(), {}, rotate_bytes=2048, poll_period_s=0.01,
+                                 now=NOON)
+    for k in range(100):
+        writer.append(row_values(k))
+        if k % 10 == 9:
+            time.sleep(0.02)
+    writer.close()
+    assert writer.parts[0].name == "flight-20240517-120000-2.csv"
+    assert writer.parts[1].name == "flight-20240517-120000-2-part3.csv"
+    assert (tmp_path / "flight-20240517-120000-1.json").read_text() == "{}"
+    assert (tmp_path / "flight-20240517-120000-2-part2.csv").read_text() == "mine\n"
+    assert not (tmp_path / "flight-20240517-120000-1.csv").exists()
+    total = sum(len(read_log(p)) for p in writer.parts)
+    assert total == 100 and writer.write_errors == 0
