@@ -461,6 +461,10 @@ def _check_consistency(config: RuntimeConfig, data: Mapping, source: str) -> Non
         if timeout >= config.failsafe_timeout_s:
             raise ConfigError(source, "failsafe_timeout_s", config.failsafe_timeout_s,
                               f"must be above the pose timeout ({timeout} s)")
+    if config.failsafe_timeout_s > config.estimator.max_predict_s:
+        raise ConfigError(source, "failsafe_timeout_s", config.failsafe_timeout_s,
+                          f"must not exceed estimator.max_predict_s ({config.estimator.max_predict_s}): "
+                          "the prediction flown on ends there")
     if config.arm_level_limit_rad >= config.attitude_limit_rad:
         raise ConfigError(source, "arm_level_limit_rad", config.arm_level_limit_rad,
                           f"must be below attitude_limit_rad ({config.attitude_limit_rad})")

@@ -131,6 +131,7 @@ BAD = [
     ("pose_timeout_s", 0.6, "pose_timeout_s", "below failsafe_timeout_s"),
     ("pose_timeout_s", -1, "pose_timeout_s", "must be positive"),
     ("failsafe_timeout_s", math.inf, "failsafe_timeout_s", "finite number"),
+    ("failsafe_timeout_s", 0.8, "failsafe_timeout_s", "must not exceed estimator.max_predict_s"),
     ("failsafe__action", "land", "failsafe.action", "'descend' or 'cut'"),
     ("failsafe__thrust_fraction", 2.0, "failsafe.thrust_fraction", "at most 1.5"),
     ("failsafe__seconds", -1, "failsafe.seconds", "must not be negative"),
