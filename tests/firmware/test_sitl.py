@@ -4,6 +4,7 @@ flights of the real flight-runtime process against the simulator process, in loc
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import struct
 
@@ -95,3 +96,108 @@ def test_extra_faults_are_added_to_the_scenario_and_unknown_kinds_refused():
     with pytest.raises(ValueError, match="drop_fraction"):
         world(drop_fraction=1.0)
     assert dataclasses.replace(get_scenario("gust")).faults[0].value == 8.0
+
+
+# --- whole flights: the flight-runtime process against the simulator process, lockstep ------------
+
+def sitl(tmp_path, *argv):
+    import argparse
+
+    from tools.sitl_cmd import add_arguments, fly
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    return fly(parser.parse_args(["--lockstep", "--no-plots", "--out", str(tmp_path), *argv]))
+
+
+def modes(report):
+    return [(e["from"], e["mode"]) for e in report["events"] if e["from"] != e["mode"]]
+
+
+def export_actor(path, sha, scale=0.05):
+    import onnx
+    import torch
+
+    from training.export import actor_to_onnx, set_metadata
+    from training.td3 import Actor
+
+    torch.manual_seed(0)
+    actor = Actor(15, -np.ones(4), np.ones(4), (16, 16))
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.mul_(scale)
+    model = actor_to_onnx(actor)
+    set_metadata(model, {"obs_layout": "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz",
+                         "action_low_rad_s": "100", "action_high_rad_s": "750", "control_period_s": "0.02",
+                         "task": "position", "reward": "type2", "vehicle_sha256": sha, "train_steps": "0",
+                         "seed": "0", "producer_version": "test"})
+    onnx.save(model, str(path))
+    return path
+
+
+def test_pid_takes_off_and_flies_a_short_square_on_the_estimate_within_a_decimetre(tmp_path):
+    report = sitl(tmp_path, "--scenario", "square", "--policy", "pid", "--segment-s", "10")
+    assert report["completed"] and modes(report) == [("DISARMED", "ARMED"), ("ARMED", "FLYING")]
+    assert len(report["steady_state_error_m"]) == 5 and report["max_steady_state_error_m"] < 0.05
+    assert report["estimator"]["vel_rmse_mps"] < 0.05 and report["estimator"]["rate_rmse_radps"] < 0.1
+    assert report["tick"]["deadline_misses"] == 0 and report["answer_timeouts"] == 0
+    assert json.loads((tmp_path / "report.json").read_text())["trajectory"] == "square"
+
+
+def test_an_exported_actor_flies_and_every_motor_command_is_its_output_for_the_logged_estimate(tmp_path):
+    from firmware_py.observer import ObservationBuilder
+    from policy.loader import load_policy
+    from sim.flightlog import read_log
+
+    actor = export_actor(tmp_path / "actor.onnx", VEHICLE.sha256())
+    report = sitl(tmp_path / "run", "--scenario", "hover", "--policy", str(actor), "--duration", "1")
+    assert ("ARMED", "FLYING") in modes(report)
+    log = read_log(report["flight_log"])
+    policy = load_policy(actor)
+    flying = np.flatnonzero(log["run_policy"] > 0.5)
+    assert len(flying) > 20
+    builder = ObservationBuilder.from_metadata(policy.metadata, 0.02)
+    for k in flying:
+        estimate = SimpleEstimate(log, k)
+        obs = builder.update(estimate, log.stack(("target_x", "target_y", "target_z"))[k])
+        np.testing.assert_allclose(log.motors[k], policy.rotor_speeds(policy.act(obs))[0], rtol=1e-5)
+
+
+class SimpleEstimate:
+    """A logged StateEstimate row read back (the columns the observation uses)."""
+
+    def __init__(self, log, k):
+        col = lambda *names: np.array([log[f"est_{n}"][k] for n in names])  # noqa: E731
+        self.position, self.velocity_body = col("x", "y", "z"), col("u", "v", "w")
+        self.euler, self.rates = col("phi", "theta", "psi"), col("p", "q", "r")
+
+
+def test_a_policy_for_another_vehicle_is_refused_at_arming_naming_the_key(tmp_path):
+    actor = export_actor(tmp_path / "actor.onnx", "ab" * 32)
+    report = sitl(tmp_path / "run", "--scenario", "hover", "--policy", str(actor), "--duration", "0.5")
+    assert "vehicle_sha256" in report["arm_refusal"]
+    refusals = [e for e in report["events"] if e["from"] == e["mode"] == "DISARMED"]
+    assert refusals and "arm refused" in refusals[0]["reason"] and "vehicle_sha256" in refusals[0]["reason"]
+    assert modes(report) == [] and not report["completed"] or modes(report) == []
+
+
+@pytest.mark.parametrize("scenario, duration, expected", [
+    # the descent holds equal thrust without attitude control: the tilt the vehicle had when the
+    # pose went grows, and the returning pose shows it beyond the attitude limit
+    ("dropout", 11.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING"), ("FLYING", "FAILSAFE"),
+                       ("FAILSAFE", "TERMINATED")]),
+    ("dropout_short", 8.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
+    ("latency_spike", 8.5, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
+    ("weak_motor", 9.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
+    ("gust", 9.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
+])
+def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenario, duration, expected):
+    report = sitl(tmp_path, "--scenario", scenario, "--policy", "pid", "--duration", str(duration))
+    assert modes(report) == expected, report["events"]
+    events = {e["mode"]: e for e in report["events"]}
+    if scenario == "dropout":
+        assert 6.5 <= events["FAILSAFE"]["t"] - 0.5 <= 6.6          # 0.5 s after the last pose
+        terminated = events["TERMINATED"]
+        assert terminated["t"] - 0.5 >= 7.0 and "attitude beyond the limit" in terminated["reason"]
+    else:
+        assert report["completed"] and report["steady_state_error_m"][0] is None  # (20 s segment)
