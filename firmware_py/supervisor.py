@@ -5,7 +5,7 @@ mode, whether the policy runs, a motor override, the transitions of this tick). 
 
   DISARMED   → ARMED       `arm`, if every arming check passes (else a refusal, below)
   ARMED      → FLYING      after `spin_up_s` at idle (0: on the next tick)
-  ARMED      → DISARMED    pose older than the pose timeout, or outside the geofence
+  ARMED      → DISARMED    no pose for failsafe_timeout_s, or outside the geofence
   FLYING     → FAILSAFE    no pose for failsafe_timeout_s, or outside the geofence
   FAILSAFE   → DISARMED    descend: after `failsafe.seconds` of fixed thrust; cut: at once
   any        → DISARMED    `disarm` (from ARMED, FLYING, FAILSAFE)
@@ -247,10 +247,10 @@ class Supervisor:
                 self._go(now_s, self.mode, f"arm refused: {refusal}")
 
     def _armed(self, now_s: float, estimate: StateEstimate, fresh: bool, age: float) -> None:
-        if not fresh:
+        if not estimate.valid or age > self.config.failsafe_timeout_s:
             self._go(now_s, Mode.DISARMED, f"pose lost while armed (age {age:.3f} s)")
             return
-        fence = self._fence(estimate)
+        fence = self._fence(estimate) if fresh else None
         if fence is not None:
             self._go(now_s, Mode.DISARMED, fence)
         elif now_s - self.since_s >= self.config.spin_up_s and now_s > self.since_s:

@@ -69,7 +69,9 @@ TABLE = [
     (Mode.DISARMED, GOOD, ["disarm"], Mode.DISARMED, None),
     (Mode.DISARMED, GOOD, [], Mode.DISARMED, None),
     (Mode.ARMED, GOOD, [], Mode.FLYING, "spin-up done"),
-    (Mode.ARMED, STALE, [], Mode.DISARMED, "pose lost while armed"),
+    (Mode.ARMED, STALE, [], Mode.FLYING, "spin-up done"),                # a lost frame is no loss
+    (Mode.ARMED, LOST, [], Mode.DISARMED, "pose lost while armed"),
+    (Mode.ARMED, INVALID, [], Mode.DISARMED, "pose lost while armed"),
     (Mode.ARMED, OUTSIDE, [], Mode.DISARMED, "outside the geofence"),
     (Mode.ARMED, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
     (Mode.ARMED, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
