@@ -36,6 +36,10 @@ import numpy as np
 
 from sim.flightlog import ordered_columns, sidecar_path
 
+CHUNK_ROWS = 32
+"""Rows formatted per write: os.write releases the GIL between chunks, so the control loop
+waits at most one chunk's formatting (~0.1 ms here) for the interpreter."""
+
 
 class BackgroundLogWriter:
     """Appends rows without blocking; a thread writes, flushes, fsyncs, rotates and finalises."""
@@ -129,7 +133,7 @@ class BackgroundLogWriter:
             tail, head = self._tail, self._head
             if tail == head:
                 return
-            end = min(head, tail + 256, (tail // self._capacity + 1) * self._capacity)
+            end = min(head, tail + CHUNK_ROWS, (tail // self._capacity + 1) * self._capacity)
             block = self._ring[tail % self._capacity:(end - 1) % self._capacity + 1][:, self._order]
             # repr: the shortest text that reads back to the same float (no precision lost)
             text = "".join(",".join(map(repr, row)) + "\n" for row in block.tolist()).encode()

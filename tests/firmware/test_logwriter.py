@@ -138,7 +138,7 @@ def test_rotation_continues_in_numbered_parts_each_readable_with_its_sidecar(tmp
     t = np.concatenate([log.t for log in logs])
     np.testing.assert_array_equal(t, np.arange(400.0))
     for number, (path, log) in enumerate(zip(writer.parts, logs), start=1):
-        assert path.stat().st_size <= 4096 + 256 * 80
+        assert path.stat().st_size <= 4096 + 32 * 80
         assert log.sidecar["log"]["part"] == number and log.sidecar["log"]["complete"] is True
         assert log.sidecar["log"]["rows"] == len(log) and log.sidecar["vehicle"] == "v"
 
