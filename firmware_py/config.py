@@ -92,7 +92,8 @@ class MocapConfig:
     """Limits that separate a real motion-capture pose from a bad one (firmware_py.pose)."""
 
     rate_hz: float = 100.0
-    """Nominal frame rate; the jump check never allows less than half a frame of motion."""
+    """Nominal frame rate: the default pose timeout is at least two frames; the jump check
+    never allows less than half a frame of motion."""
     max_speed_mps: float = 10.0
     """Faster apparent motion between two frames is an impossible jump."""
     jump_margin_m: float = 0.02
@@ -149,7 +150,8 @@ class RuntimeConfig:
     """None: the policy's own period."""
     geofence: Geofence = field(default_factory=Geofence)
     pose_timeout_s: float | None = None
-    """After this without a pose, fly on the prediction; None: two control periods."""
+    """After this without a pose, fly on the prediction; None: two control periods (or two
+    motion-capture frames, if longer)."""
     failsafe_timeout_s: float = 0.5
     """After this without a pose, take the failsafe action."""
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
@@ -178,8 +180,12 @@ class RuntimeConfig:
     """The file it was read from, for messages."""
 
     def pose_timeout_for(self, control_period_s: float) -> float:
-        """The pose timeout in force at a control period (None in the file: two periods)."""
-        return 2.0 * control_period_s if self.pose_timeout_s is None else self.pose_timeout_s
+        """The pose timeout in force at a control period. None in the file: two control
+        periods, or two motion-capture frames where those are longer (a 250 Hz loop on
+        100 Hz poses would otherwise call every other tick a timeout)."""
+        if self.pose_timeout_s is not None:
+            return self.pose_timeout_s
+        return 2.0 * max(control_period_s, 1.0 / self.mocap.rate_hz)
 
     def to_mapping(self) -> dict[str, Any]:
         """Plain data (paths as strings, enums as values) for a log's sidecar or status."""

@@ -89,7 +89,8 @@ def test_keys_left_out_take_their_documented_defaults(config_dir):
     assert config.geofence == Geofence() and config.geofence.x_m == (-3.0, 3.0)
     assert config.zenoh.mode == "peer" and config.zenoh.multicast_scouting is False
     assert config.pose_timeout_s is None and config.pose_timeout_for(0.02) == pytest.approx(0.04)
-    assert config.pose_timeout_for(0.004) == pytest.approx(0.008)
+    assert config.pose_timeout_for(0.004) == pytest.approx(0.02)          # two 100 Hz mocap frames
+    assert default_config(mocap={"rate_hz": 500}).pose_timeout_for(0.004) == pytest.approx(0.008)
     assert config.failsafe.action is FailsafeAction.DESCEND and config.failsafe_timeout_s == 0.5
     assert config.mavlink is None and config.lockstep is False and config.status_rate_hz == 10.0
     assert config.setpoint == DEFAULT_SETPOINT_NED == (0.0, 0.0, -1.0)

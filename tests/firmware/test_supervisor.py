@@ -134,9 +134,11 @@ def test_armed_idles_for_the_spin_up_then_flies_the_policy(vehicle):
     assert modes.index(Mode.FLYING) == 4                                # at t0 + 0.1 s
 
 
-def test_the_pose_timeout_is_two_control_periods_unless_configured(vehicle):
+def test_the_pose_timeout_is_two_control_periods_or_two_mocap_frames_unless_configured(vehicle):
     assert Supervisor(default_config(), vehicle, 0.02).pose_timeout_s == pytest.approx(0.04)
-    assert Supervisor(default_config(), vehicle, 0.004).pose_timeout_s == pytest.approx(0.008)
+    assert Supervisor(default_config(), vehicle, 0.004).pose_timeout_s == pytest.approx(0.02)
+    fast_mocap = default_config(mocap={"rate_hz": 250})
+    assert Supervisor(fast_mocap, vehicle, 0.004).pose_timeout_s == pytest.approx(0.008)
     assert Supervisor(default_config(pose_timeout_s=0.1), vehicle, 0.004).pose_timeout_s == 0.1
 
 
