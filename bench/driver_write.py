@@ -17,6 +17,9 @@ encoding, the back-end's client library) into a fake at the lowest level:
 
 Each figure is the median over runs of the mean time per write (speeds change every
 write); `_p99_us` is the 99th percentile of single writes. Target: <= 50 us per write.
+Writes go back to back unless `--tick-ms` spaces them as a control loop does (see
+`measure`): back to back, a peer process that is slower than the writer sets the pace
+(the pipelined pigpio writes then wait for the Python fake daemon, not for the driver).
 The bus time itself is not in these numbers: a PCA9685 block write holds a 400 kHz I2C
 bus for about 0.4 ms, and a DShot600 frame takes 27 us on the wire (on the bridge).
 Run with no arguments; `--json OUT` also writes the figures as one flat JSON object
@@ -199,7 +202,9 @@ def main() -> None:
     logging.disable(logging.WARNING)         # the bundled-calibration notice, once per case
     figures = {}
     print(f"driver_write on {cpu_name()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, median of {args.runs} runs; target <= {TARGET_US:g} us")
+          f"{platform.python_version()}, median of {args.runs} runs, "
+          f"{f'one write per {args.tick_ms:g} ms' if tick_s else 'back to back'}; "
+          f"target <= {TARGET_US:g} us")
     print(f"{'case':<32}{'median us/write':>16}{'p99 us':>10}")
     for name, case, writes in CASES:
         median, p99 = case(writes if not tick_s else args.paced_writes, args.runs, tick_s)

@@ -159,19 +159,18 @@ class FakePigpiod:
 
     def _execute_all(self, inbox: bytearray) -> tuple[bytes, int, bool]:
         """Runs every complete request in `inbox`, in order: (replies, bytes used, NC seen)."""
-        replies, offset = bytearray(), 0
-        while len(inbox) - offset >= 16:
-            cmd, p1, p2, p3 = _REQUEST.unpack_from(inbox, offset)
-            if len(inbox) - offset - 16 < p3:
-                break                              # the extension has not all arrived
-            ext = bytes(inbox[offset + 16:offset + 16 + p3])
-            offset += 16 + p3
-            with self._lock:
+        replies, offset, size = bytearray(), 0, len(inbox)
+        with self._lock:
+            while size - offset >= 16:
+                cmd, p1, p2, p3 = _REQUEST.unpack_from(inbox, offset)
+                if size - offset - 16 < p3:
+                    break                          # the extension has not all arrived
+                ext = bytes(inbox[offset + 16:offset + 16 + p3]) if p3 else b""
+                offset += 16 + p3
                 self.log.append((cmd, p1, p2, ext))
                 if cmd == NC:                      # the client ends its notification stream
                     return bytes(replies), offset, True
-                result = self._execute(cmd, p1, p2)
-            replies += _REPLY.pack(cmd, p1, p2, result)
+                replies += _REPLY.pack(cmd, p1, p2, self._execute(cmd, p1, p2))
         return bytes(replies), offset, False
 
     def _send(self, conn: socket.socket, replies: bytes) -> None:
@@ -185,6 +184,12 @@ class FakePigpiod:
     # --- the GPIO model ----------------------------------------------------------------
 
     def _execute(self, cmd: int, p1: int, p2: int) -> int:
+        if cmd in GPIO_COMMANDS:
+            if p1 > 31:
+                return PI_BAD_USER_GPIO
+            if cmd in GPIO_WRITES and self.permitted is not None and p1 not in self.permitted:
+                return PI_NOT_PERMITTED
+            return self._gpio_command(cmd, self.gpios[p1], p2)
         if cmd == BR1:
             return 0
         if cmd == TICK:
@@ -195,12 +200,6 @@ class FakePigpiod:
             return 79
         if cmd == NOIB:
             return 0                               # notification handle 0
-        if cmd in GPIO_COMMANDS:
-            if p1 > 31:
-                return PI_BAD_USER_GPIO
-            if cmd in GPIO_WRITES and self.permitted is not None and p1 not in self.permitted:
-                return PI_NOT_PERMITTED
-            return self._gpio_command(cmd, self.gpios[p1], p2)
         return PI_UNKNOWN_COMMAND
 
     def _gpio_command(self, cmd: int, gpio: Gpio, value: int) -> int:
