@@ -36,9 +36,11 @@ import numpy as np
 
 from sim.flightlog import ordered_columns, sidecar_path
 
-CHUNK_ROWS = 32
+CHUNK_ROWS = 8
 """Rows formatted per write: os.write releases the GIL between chunks, so the control loop
-waits at most one chunk's formatting (~0.1 ms here) for the interpreter."""
+waits at most one chunk's formatting for the interpreter (~0.2 ms here for 40 columns)."""
+NUMBER = "%.17g"
+"""17 significant digits read back to the same double: nothing is lost on long flights."""
 
 
 class BackgroundLogWriter:
@@ -60,6 +62,7 @@ class BackgroundLogWriter:
             raise ValueError(f"duplicate column names in {list(self.input_columns)}")
         self.columns = tuple(ordered_columns(self.input_columns))
         self._order = np.array([self.input_columns.index(c) for c in self.columns])
+        self._row_format = ",".join([NUMBER] * len(self.columns)) + "\n"
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.flush_period_s = flush_period_s
@@ -135,8 +138,7 @@ class BackgroundLogWriter:
                 return
             end = min(head, tail + CHUNK_ROWS, (tail // self._capacity + 1) * self._capacity)
             block = self._ring[tail % self._capacity:(end - 1) % self._capacity + 1][:, self._order]
-            # repr: the shortest text that reads back to the same float (no precision lost)
-            text = "".join(",".join(map(repr, row)) + "\n" for row in block.tolist()).encode()
+            text = "".join(self._row_format % tuple(row) for row in block.tolist()).encode()
             self._tail = end                     # the rows are copied out: their slots are free
             self._write(text, end - tail)
 
