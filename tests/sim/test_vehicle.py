@@ -76,8 +76,8 @@ def test_the_thesis_thrust_to_weight_at_full_speed_is_1_63(thesis):
 
 def test_the_crazyflie_vehicle_loads_and_its_hover_command_carries_its_weight(crazyflie):
     assert isinstance(crazyflie.actuator, ThrustPolyActuator)
-    assert crazyflie.spin == (-1, -1, 1, 1)
-    assert crazyflie.actuator.thrust_poly == (5.484560e-4, 1.032633e-6, 2.130295e-11)
+    assert crazyflie.spin == (1, 1, -1, -1)          # the NanoBench yaw response (docs/crazyflie.md)
+    assert crazyflie.actuator.thrust_poly == (2.906817e-4, 5.472955e-7, 1.129056e-11)   # Förster × 0.53
     hover = crazyflie.hover_command()
     assert 0 < hover < 65535
     assert 4 * crazyflie.actuator.thrust(np.array(hover)) == pytest.approx(
