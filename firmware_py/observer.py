@@ -78,10 +78,13 @@ class ObservationBuilder:
         self.rig_position = None if rig_position is None else np.array(rig_position, dtype=float)
         """The hover task: the rig's point, observed instead of the position (velocities zero)."""
         self.int_err = np.zeros(3)
+        """The position-error integral of the last observation [m s]."""
         self.prev_action = np.zeros(4)
+        """The previous action of the last observation."""
+        self._integral = [0.0, 0.0, 0.0]
+        self._rig = None if rig_position is None else [float(v) for v in rig_position]
         self._buffer = np.zeros((1, self.layout.dim), np.float32)
         self._row = self._buffer[0]
-        self._slices = [(group, self.layout.slice(group)) for group in self.layout.groups]
         self._fresh = True
 
     @classmethod
@@ -101,51 +104,37 @@ class ObservationBuilder:
         """Start as a training episode starts: no integral, no previous action."""
         self.int_err[:] = 0.0
         self.prev_action[:] = 0.0
+        self._integral = [0.0, 0.0, 0.0]
         self._fresh = True
 
     def update(self, estimate: StateEstimate, target_ned, last_action=None) -> np.ndarray:
         """The observation for this tick. last_action: the action applied at the previous
         tick (clipped to [−1, 1]; None or NaN count as zero, as after a reset)."""
-        rig = self.rig_position
-        if rig is None:
-            position, velocity = estimate.position, estimate.velocity_body
-            dx = float(target_ned[0]) - float(position[0])
-            dy = float(target_ned[1]) - float(position[1])
-            dz = float(target_ned[2]) - float(position[2])
+        if self.rig_position is None:
+            position, velocity = estimate.position.tolist(), estimate.velocity_body.tolist()
+            delta = [float(target_ned[0]) - position[0], float(target_ned[1]) - position[1],
+                     float(target_ned[2]) - position[2]]
         else:
-            position, velocity = rig, _ZERO3
-            dx = dy = dz = 0.0
-        integral = self.int_err
+            position, velocity, delta = self._rig, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        integral = self._integral
         if self._fresh:
             self._fresh = False
         else:
             limit, dt = self.integral_limit_m_s, self.control_period_s
-            integral[0] = min(max(integral[0] + dx * dt, -limit), limit)
-            integral[1] = min(max(integral[1] + dy * dt, -limit), limit)
-            integral[2] = min(max(integral[2] + dz * dt, -limit), limit)
+            for i in range(3):
+                integral[i] = min(max(integral[i] + delta[i] * dt, -limit), limit)
         if last_action is None:
-            self.prev_action[:] = 0.0
+            previous = [0.0, 0.0, 0.0, 0.0]
         else:
-            np.clip(last_action, -1.0, 1.0, out=self.prev_action)
-            np.nan_to_num(self.prev_action, copy=False, nan=0.0)
-        row = self._row
-        for group, where in self._slices:
-            if group == "position":
-                row[where] = position
-            elif group == "velocity":
-                row[where] = velocity
-            elif group == "euler":
-                row[where] = estimate.euler
-            elif group == "rates":
-                row[where] = estimate.rates
-            elif group == "delta":
-                row[where.start], row[where.start + 1], row[where.start + 2] = dx, dy, dz
-            elif group == "int_err":
-                row[where] = integral
-            elif group == "prev_action":
-                row[where] = self.prev_action
+            previous = [min(max(a, -1.0), 1.0) if a == a else 0.0 for a in np.asarray(last_action).tolist()]
+        parts = {"position": position, "velocity": velocity, "euler": estimate.euler.tolist(),
+                 "rates": estimate.rates.tolist(), "delta": delta, "int_err": integral,
+                 "prev_action": previous}
+        values: list[float] = []
+        for group in self.layout.groups:
+            values += parts[group]
+        self._row[:] = values
+        self.int_err[:] = integral
+        self.prev_action[:] = previous
         return self._buffer
 
-
-_ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
