@@ -89,11 +89,19 @@ def refine_velocities(model: Model, log: FlightLog, k: int, state: np.ndarray,
     base_dt = float(np.median(np.diff(t[k:k + rows + 1])))
     free = list(range(VEL.start, VEL.stop)) + list(range(RATE.start, RATE.stop))
     eps = 1e-4
-    x = state.copy()
+    x = best = state.copy()
+    cost = math.inf
     for _ in range(iterations):
         trials = np.repeat(x, len(free) + 1, axis=0)
         trials[np.arange(1, len(free) + 1), free] += eps
-        res = _pose_residuals(model, log, k, trials, rows, base_dt)
+        with np.errstate(all="ignore"):
+            res = _pose_residuals(model, log, k, trials, rows, base_dt)
+            new_cost = float(np.sum(res[0] ** 2))
+        if not np.isfinite(res).all() or new_cost > cost:
+            # the model flies off (a stiff vehicle, a bad start) or the last step made it
+            # worse: keep the best start found so far rather than a diverged one
+            return best
+        best, cost = x.copy(), new_cost
         jac = (res[1:] - res[0]).T / eps
         delta, *_ = np.linalg.lstsq(jac, -res[0], rcond=None)
         x[0, free] += delta
