@@ -181,11 +181,12 @@ def test_the_singer_transition_becomes_constant_acceleration_for_a_long_time_con
 
 
 def test_an_update_costs_well_under_the_tick_budget():
+    """CPU time, so that other jobs on the machine do not count."""
     est = PoseEstimator()
     samples = [sample(k, 0.01 * k, (0.3 * math.sin(0.01 * k), 0.0, -1.0),
                       rotations.from_euler(0.1 * math.sin(0.02 * k), 0.05, 0.3)) for k in range(3000)]
-    start = time.perf_counter()
+    start = time.process_time()
     for s in samples:
         est.update(s, s.t_measured_s + 0.004)
-    per_update = (time.perf_counter() - start) / len(samples)
+    per_update = (time.process_time() - start) / len(samples)
     assert per_update < 100e-6, f"{per_update * 1e6:.1f} µs per update"

@@ -263,7 +263,7 @@ def test_parsed_metadata_as_the_loader_gives_it_is_checked_the_same_way(vehicle)
 def test_an_update_is_cheap(vehicle):
     sup, t = supervisor_in(Mode.FLYING, vehicle)
     state = estimate(t, position=(0.0, 0.0, -1.0))
-    start = time.perf_counter()
+    start = time.process_time()
     for k in range(5000):
         sup.update(t + k * PERIOD, state)
-    assert (time.perf_counter() - start) / 5000 < 30e-6
+    assert (time.process_time() - start) / 5000 < 30e-6
