@@ -327,6 +327,12 @@ def _is_ready(status: dict) -> bool:
     return bool(status.get("ready")) or status.get("mode") in ("ARMED", "FLYING")
 
 
+def _ready_or_never(status: dict) -> bool:
+    """Ready, or refusing for good (a policy that does not fit): no point waiting longer."""
+    supervisor = status.get("supervisor")
+    return _is_ready(status) or bool(isinstance(supervisor, dict) and supervisor.get("arm_refusal"))
+
+
 class SimNet:
     """The simulator's Zenoh peer: publishers of poses, clock, setpoints, commands."""
 
@@ -373,9 +379,9 @@ class Ground:
         """Before frame publication: arm when due, and the target on change (and every second)."""
         world = self.world
         if self.arm_sent_t is None and t >= self.config.arm_at_s - 1e-9:
-            if self.ready_seen or self.net.status.wait(_is_ready, self.config.ready_timeout_s if block
-                                                       else 0.0):
-                self.ready_seen = True
+            if self.ready_seen or self.net.status.wait(_ready_or_never, self.config.ready_timeout_s
+                                                       if block else 0.0):
+                self.ready_seen = _is_ready(self.net.status.latest)
                 self._arm(t, stamp_ns)
             elif block:                      # never ready: arm anyway, the runtime says why not
                 self._arm(t, stamp_ns)

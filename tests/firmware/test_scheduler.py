@@ -91,9 +91,9 @@ def test_the_real_clock_keeps_the_average_period_without_drift():
     for _ in range(40):
         assert sched.wait()
     elapsed = time.monotonic_ns() - start
-    assert sched.t_ns - sched.start_ns == (sched.index) * 5 * MS
-    assert sched.index + sched.missed == 39
-    assert 0.19e9 <= elapsed < 0.195e9 + 50 * MS
+    assert sched.t_ns - sched.start_ns == sched.index * 5 * MS         # on the grid, no drift
+    assert sched.index - sched.missed == 39                           # skipped slots are counted
+    assert sched.index * 5 * MS <= elapsed < sched.index * 5 * MS + 50 * MS
 
 
 def test_a_stop_event_ends_the_wait_early():

@@ -178,7 +178,7 @@ def test_a_policy_for_another_vehicle_is_refused_at_arming_naming_the_key(tmp_pa
     assert "vehicle_sha256" in report["arm_refusal"]
     refusals = [e for e in report["events"] if e["from"] == e["mode"] == "DISARMED"]
     assert refusals and "arm refused" in refusals[0]["reason"] and "vehicle_sha256" in refusals[0]["reason"]
-    assert modes(report) == [] and not report["completed"] or modes(report) == []
+    assert modes(report) == []                                  # never armed
 
 
 @pytest.mark.parametrize("scenario, duration, expected", [
