@@ -16,7 +16,8 @@ encoding, the back-end's client library) into a fake at the lowest level:
 - `sim_write_us`: sim:// through real Zenoh to a subscriber on loopback TCP.
 
 Each figure is the median over runs of the mean time per write (speeds change every
-write); `_p99_us` is the 99th percentile of single writes. Target: <= 50 us per write.
+write); `_p99_us` is the 99th percentile of single writes; `_cpu_us` is this process's CPU
+time per write (see `measure`). Target: <= 50 us per write.
 Writes go back to back unless `--tick-ms` spaces them as a control loop does (see
 `measure`): back to back, a peer process that is slower than the writer sets the pace
 (the pipelined pigpio writes then wait for the Python fake daemon, not for the driver).
@@ -37,6 +38,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from _common import cpu_name
@@ -53,22 +55,34 @@ def _speeds(n: int) -> list[list[float]]:
     return [[400 + 200 * math.sin(0.01 * k + m) for m in range(4)] for k in range(n)]
 
 
-def measure(motors, writes: int, runs: int, tick_s: float = 0.0) -> tuple[float, float]:
-    """(median over runs of the mean per write, p99 of single writes), microseconds.
+@dataclass(frozen=True)
+class Figures:
+    mean_us: float          # median over runs of the mean wall time per write
+    p99_us: float           # 99th percentile of single writes (wall time)
+    cpu_us: float | None    # median over runs of this process's CPU time per write (back to back)
+
+
+def measure(motors, writes: int, runs: int, tick_s: float = 0.0) -> Figures:
+    """Times `writes` writes, `runs` times.
+
+    The CPU figure counts every thread of this process (the client libraries' own threads
+    too) but not the fake peer process, nor time spent descheduled or waiting for the
+    peer: on this shared 2-core machine it moves less with the load than the wall time.
 
     `tick_s` > 0 spaces the writes as a control loop does, so that the peer process
     (daemon, bridge, subscriber) has gone idle when a write arrives, as it has in flight.
     The gap is spun, not slept: sleeping would add this VM's wake-from-idle cost to every
-    write (dry-run goes from ~2 to ~15 us), which is the machine, not the driver.
-    0 writes back to back: a peer that cannot keep up then sets the pace."""
+    write (dry-run goes from ~2 to ~15 us), which is the machine, not the driver (and the
+    spinning makes a CPU figure meaningless, so there is none). 0 writes back to back: a
+    peer that cannot keep up then sets the pace."""
     speeds = _speeds(writes)
     motors.arm()
     for s in speeds[: writes // 10]:          # warm-up
         motors.write(s)
-    means, singles = [], []
-    clock, tick_ns = time.perf_counter_ns, int(tick_s * 1e9)
+    means, cpus, singles = [], [], []
+    clock, cpu, tick_ns = time.perf_counter_ns, time.process_time_ns, int(tick_s * 1e9)
     for _ in range(runs):
-        total = 0
+        total, cpu_start = 0, cpu()
         for s in speeds:
             start = clock()
             motors.write(s)
@@ -77,10 +91,12 @@ def measure(motors, writes: int, runs: int, tick_s: float = 0.0) -> tuple[float,
             total += took
             while clock() - start < tick_ns:
                 pass
+        cpus.append((cpu() - cpu_start) / writes / 1000)
         means.append(total / writes / 1000)
     motors.disarm()
     singles.sort()
-    return statistics.median(means), singles[int(0.99 * (len(singles) - 1))] / 1000
+    return Figures(statistics.median(means), singles[int(0.99 * (len(singles) - 1))] / 1000,
+                   None if tick_ns else statistics.median(cpus))
 
 
 # --- fakes that run in their own process, as the real daemon and bridge would -----------
@@ -205,12 +221,15 @@ def main() -> None:
           f"{platform.python_version()}, median of {args.runs} runs, "
           f"{f'one write per {args.tick_ms:g} ms' if tick_s else 'back to back'}; "
           f"target <= {TARGET_US:g} us")
-    print(f"{'case':<32}{'median us/write':>16}{'p99 us':>10}")
+    print(f"{'case':<32}{'median us/write':>16}{'p99 us':>10}{'cpu us':>10}")
     for name, case, writes in CASES:
-        median, p99 = case(writes if not tick_s else args.paced_writes, args.runs, tick_s)
-        figures[f"{name}_write_us"], figures[f"{name}_write_p99_us"] = median, p99
-        flag = "" if median <= TARGET_US else "   over target"
-        print(f"{name + '_write_us':<32}{median:>16.1f}{p99:>10.1f}{flag}")
+        got = case(writes if not tick_s else args.paced_writes, args.runs, tick_s)
+        figures[f"{name}_write_us"], figures[f"{name}_write_p99_us"] = got.mean_us, got.p99_us
+        if got.cpu_us is not None:
+            figures[f"{name}_write_cpu_us"] = got.cpu_us
+        cpu_text = "-" if got.cpu_us is None else f"{got.cpu_us:.1f}"
+        flag = "" if got.mean_us <= TARGET_US else "   over target"
+        print(f"{name + '_write_us':<32}{got.mean_us:>16.1f}{got.p99_us:>10.1f}{cpu_text:>10}{flag}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
 
