@@ -1,0 +1,160 @@
+"""The whole analysis: logs and a nominal vehicle in, the named cause and its evidence out.
+
+1. Logs on one grid (`tracks`), smoothed and differentiated (`residuals`); the flight is
+   cut into blocks that are held out in turn (`shooting.flight_blocks`).
+2. Every candidate of `candidates` is fitted by equation error per held-out group and
+   ranked by its penalised held-out equation error; the best form of each effect (drag
+   linear or quadratic, which motor is weak) goes on.
+3. The `refine` best effects are refitted by output error on 2 s training windows.
+4. Nominal and every effect are scored on 1 s held-out windows (`selection`); the cause
+   is named, or `none`; confusions are listed.
+5. The cause is refitted on all windows: the parameters that are reported and written.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from discrepancy.candidates import Candidate, candidates, with_vbat_range
+from discrepancy.equation import EquationConfig
+from discrepancy.fitting import EquationStage, equation_stage, fit_all_data, output_stage
+from discrepancy.residuals import Kinematics, SmoothingConfig, kinematics
+from discrepancy.selection import (HeldOut, SelectionConfig, Verdict, confused_with, held_out, judge,
+                                   significant)
+from discrepancy.shooting import Block, ShootingConfig, Windows, cut_windows, flight_blocks
+from discrepancy.tracks import Track, TrackConfig, make_tracks
+from sim.dynamics import Model
+from sim.effects import NO_EFFECT
+from sim.flightlog import FlightLog
+from sim.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """Every choice of the analysis; the defaults are what `quad discrepancy` uses."""
+
+    tracks: TrackConfig = field(default_factory=TrackConfig)
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+    equation: EquationConfig = field(default_factory=EquationConfig)
+    shooting: ShootingConfig = field(default_factory=ShootingConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    block_s: float = 4.0
+    """Held-out blocks: one log's blocks alternate between two groups."""
+    fit_window_s: float = 2.0
+    """Output-error training windows (long enough that closed-loop noise does not bias them)."""
+    score_window_s: float = 1.0
+    """Held-out prediction horizon (SPEC §11's metric)."""
+    refine: int = 4
+    """How many effects (best by equation error) are refined by output error."""
+
+
+@dataclass
+class CandidateResult:
+    """One effect's fit and held-out evidence."""
+
+    candidate: Candidate
+    equation: EquationStage
+    theta_groups: np.ndarray
+    """[groups, P] parameters used on each held-out group."""
+    refined: bool
+    held: HeldOut
+    verdict: Verdict
+    params: dict = field(default_factory=dict)
+    """Parameters to report: mean over groups (the winner: refitted on all data)."""
+    standard_errors: dict = field(default_factory=dict)
+
+
+@dataclass
+class Analysis:
+    vehicle: Vehicle
+    logs: list[FlightLog]
+    tracks: list[Track]
+    kins: list[Kinematics]
+    blocks: list[Block]
+    score_windows: Windows
+    nominal: HeldOut
+    results: list[CandidateResult]
+    """Best form of every effect, best first."""
+    cause: str
+    winner: CandidateResult | None
+    confused: list[str]
+    extended: Vehicle
+    wall_s: float
+    config: AnalysisConfig
+    notes: list[str] = field(default_factory=list)
+
+
+def _families(stages: list[EquationStage]) -> list[EquationStage]:
+    """The best form of each effect, by penalised held-out equation error."""
+    best: dict[str, EquationStage] = {}
+    for s in stages:
+        name = s.candidate.effect
+        if name not in best or s.score < best[name].score:
+            best[name] = s
+    return sorted(best.values(), key=lambda s: s.score)
+
+
+def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = AnalysisConfig(),
+            progress=lambda message: None) -> Analysis:
+    clock = time.perf_counter()
+    model = Model.from_vehicle(vehicle)
+    tracks = make_tracks(logs, model, config.tracks)
+    kins = [kinematics(t, config.smoothing) for t in tracks]
+    data = list(zip(tracks, kins))
+    blocks = flight_blocks(tracks, kins, config.block_s)
+    groups = len({b.group for b in blocks})
+    if groups < 2:
+        raise ValueError(f"{', '.join(str(l.path) for l in logs)}: the flight gives only one held-out "
+                         f"block of {config.block_s:g} s; fly longer")
+    fit_windows = cut_windows(tracks, kins, blocks, config.fit_window_s)
+    score_windows = cut_windows(tracks, kins, blocks, config.score_window_s)
+    progress(f"{len(tracks)} log(s), {sum(k.usable.sum() for k in kins)} usable ticks, {len(blocks)} blocks "
+             f"in {groups} held-out groups, {fit_windows.count} fit and {score_windows.count} score windows")
+
+    has_vbat = all(t.vbat is not None for t in tracks)
+    pool = candidates(vehicle, has_vbat)
+    if has_vbat:
+        vbat = np.concatenate([t.vbat for t in tracks])
+        pool = [with_vbat_range(c, vbat) if c.effect == "battery_sag" else c for c in pool]
+    stages = [equation_stage(c, vehicle, data, blocks, groups, config.equation) for c in pool]
+    families = _families(stages)
+    progress("equation error: " + ", ".join(f"{s.candidate.label} {s.score:.0f}" for s in families))
+
+    nominal = held_out(vehicle, None, None, score_windows, config.shooting)
+    results = []
+    for rank, stage in enumerate(families):
+        cand = stage.candidate
+        theta = stage.theta
+        refined = rank < config.refine and stage.score < 0
+        if refined:
+            theta = output_stage(cand, vehicle, fit_windows, groups, theta, config.shooting).theta
+        held = held_out(vehicle, cand, theta, score_windows, config.shooting, reference=nominal)
+        verdict = judge(nominal, held, len(cand.params))
+        params = cand.report_params(theta.mean(axis=0))
+        results.append(CandidateResult(cand, stage, theta, refined, held, verdict, params))
+        progress(f"{cand.label}: gain {verdict.gain:.4f}, score {verdict.score:.1f}, z {verdict.z:.1f}"
+                 f"{' (refined by output error)' if refined else ''}")
+    results.sort(key=lambda r: r.verdict.score)
+
+    passing = [r for r in results if significant(r.verdict, config.selection)]
+    winner = passing[0] if passing else None
+    extended, confused, notes = vehicle, [], []
+    if winner is not None:
+        fit = fit_all_data(winner.candidate, vehicle, fit_windows, winner.theta_groups.mean(axis=0),
+                           config.shooting)
+        theta = fit.theta[0]
+        winner.params = winner.candidate.report_params(theta)
+        dof = max(int(fit_windows.mask.sum()) * 6 - fit.nuisances.size - len(theta), 1)
+        variance = np.diag(fit.information_inverse) * (2.0 * fit.cost / dof)
+        se = np.sqrt(np.maximum(variance, 0.0)) * winner.candidate.scale()
+        winner.standard_errors = {p.name: float(e) for p, e in zip(winner.candidate.params, se)}
+        extended = winner.candidate.validated(vehicle, theta)
+        confused = confused_with((winner.candidate.effect, winner.held),
+                                 [(r.candidate.effect, r.held, r.verdict) for r in results],
+                                 config.selection)
+    return Analysis(vehicle, logs, tracks, kins, blocks, score_windows, nominal, results,
+                    winner.candidate.effect if winner else NO_EFFECT, winner, confused, extended,
+                    time.perf_counter() - clock, config, notes)

@@ -1,0 +1,139 @@
+"""Each effect of SPEC §5 as a parametrised extension of the nominal vehicle.
+
+A `Candidate` names the effect, its free parameters (start value, bounds, the scale of a
+typical change) and any fixed choice (which motor is weak, whether drag is linear or
+quadratic). `effects(base, theta)` writes the parameters into the vehicle's effects;
+theta may hold arrays [N], one value per vehicle of a batch, so that many parameter
+values fly at once through `sim.dynamics.step` (see `training.randomisation.ModelBank`).
+Parameters that a candidate does not free stay at "no effect".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim.effects import CATALOGUE, Effects
+from sim.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class Param:
+    """One free parameter of a candidate."""
+
+    name: str
+    start: float
+    lower: float
+    upper: float
+    scale: float
+    """Size of a typical change: steps and finite differences are measured in it."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One effect with some of its parameters free."""
+
+    effect: str
+    """The SPEC §5 name."""
+    params: tuple[Param, ...]
+    fixed: dict[str, Any] = field(default_factory=dict)
+    """Parameters held at a value (e.g. `motor: 2`)."""
+    variant: str = ""
+    """Which form of the effect, where it has several (e.g. `linear` drag, motor `3`)."""
+    grid: tuple[tuple[float, ...], ...] = ()
+    """Start values to try for a nonlinear parameter (one tuple per grid point)."""
+
+    @property
+    def label(self) -> str:
+        return self.effect if not self.variant else f"{self.effect}[{self.variant}]"
+
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.params]
+
+    def start(self) -> np.ndarray:
+        return np.array([p.start for p in self.params])
+
+    def lower(self) -> np.ndarray:
+        return np.array([p.lower for p in self.params])
+
+    def upper(self) -> np.ndarray:
+        return np.array([p.upper for p in self.params])
+
+    def scale(self) -> np.ndarray:
+        return np.array([p.scale for p in self.params])
+
+    def values(self, theta) -> dict[str, Any]:
+        """The effect's parameters: the fixed ones, then theta by name."""
+        return dict(self.fixed) | {p.name: v for p, v in zip(self.params, theta)}
+
+    def effects(self, base: Effects, theta) -> Effects:
+        """base with this effect set to theta (no validation: theta may be arrays)."""
+        return dataclasses.replace(base, **{self.effect: CATALOGUE[self.effect](**self.values(theta))})
+
+    def vehicle(self, vehicle: Vehicle, theta) -> Vehicle:
+        return dataclasses.replace(vehicle, effects=self.effects(vehicle.effects, theta))
+
+    def validated(self, vehicle: Vehicle, theta) -> Vehicle:
+        """The vehicle with the effect at theta, checked as a vehicle file would be."""
+        values = {k: (int(v) if k == "motor" else float(v)) for k, v in self.values(theta).items()}
+        return dataclasses.replace(vehicle, effects=vehicle.effects.with_effect(self.effect, **values))
+
+    def report_params(self, theta) -> dict[str, Any]:
+        """All of the effect's parameters as they would be written (no effect where not free)."""
+        full = dataclasses.asdict(CATALOGUE[self.effect]()) | self.values(theta)
+        return {k: (int(v) if k == "motor" else float(v)) for k, v in full.items() if v is not None}
+
+
+def candidates(vehicle: Vehicle, has_vbat: bool) -> list[Candidate]:
+    """Every effect of the vocabulary, in each form worth trying, for this vehicle.
+
+    Bounds are generous physical limits for the vehicle's size; scales are the size of
+    a realistic effect (1 cm, a few percent of the weight, 10 % of an inertia).
+    """
+    mass, arm, weight = vehicle.mass_kg, vehicle.arm_m, vehicle.mass_kg * vehicle.gravity_mps2
+    ixx, iyy, izz = vehicle.inertia_kgm2
+    if vehicle.effects.inertia is not None:
+        fx = vehicle.effects.inertia
+        ixx, iyy, izz = (n if t is None else t for n, t in zip((ixx, iyy, izz), (fx.ixx, fx.iyy, fx.izz)))
+    d_hi, d_scale = 5.0 * mass, 0.2 * mass
+    lin = (Param("d_xy", 0.0, 0.0, d_hi, d_scale), Param("d_z", 0.0, 0.0, d_hi, d_scale))
+    quad = (Param("c_xy", 0.0, 0.0, d_hi, d_scale), Param("c_z", 0.0, 0.0, d_hi, d_scale))
+    out = [
+        Candidate("drag", lin, variant="linear"),
+        Candidate("drag", quad, variant="quadratic"),
+        Candidate("drag", lin + quad, variant="linear+quadratic"),
+        Candidate("motor_lag", (Param("tau_s", 0.05, 0.01, 0.5, 0.01),),
+                  grid=tuple((t,) for t in (0.01, 0.02, 0.04, 0.07, 0.12, 0.2))),
+        Candidate("ground_effect", (Param("rotor_radius_m", 2 * arm, 0.1 * arm, 6.0 * arm, 0.1 * arm),),
+                  grid=tuple((f * arm,) for f in (0.3, 0.6, 1.0, 1.5, 2.5))),
+        Candidate("thrust_gain", (Param("k", 1.0, 0.3, 3.0, 0.02),)),
+    ]
+    out += [Candidate("motor_imbalance", (Param("k", 1.0, 0.2, 3.0, 0.02),), fixed={"motor": m},
+                      variant=str(m)) for m in (1, 2, 3, 4)]
+    out += [
+        Candidate("com_offset", (Param("dx_m", 0.0, -0.5 * arm, 0.5 * arm, 0.005),
+                                 Param("dy_m", 0.0, -0.5 * arm, 0.5 * arm, 0.005))),
+        Candidate("inertia", (Param("ixx", ixx, 0.2 * ixx, 5 * ixx, 0.05 * ixx),
+                              Param("iyy", iyy, 0.2 * iyy, 5 * iyy, 0.05 * iyy),
+                              Param("izz", izz, 0.2 * izz, 5 * izz, 0.05 * izz))),
+        Candidate("external_force", tuple(Param(n, 0.0, -weight, weight, 0.02 * weight)
+                                          for n in ("fx_n", "fy_n", "fz_n"))),
+    ]
+    if has_vbat:
+        out.append(Candidate("battery_sag", (Param("v_ref", 0.0, 0.0, 0.0, 0.0),), variant="vbat"))
+    else:
+        out.append(Candidate("battery_sag", (Param("s_per_s", 0.0, 0.0, 0.05, 2e-4),), variant="time"))
+    return out
+
+
+def with_vbat_range(candidate: Candidate, vbat: np.ndarray) -> Candidate:
+    """The v_ref battery candidate given the logged voltages: starts at their mean."""
+    lo, hi, mid = float(np.min(vbat)), float(np.max(vbat)), float(np.mean(vbat))
+    return dataclasses.replace(candidate, params=(Param("v_ref", mid, 0.5 * lo, 2.0 * hi, 0.01 * mid),))
+
+
+__all__ = ["Candidate", "Param", "candidates", "with_vbat_range"]

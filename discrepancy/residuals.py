@@ -1,0 +1,163 @@
+"""Force and torque residuals: what the measured motion needs minus what the model gives.
+
+Accelerations come from the measured pose by centred local fits (`smoothing`): world
+acceleration from positions, angular acceleration from the attitude relative to each
+centre sample. The model's accelerations (the simulator's own `applied_accelerations`,
+so every effect is computed exactly as the simulator does) are evaluated at the
+smoothed state in the middle of each tick, with that tick's held command, and passed
+through the same estimator kernel. Measured minus predicted, per tick: [world
+acceleration (3), body angular acceleration (3)]. Ticks near the floor, or without
+enough samples around them, are not usable (`Kinematics.usable`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from discrepancy.smoothing import LocalFit, local_fit
+from discrepancy.tracks import Track
+from sim import rotations
+from sim.dynamics import Model, applied_accelerations, rigid_body_derivative
+from sim.state import LAGGED_DIM, MOTOR, POS, QUAT, RATE, VEL
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """How poses are differentiated, and in what units residuals are weighed."""
+
+    half_width_s: float = 0.14
+    """Half the span of each centred fit (±7 ticks at 50 Hz)."""
+    degree: int = 3
+    position_sigma_m: float = 0.5e-3
+    """Scale of position noise: residuals are counted in these units (motion capture)."""
+    attitude_sigma_rad: float = math.radians(0.2)
+
+
+@dataclass
+class Kinematics:
+    """Smoothed motion of one track, per tick, and at the middle of each tick."""
+
+    fit: LocalFit
+    acc_world: np.ndarray
+    """[G, 3] measured world acceleration (smoothed second derivative)."""
+    ang_acc: np.ndarray
+    """[G, 3] measured body angular acceleration."""
+    tick_state: np.ndarray
+    """[G, 13] smoothed rigid-body state at tick k (sim.state layout)."""
+    mid_state: np.ndarray
+    """[G, 13] the same half a tick later, where tick k's command acts."""
+    usable: np.ndarray
+    """[G] the estimate at tick k uses only flight samples and enough of them."""
+    sigma: np.ndarray
+    """[G, 6] noise of each residual component, for weighting."""
+
+
+def _relative_rotations(fit: LocalFit, quat: np.ndarray) -> np.ndarray:
+    """[G, 2h+1, 3] small rotation vectors of each neighbour relative to the centre sample."""
+    near = fit.neighbours(np.nan_to_num(quat))
+    centre = np.nan_to_num(quat)[:, None, :]
+    turn = rotations.multiply(rotations.conjugate(centre), near)
+    vec = 2.0 * turn[..., 1:] * np.where(turn[..., :1] < 0, -1.0, 1.0)
+    return vec
+
+
+def kinematics(track: Track, config: SmoothingConfig = SmoothingConfig()) -> Kinematics:
+    h = max(2, round(config.half_width_s / track.dt))
+    fit = local_fit(track.measured, track.dt, h, config.degree)
+    pos = fit.apply(track.position, 0)
+    vel = fit.apply(track.position, 1)
+    acc = fit.apply(track.position, 2)
+    # At a lost centre sample there is no reference attitude: use the last measured one.
+    ref_idx = np.where(track.measured, np.arange(track.ticks), -1)
+    ref_idx = np.maximum.accumulate(ref_idx)
+    ref_idx = np.where(ref_idx < 0, np.argmax(track.measured), ref_idx)
+    ref = track.quaternion[ref_idx]
+    rel = _relative_rotations(fit, _fill(track.quaternion, ref))
+    weights = fit.weights
+    r0 = np.einsum("gj,gjc->gc", weights[:, 0], rel)
+    rates = np.einsum("gj,gjc->gc", weights[:, 1], rel)
+    ang_acc = np.einsum("gj,gjc->gc", weights[:, 2], rel)
+    quat = rotations.normalize(rotations.multiply(
+        ref, np.concatenate([np.ones((track.ticks, 1)), 0.5 * r0], axis=1)))
+    state = np.zeros((track.ticks, 13))
+    state[:, POS], state[:, QUAT], state[:, RATE] = pos, quat, rates
+    state[:, VEL] = np.einsum("gji,gj->gi", rotations.rotation_matrix(quat), vel)
+    nxt = np.minimum(np.arange(track.ticks) + 1, track.ticks - 1)
+    mid = state.copy()
+    mid[:, POS] = 0.5 * (pos + pos[nxt])
+    q_next = quat[nxt] * np.sign(np.einsum("ij,ij->i", quat[nxt], quat))[:, None]
+    mid[:, QUAT] = rotations.normalize(quat + q_next)
+    mid[:, RATE] = 0.5 * (rates + rates[nxt])
+    v_mid = 0.5 * (vel + vel[nxt])
+    mid[:, VEL] = np.einsum("gji,gj->gi", rotations.rotation_matrix(mid[:, QUAT]), v_mid)
+    floor = track.measured & ~track.airborne
+    near_floor = fit.neighbours(floor.astype(float)).sum(axis=1) > 0
+    usable = fit.valid & ~near_floor & fit.valid[nxt]
+    noise = np.sqrt((weights[:, 2] ** 2).sum(axis=1))
+    sigma = np.concatenate([np.repeat((config.position_sigma_m * noise)[:, None], 3, axis=1),
+                            np.repeat((config.attitude_sigma_rad * noise)[:, None], 3, axis=1)], axis=1)
+    sigma = np.where(sigma > 0, sigma, 1.0)
+    return Kinematics(fit, acc, ang_acc, state, mid, usable, sigma)
+
+
+def _fill(quat: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Missing attitudes replaced by the reference (they carry zero weight in the fits)."""
+    return np.where(np.isnan(quat), ref, quat)
+
+
+def lagged_commands(track: Track, model: Model, tau_s: float) -> np.ndarray:
+    """[G, 4] rotor state in the middle of each tick under a first-order lag of τ.
+
+    The exact response to the held commands, started at the actuator minimum where the
+    log begins on the floor (motors idle), else at the first command.
+    """
+    cmd = np.clip(track.command, model.cmd_min, model.cmd_max)
+    full = math.exp(-track.dt / tau_s)
+    half = math.exp(-0.5 * track.dt / tau_s)
+    omega = np.full(4, model.cmd_min) if not track.airborne[0] else cmd[0].copy()
+    mid = np.empty_like(cmd)
+    for k in range(track.ticks):
+        c = cmd[k]
+        mid[k] = c + (omega - c) * half
+        omega = c + (omega - c) * full
+    return mid
+
+
+def predicted_accelerations(model: Model, track: Track, kin: Kinematics,
+                            motor_state: np.ndarray | None = None) -> np.ndarray:
+    """[G, 6] the model's world and angular accelerations per tick, smoothed like the measurement."""
+    state = kin.mid_state
+    if model.dim == LAGGED_DIM:
+        state = np.concatenate([state, motor_state], axis=1)
+    rows = list(np.ascontiguousarray(state.T))
+    cmd = np.clip(track.command, model.cmd_min, model.cmd_max)
+    cmd_rows = list(np.ascontiguousarray(cmd.T))
+    t_mid = track.time_s + 0.5 * track.dt
+    acc = applied_accelerations(model, rows, cmd_rows, t_mid, track.vbat)
+    deriv = rigid_body_derivative(model, rows, acc)
+    rot = rotations.rotation_matrix(state[:, QUAT])
+    force = np.stack([np.broadcast_to(a, (track.ticks,)) for a in acc[:3]], axis=1)
+    world = np.einsum("gij,gj->gi", rot, force)
+    world[:, 2] += model.vehicle.gravity_mps2
+    angular = np.stack([np.broadcast_to(d, (track.ticks,)) for d in deriv[10:13]], axis=1)
+    return kin.fit.smooth_ticks(np.concatenate([world, angular], axis=1))
+
+
+def measured_accelerations(kin: Kinematics) -> np.ndarray:
+    return np.concatenate([kin.acc_world, kin.ang_acc], axis=1)
+
+
+def equation_residuals(model: Model, track: Track, kin: Kinematics,
+                       motor_state: np.ndarray | None = None) -> np.ndarray:
+    """[G, 6] measured minus predicted accelerations (zero where not usable)."""
+    if model.dim == LAGGED_DIM and motor_state is None:
+        motor_state = lagged_commands(track, model, float(model.vehicle.effects.motor_lag.tau_s))
+    res = measured_accelerations(kin) - predicted_accelerations(model, track, kin, motor_state)
+    return np.where(kin.usable[:, None], res, 0.0)
+
+
+__all__ = ["MOTOR", "Kinematics", "SmoothingConfig", "equation_residuals", "kinematics",
+           "lagged_commands", "measured_accelerations", "predicted_accelerations"]
