@@ -10,8 +10,9 @@ the other, one torch thread each:
   noise 0.2, target noise 0.2 clipped at 0.5, delay 2, τ 0.005, γ 0.99, one update per
   step on one env; 10,000 random steps first, as our thesis preset);
 - `sb3-ours`: SB3's TD3 at PRESET as close as SB3 allows (same widths, rates, batch,
-  noises, envs — SB3's DummyVecEnv of QuadEnv — and updates per transition; what SB3
-  cannot do is printed, see training.sb3_adapter.sb3_compatible).
+  noises and updates per transition; what SB3 cannot do is printed, see
+  training.sb3_adapter.sb3_compatible), collecting from the same batched QuadVectorEnv
+  as ours (training.sb3_adapter.SB3VecEnv), so the race is between the algorithms.
 
 Every `--eval-every` environment steps the current actor goes through the artifact path
 (save_checkpoint → export_policy → onnxruntime) and `training.evaluate`'s hover protocol
@@ -55,6 +56,7 @@ from training.export import export_policy
 from training.presets import PRESETS
 from training.run import RunOptions, build, mirror_maps, task_config, task_metadata
 from training.tasks import QuadEnv
+from training.vector import QuadVectorEnv
 
 IMPLS = ("ours", "sb3-thesis", "sb3-ours")
 TARGET_SUCCESS = 0.99
@@ -162,17 +164,16 @@ def sb3_config(impl: str, preset: str, seed: int, cap_steps: int) -> tuple[td3.T
 def run_sb3(impl: str, preset: str, seed: int, cap_steps: int, race: Race) -> dict[str, Any]:
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from training.sb3_adapter import exploration_noise, sb3_kwargs, sb3_state
+    from training.sb3_adapter import SB3VecEnv, exploration_noise, sb3_kwargs, sb3_state
 
     config, dropped = sb3_config(impl, preset, seed, cap_steps)
     for line in dropped:
         race.log(f"    SB3 cannot: {line}")
     tconfig = task_config(RunOptions(task="hover", preset=preset, seed=seed))
     race.metadata = metadata = task_metadata(tconfig, QuadEnv("hover", config=tconfig))
-    envs = [lambda: QuadEnv("hover", config=tconfig) for _ in range(config.num_envs)]
-    env = envs[0]() if config.num_envs == 1 else DummyVecEnv(envs)
+    n = config.num_envs
+    env = QuadEnv("hover", config=tconfig) if n == 1 else SB3VecEnv(QuadVectorEnv(n, "hover", config=tconfig))
     torch.set_num_threads(config.torch_threads)
     model = TD3("MlpPolicy", env, action_noise=exploration_noise(config, 4),
                 **sb3_kwargs(config, config.num_envs))

@@ -7,6 +7,9 @@ The external check of issue 3 trains SB3's TD3 (a dev dependency) on the same ta
   SB3 cannot express is refused by `sb3_compatible` with the reason, so a comparison says
   what it left out (SB3 has one learning rate for actor and critics, no mirror-symmetric
   actor, and normalises observations only through a VecNormalize wrapper).
+- `SB3VecEnv(QuadVectorEnv(...))`: our batched environment in SB3's VecEnv API, so that
+  SB3 collects from the batched simulator as ours does and a comparison measures the
+  algorithms, not the collection (a DummyVecEnv of 16 QuadEnv steps one vehicle at a time).
 - `sb3_state(model, config)`: SB3's actor, critics and their targets copied into a
   `training.td3.TD3State`, so `save_checkpoint` → `export_policy` → `quad evaluate` treat an
   SB3 policy exactly as one of ours. SB3's actor is Linear/ReLU…/Linear/tanh on the raw
@@ -26,6 +29,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecEnv
 
 from training.td3 import TD3Config, TD3State, make_state
 
@@ -90,9 +95,61 @@ def sb3_kwargs(config: TD3Config, num_envs: int = 1) -> dict[str, Any]:
 
 def exploration_noise(config: TD3Config, act_dim: int):
     """SB3's Gaussian action noise of `config` (SB3 adds it in [-1, 1] units, as ours)."""
-    from stable_baselines3.common.noise import NormalActionNoise
-
     return NormalActionNoise(np.zeros(act_dim), np.full(act_dim, config.exploration_noise))
+
+
+class SB3VecEnv(VecEnv):
+    """A Gymnasium vector env that resets in the same step (training.vector.QuadVectorEnv) as
+    an SB3 VecEnv: done episodes' last observations in info["terminal_observation"],
+    truncations flagged "TimeLimit.truncated" (SB3 bootstraps them), seeds from `seed()`."""
+
+    def __init__(self, env):
+        self.env = env
+        self._actions: np.ndarray | None = None
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+
+    def reset(self):
+        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+        obs, _ = self.env.reset(seed=seeds)
+        self._reset_seeds()
+        self._reset_options()
+        return np.asarray(obs, np.float32)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, info = self.env.step(self._actions)
+        terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
+        dones = terminated | truncated
+        infos: list[dict[str, Any]] = [{"TimeLimit.truncated": bool(truncated[i] and not terminated[i])}
+                                       for i in range(self.num_envs)]
+        for i in np.flatnonzero(dones):
+            infos[i]["terminal_observation"] = np.asarray(info["final_obs"][i], np.float32)
+        return np.asarray(obs, np.float32), np.asarray(reward, np.float32), dones, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        """The batched env's attribute, once per requested vehicle (they share one env)."""
+        return [getattr(self.env, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        if len(self._indices(indices)) != self.num_envs:
+            raise ValueError(f"set_attr {attr_name!r}: the vehicles share one env; set it for all or none")
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise NotImplementedError(f"env_method {method_name!r}: the vehicles share one batched env")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(self._indices(indices))
 
 
 def linear_layers(module: torch.nn.Module) -> list[torch.nn.Linear]:

@@ -136,3 +136,49 @@ def test_that_an_action_space_other_than_unit_is_refused_naming_it():
     model = sb3.TD3("MlpPolicy", gym.make("Pendulum-v1"), **sb3_kwargs(SMALL))
     with pytest.raises(ValueError, match=r"action space \[-2.0\] … \[2.0\]"):
         sb3_state(model, SMALL)
+
+
+def test_that_the_batched_env_in_sb3s_api_steps_as_sb3s_own_dummy_vec_env():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training.sb3_adapter import SB3VecEnv
+    from training.vector import QuadVectorEnv
+
+    tconfig = task_config(RunOptions(task="hover"))
+    ours = SB3VecEnv(QuadVectorEnv(3, "hover", config=tconfig, episode_steps=7))
+    dummy = DummyVecEnv([lambda: QuadEnv("hover", config=tconfig, episode_steps=7) for _ in range(3)])
+    ours.seed(11)
+    dummy.seed(11)
+    np.testing.assert_allclose(ours.reset(), dummy.reset(), atol=1e-6)
+    rng, finished = np.random.default_rng(0), 0
+    for _ in range(30):
+        actions = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
+        ours.step_async(actions)
+        dummy.step_async(actions)
+        (obs_a, rew_a, done_a, info_a), (obs_b, rew_b, done_b, info_b) = ours.step_wait(), dummy.step_wait()
+        np.testing.assert_allclose(obs_a, obs_b, atol=1e-6)
+        np.testing.assert_allclose(rew_a, rew_b, atol=1e-6)
+        np.testing.assert_array_equal(done_a, done_b)
+        for a, b in zip(info_a, info_b):
+            assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
+            assert ("terminal_observation" in a) == ("terminal_observation" in b)
+            if "terminal_observation" in a:
+                finished += 1
+                np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"], atol=1e-6)
+    assert finished >= 3 * 4        # episodes of 7 steps: truncations were compared
+    assert ours.env_is_wrapped(gym.Wrapper) == [False] * 3
+    with pytest.raises(ValueError, match="share one env"):
+        ours.set_attr("x", 1, indices=[0])
+
+
+def test_that_sb3_trains_on_the_batched_env():
+    from training.sb3_adapter import SB3VecEnv
+    from training.vector import QuadVectorEnv
+
+    config = replace(SMALL, num_envs=4, updates_per_step=0.5)
+    env = SB3VecEnv(QuadVectorEnv(4, "hover", config=task_config(RunOptions(task="hover"))))
+    model = sb3.TD3("MlpPolicy", env, action_noise=exploration_noise(config, 4), **sb3_kwargs(config, 4))
+    model.learn(total_timesteps=200)
+    assert model.num_timesteps == 200
+    assert model._n_updates == (200 - 48) // 4 * 2      # 2 gradient steps per vector step once learning
+    assert model.replay_buffer.size() == 200 // 4
