@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("tools.train_cmd", "train a TD3/DDPG policy on the hover or position task"),
     "evaluate": ("tools.evaluate_cmd", "evaluate a policy with the thesis' protocol"),
     "export-policy": ("tools.export_policy_cmd", "export a training checkpoint to an ONNX actor"),
+    "sitl": ("tools.sitl_cmd", "software in the loop: fly the flight runtime against the simulator process"),
     "mocap-bridge": ("tools.mocap_bridge_cmd", "republish a Vicon Tracker UDP stream as NED poses on Zenoh"),
     "import-log": ("tools.import_log_cmd", "import a NanoBench CSV or PX4 ULog as a flight log"),
 }
