@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -22,8 +23,15 @@ from discrepancy.candidates import Candidate, candidates, with_vbat_range
 from discrepancy.equation import EquationConfig
 from discrepancy.fitting import EquationStage, equation_stage, fit_all_data, output_stage
 from discrepancy.residuals import Kinematics, SmoothingConfig, kinematics
-from discrepancy.selection import (HeldOut, SelectionConfig, Verdict, confused_with, held_out, judge,
-                                   significant)
+from discrepancy.selection import (
+    HeldOut,
+    SelectionConfig,
+    Verdict,
+    confused_with,
+    held_out,
+    judge,
+    significant,
+)
 from discrepancy.shooting import Block, ShootingConfig, Windows, cut_windows, flight_blocks
 from discrepancy.tracks import Track, TrackConfig, make_tracks
 from sim.dynamics import Model
@@ -49,6 +57,9 @@ class AnalysisConfig:
     """Held-out prediction horizon (SPEC §11's metric)."""
     refine: int = 4
     """How many effects (best by equation error) are refined by output error."""
+    min_share: float = 0.08
+    """A parameter of the cause that carries less than this share of its held-out gain is
+    dropped (held at "no effect"): e.g. an inertia axis the flight does not excite."""
 
 
 @dataclass
@@ -97,6 +108,30 @@ def _families(stages: list[EquationStage]) -> list[EquationStage]:
     return sorted(best.values(), key=lambda s: s.score)
 
 
+def _drop_idle_parameters(winner: CandidateResult, vehicle: Vehicle, windows: Windows, nominal: HeldOut,
+                          config: AnalysisConfig, progress=lambda message: None
+                          ) -> tuple[Candidate, np.ndarray, list[str]]:
+    """The cause without the parameters whose "no effect" value predicts the held-out data as well."""
+    cand, theta = winner.candidate, winner.theta_groups
+    if len(cand.params) < 2:
+        return cand, theta.mean(axis=0), []
+    explained = nominal.sse.sum() - winner.held.sse.sum()
+    keep, dropped, shares = [], [], []
+    for i, p in enumerate(cand.params):
+        reset = theta.copy()
+        reset[:, i] = p.start
+        held = held_out(vehicle, cand, reset, windows, config.shooting, reference=nominal)
+        share = (held.sse.sum() - winner.held.sse.sum()) / explained if explained > 0 else 0.0
+        (keep if share >= config.min_share else dropped).append(i)
+        shares.append(f"{p.name} {share:.1%}")
+    progress(f"share of the held-out gain per parameter of {cand.effect}: {', '.join(shares)}")
+    if not keep:
+        return cand, theta.mean(axis=0), []
+    fixed = dict(cand.fixed) | {cand.params[i].name: cand.params[i].start for i in dropped}
+    reduced = dataclasses.replace(cand, params=tuple(cand.params[i] for i in keep), fixed=fixed)
+    return reduced, theta.mean(axis=0)[keep], [cand.params[i].name for i in dropped]
+
+
 def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = AnalysisConfig(),
             progress=lambda message: None) -> Analysis:
     clock = time.perf_counter()
@@ -143,15 +178,20 @@ def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = An
     winner = passing[0] if passing else None
     extended, confused, notes = vehicle, [], []
     if winner is not None:
-        fit = fit_all_data(winner.candidate, vehicle, fit_windows, winner.theta_groups.mean(axis=0),
-                           config.shooting)
+        reduced, theta0, dropped = _drop_idle_parameters(winner, vehicle, score_windows, nominal, config,
+                                                         progress)
+        if dropped:
+            notes.append(f"{', '.join(dropped)} of {winner.candidate.effect} carried less than "
+                         f"{config.min_share:.0%} of its held-out gain and stay at no effect")
+            progress(notes[-1])
+        fit = fit_all_data(reduced, vehicle, fit_windows, theta0, config.shooting)
         theta = fit.theta[0]
-        winner.params = winner.candidate.report_params(theta)
+        winner.params = reduced.report_params(theta)
         dof = max(int(fit_windows.mask.sum()) * 6 - fit.nuisances.size - len(theta), 1)
         variance = np.diag(fit.information_inverse) * (2.0 * fit.cost / dof)
-        se = np.sqrt(np.maximum(variance, 0.0)) * winner.candidate.scale()
-        winner.standard_errors = {p.name: float(e) for p, e in zip(winner.candidate.params, se)}
-        extended = winner.candidate.validated(vehicle, theta)
+        se = np.sqrt(np.maximum(variance, 0.0)) * reduced.scale()
+        winner.standard_errors = {p.name: float(e) for p, e in zip(reduced.params, se)}
+        extended = reduced.validated(vehicle, theta)
         confused = confused_with((winner.candidate.effect, winner.held),
                                  [(r.candidate.effect, r.held, r.verdict) for r in results],
                                  config.selection)

@@ -60,13 +60,14 @@ def _robust(r: np.ndarray, f: float) -> tuple[float, np.ndarray]:
 
 
 def equation_fits(candidate: Candidate, vehicle: Vehicle, data: list[tuple[Track, Kinematics]],
-                  train: list[list[np.ndarray]], config: EquationConfig = EquationConfig()) -> list[EquationFit]:
+                  train: list[list[np.ndarray]], config: EquationConfig | None = None) -> list[EquationFit]:
     """One robust Gauss-Newton fit per training set (per track tick masks), within the bounds.
 
     Each evaluation of the residuals covers every usable tick once and serves every set;
     the Jacobian is taken once, at the best start, and reused (exact for the effects that
     are linear in their parameters, a chord method for the others).
     """
+    config = config or EquationConfig()
     lower, upper, scale = candidate.lower(), candidate.upper(), candidate.scale()
     usable = [kin.usable for _, kin in data]
     selectors = [np.concatenate([m[u] for m, u in zip(masks, usable)]) for masks in train]
@@ -109,7 +110,8 @@ def equation_fits(candidate: Candidate, vehicle: Vehicle, data: list[tuple[Track
             if not accepted or moved < config.step_tolerance:
                 break
         try:
-            se = np.sqrt(np.maximum(np.diag(np.linalg.inv(np.einsum("nkp,nkq->pq", jac[sel], jac[sel]))), 0.0))
+            info = np.einsum("nkp,nkq->pq", jac[sel], jac[sel])
+            se = np.sqrt(np.maximum(np.diag(np.linalg.inv(info)), 0.0))
         except np.linalg.LinAlgError:
             se = np.full(len(theta), np.inf)
         fits.append(EquationFit(candidate, theta, c, cost(nominal, sel), int(sel.sum()), se))
@@ -118,8 +120,9 @@ def equation_fits(candidate: Candidate, vehicle: Vehicle, data: list[tuple[Track
 
 
 def heldout_costs(candidate: Candidate, vehicle: Vehicle, data, fits: list[EquationFit],
-                  test: list[list[np.ndarray]], config: EquationConfig = EquationConfig()):
+                  test: list[list[np.ndarray]], config: EquationConfig | None = None):
     """Robust cost of each fit on its held-out ticks, the nominal's, and the residual count."""
+    config = config or EquationConfig()
     usable = [kin.usable for _, kin in data]
     nominal = whitened(vehicle, data).reshape(-1, 6)
     fitted, base, count = 0.0, 0.0, 0

@@ -57,7 +57,7 @@ class EquationStage:
 
 
 def equation_stage(candidate: Candidate, vehicle: Vehicle, data, blocks: list[Block], groups: int,
-                   config: EquationConfig = EquationConfig()) -> EquationStage:
+                   config: EquationConfig | None = None) -> EquationStage:
     train = [group_masks(data, blocks, g, inside=False) for g in range(groups)]
     test = [group_masks(data, blocks, g, inside=True) for g in range(groups)]
     fits = equation_fits(candidate, vehicle, data, train, config)
@@ -74,15 +74,16 @@ def training_pairs(windows: Windows, groups: int) -> tuple[np.ndarray, np.ndarra
 
 
 def output_stage(candidate: Candidate, vehicle: Vehicle, windows: Windows, groups: int, theta0: np.ndarray,
-                 config: ShootingConfig = ShootingConfig()) -> OutputFit:
+                 config: ShootingConfig | None = None) -> OutputFit:
     """Output-error fit of one parameter set per held-out group, started at theta0 [groups, P]."""
     idx, sets = training_pairs(windows, groups)
-    problem = Problem(vehicle, candidate, windows.take(idx), sets, config)
+    problem = Problem(vehicle, candidate, windows.take(idx), sets, config or ShootingConfig())
     return fit_parameters(problem, theta0)
 
 
 def fit_all_data(candidate: Candidate, vehicle: Vehicle, windows: Windows, theta0: np.ndarray,
-                 config: ShootingConfig = ShootingConfig()) -> OutputFit:
+                 config: ShootingConfig | None = None) -> OutputFit:
     """One parameter set from every window: the parameters that are reported and written."""
-    problem = Problem(vehicle, candidate, windows, np.zeros(windows.count, dtype=int), config)
+    sets = np.zeros(windows.count, dtype=int)
+    problem = Problem(vehicle, candidate, windows, sets, config or ShootingConfig())
     return fit_parameters(problem, theta0[None, :])

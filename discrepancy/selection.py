@@ -57,7 +57,8 @@ class HeldOut:
 
     def rmse(self) -> dict[str, float]:
         n = max(float(self.samples.sum()), 1.0)
-        return {"pos_rmse_m": math.sqrt(self.pos_sq.sum() / n), "att_rmse_rad": math.sqrt(self.att_sq.sum() / n)}
+        return {"pos_rmse_m": math.sqrt(self.pos_sq.sum() / n),
+                "att_rmse_rad": math.sqrt(self.att_sq.sum() / n)}
 
     def error(self) -> float:
         return math.sqrt(self.sse.sum() / max(6.0 * self.samples.sum(), 1.0))
@@ -76,7 +77,18 @@ def held_out(vehicle: Vehicle, candidate: Candidate | None, theta_groups: np.nda
         nuis, r, jac = fit_nuisances(problem, theta_groups)
     else:
         nuis, r, jac = fit_nuisances(problem, theta_groups, reference.nuisances,
-                                     iterations=2 * config.nuisance_iterations, jacobian=reference.jacobian)
+                                     iterations=config.nuisance_iterations, jacobian=reference.jacobian)
+        # Where the reference or this model is far from the noise level, the reference's
+        # Jacobian is a poor guide (a large model error bends the trajectories): refit
+        # those windows from scratch with their own.
+        sse, noise_level = (r ** 2).sum(axis=1), 6.0 * windows.mask.sum(axis=1)
+        far = np.flatnonzero((sse > 4.0 * noise_level) | (reference.sse > 4.0 * noise_level))
+        if len(far):
+            sub = Problem(vehicle, candidate, windows.take(far), pset[far], config)
+            nuis_far, r_far, jac_far = fit_nuisances(sub, theta_groups)
+            better = (r_far ** 2).sum(axis=1) < sse[far]
+            keep = far[better]
+            nuis[keep], r[keep], jac[keep] = nuis_far[better], r_far[better], jac_far[better]
     r = r.reshape(windows.count, windows.steps, 6)
     pos = r[..., :3] * config.position_sigma_m
     att = r[..., 3:] * config.attitude_sigma_rad
@@ -94,7 +106,8 @@ class Verdict:
 def judge(nominal: HeldOut, extended: HeldOut, n_params: int) -> Verdict:
     n = max(6.0 * float(nominal.samples.sum()), 1.0)
     gain = 1.0 - extended.error() / nominal.error()
-    score = n * math.log(max(extended.sse.sum(), 1e-300) / max(nominal.sse.sum(), 1e-300)) + n_params * math.log(n)
+    ratio_total = max(extended.sse.sum(), 1e-300) / max(nominal.sse.sum(), 1e-300)
+    score = n * math.log(ratio_total) + n_params * math.log(n)
     ratio = np.log(np.maximum(nominal.sse, 1e-300) / np.maximum(extended.sse, 1e-300))
     spread = float(np.std(ratio, ddof=1)) if len(ratio) > 1 else math.inf
     z = float(np.mean(ratio)) / (spread / math.sqrt(len(ratio))) if spread > 0 else 0.0

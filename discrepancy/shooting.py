@@ -205,7 +205,8 @@ def _fly_rows(model: Model, windows: Windows, starts: np.ndarray):
     quat = np.empty((n, windows.steps, 4))
     substeps = 1
     if model.vehicle.effects.motor_lag is not None:   # RK4 on the lag is stable for h < 2.7 τ
-        substeps = max(1, math.ceil(windows.dt / (1.5 * float(np.min(model.vehicle.effects.motor_lag.tau_s)))))
+        shortest = float(np.min(model.vehicle.effects.motor_lag.tau_s))
+        substeps = max(1, math.ceil(windows.dt / (1.5 * shortest)))
     for s in range(windows.steps):
         vbat = None if windows.vbat is None else windows.vbat[:, s]
         with np.errstate(all="ignore"):

@@ -1,0 +1,77 @@
+"""Find what the simulation gets wrong on measured flights, name the cause, extend the model (SPEC §11).
+
+The logged motor commands are replayed through the nominal vehicle and its residuals
+measured: force and torque (accelerations from the measured pose, smoothed without phase
+lag) and the pose error over short open-loop windows. Every effect of SPEC §5 (drag,
+motor_lag, ground_effect, thrust_gain, motor_imbalance, com_offset, inertia,
+external_force, battery_sag) is fitted as an extension of the nominal model — first by
+regression on the force and torque residuals, then the promising ones by output error —
+and scored on data not used to fit it: alternate blocks of --block seconds of one log,
+or whole logs when several are given. The cause is the effect with the best penalised
+held-out score whose gain passes --min-gain, else `none`; effects that explain the data
+about as well are reported as confused with it. Samples below --floor-clearance rest on
+the floor and are left out; lost frames are gaps, never interpolated.
+
+Writes DIR/report.json (cause, params, gain = 1 - E_extended / E_nominal on held-out 1 s
+windows, the nominal and extended pose RMSE, every candidate's params, gain and score),
+DIR/summary.md (the same in words), DIR/vehicle_extended.yaml (the input vehicle with the
+effect under `effects:`, loadable as is) and DIR/residuals_*.png (unless --no-plots).
+
+example:
+  quad discrepancy flight.csv --vehicle sim/vehicles/thesis.yaml --out discrepancy_out
+  quad discrepancy f1.csv f2.csv f3.csv --vehicle my_quad.yaml --out out --no-plots
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from discrepancy.analysis import AnalysisConfig, analyse
+from discrepancy.report import write
+from sim.flightlog import read_log
+from sim.vehicle import load_vehicle
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = AnalysisConfig()
+    parser.add_argument("logs", nargs="+", metavar="LOG.csv", help="flight logs (SPEC §10) of one vehicle")
+    parser.add_argument("--vehicle", required=True, metavar="VEHICLE.yaml", help="the nominal vehicle model")
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, summary.md, "
+                        "vehicle_extended.yaml and the plots")
+    parser.add_argument("--no-plots", action="store_true", help="skip the residual plots (faster)")
+    parser.add_argument("--block", type=float, default=defaults.block_s, metavar="S",
+                        help=f"length of the held-out time blocks of one log (default: {defaults.block_s:g})")
+    parser.add_argument("--min-gain", type=float, default=defaults.selection.min_gain, metavar="G",
+                        help="smallest held-out gain that names a cause instead of 'none' "
+                             f"(default: {defaults.selection.min_gain:g})")
+    parser.add_argument("--floor-clearance", type=float, default=defaults.tracks.floor_clearance_m,
+                        metavar="M", help="samples lower than this rest on the floor and are left out "
+                                          f"(default: {defaults.tracks.floor_clearance_m:g})")
+    parser.add_argument("--refine", type=int, default=defaults.refine, metavar="N",
+                        help=f"effects refined by output error (default: {defaults.refine})")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.block <= 0 or args.min_gain < 0 or args.floor_clearance < 0 or args.refine < 0:
+        raise ValueError(f"--block must be positive and --min-gain, --floor-clearance, --refine not negative "
+                         f"(got {args.block}, {args.min_gain}, {args.floor_clearance}, {args.refine})")
+    vehicle = load_vehicle(args.vehicle)
+    logs = [read_log(path) for path in args.logs]
+    base = AnalysisConfig()
+    config = dataclasses.replace(
+        base, block_s=args.block, refine=args.refine,
+        tracks=dataclasses.replace(base.tracks, floor_clearance_m=args.floor_clearance),
+        selection=dataclasses.replace(base.selection, min_gain=args.min_gain))
+    analysis = analyse(logs, vehicle, config, progress=print)
+    paths = write(analysis, args.out)
+    if not args.no_plots:
+        from discrepancy.plots import plot
+        paths.update({p.stem: p for p in plot(analysis, Path(args.out))})
+    w = analysis.winner
+    print(f"cause: {analysis.cause}" + (f" {w.params}, held-out gain {w.verdict.gain:.1%}" if w else ""))
+    if analysis.confused:
+        print(f"confused with: {', '.join(analysis.confused)}")
+    print(f"{analysis.wall_s:.1f} s; wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
