@@ -23,10 +23,11 @@ thesis = TD3Config(
 
 fast = TD3Config(
     actor_hidden=(64, 64), critic_hidden=(64, 64), actor_lr=1e-3, critic_lr=1e-3, gamma=0.99,
-    tau=0.005, batch_size=256, buffer_size=1_000_000, exploration_noise=0.2, target_noise=0.2,
+    tau=0.005, batch_size=256, buffer_size=1_000_000, target_noise=0.2,
     target_noise_clip=0.5, policy_delay=2, updates_per_step=0.25, learning_starts=5_000, num_envs=16,
-    total_steps=300_000,
+    total_steps=300_000, exploration_noise=0.1, mirror_symmetry=True,
 )
-"""Small networks, a quarter of an update per step, 16 environments collected at once."""
+"""Small networks, a quarter of an update per step, 16 environments collected at once, half
+the thesis' exploration noise, and a mirror-symmetric actor (training.symmetry)."""
 
 PRESETS: dict[str, TD3Config] = {"thesis": thesis, "fast": fast}

@@ -281,7 +281,13 @@ def test_each_preset_runs_a_short_training_on_pendulum(config):
     env = (gym.make("Pendulum-v1") if n == 1 else
            gym.make_vec("Pendulum-v1", num_envs=n, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}))
-    result = train(replace(config, total_steps=600, learning_starts=400), env)
+    # Pendulum has no mirror images: the fast preset's symmetric actor is a quadcopter's
+    result = train(replace(config, total_steps=600, learning_starts=400, mirror_symmetry=False), env)
     assert result.env_steps >= 600 and result.state.n_updates > 0
     assert result.state.actor.action_scale.tolist() == [2.0]       # Pendulum's ±2 N m, in the actor
     assert np.isfinite(result.step_rewards).all()
+
+
+def test_a_mirror_symmetric_preset_without_mirror_maps_is_refused():
+    with pytest.raises(ValueError, match="mirror"):
+        train(replace(presets.fast, total_steps=100, learning_starts=50), FakeBatchedEnv(16))
