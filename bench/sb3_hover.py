@@ -29,8 +29,8 @@ and shows only the first part of the race; the full comparison of docs/training.
 `IMPL_steps_to_target_median`, `IMPL_seconds_to_target_median`,
 `IMPL_seeds_reaching_target`, `IMPL_seeds`, and per seed `IMPL_seedS_steps_to_target`,
 `_seconds_to_target`, `_cpu_seconds_to_target`, `_final_success_rate`,
-`_final_rise_time_s`, `_final_steps`, `_train_seconds` (IMPL: ours, sb3_thesis, sb3_ours;
-null where the target was not reached within the cap).
+`_final_rise_time_s`, `_final_steps`, `_train_seconds`, `_train_cpu_seconds` (IMPL: ours,
+sb3_thesis, sb3_ours; null where the target was not reached within the cap).
 """
 
 from __future__ import annotations
@@ -229,7 +229,8 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
             figures[f"{key}_{name}_median"] = float(np.median([r[name] for r in hits])) if hits else None
         for row in mine:
             for name in ("steps_to_target", "seconds_to_target", "cpu_seconds_to_target",
-                         "final_success_rate", "final_rise_time_s", "final_steps", "train_seconds"):
+                         "final_success_rate", "final_rise_time_s", "final_steps", "train_seconds",
+                         "train_cpu_seconds"):
                 figures[f"{key}_seed{row['seed']}_{name}"] = row[name]
     return figures
 
