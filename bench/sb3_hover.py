@@ -6,6 +6,9 @@ the other, one torch thread each:
 - `ours`: `training.td3.train` on the environment and configuration of
   `quad train hover --preset PRESET --seed S` (training.run.build, the preset's mirror
   symmetry and everything else included);
+- `ours-as-sb3`: ours at PRESET reduced to what SB3 can express (the `sb3-ours`
+  configuration, e.g. without the mirror-symmetric actor): the two implementations at
+  identical settings;
 - `sb3-thesis`: SB3's TD3 at the thesis preset (SPEC §7: 400-300, lr 7e-4, batch 256,
   noise 0.2, target noise 0.2 clipped at 0.5, delay 2, τ 0.005, γ 0.99, one update per
   step on one env; 10,000 random steps first, as our thesis preset);
@@ -23,9 +26,10 @@ machine depends on its neighbours). Seconds are training only, evaluations exclu
 wall-clock and CPU; the one-off import that torch's first optimiser triggers (≈3 s) is
 done before any run so that no implementation is charged for it.
 
-The default (seed 0, 40 s of training per implementation) runs in about three minutes
-and shows only the first part of the race; the full comparison of docs/training.md:
-`--seeds 0 1 2 --cap-steps 150000 --cap-seconds 600`. `--json OUT` writes flat figures:
+The default (seed 0; ours, sb3-ours and sb3-thesis; 30 CPU seconds of training each)
+runs in about three minutes and shows only the start of the race; the full comparison
+of docs/training.md: `--impls ours ours-as-sb3 sb3-ours --seeds 0 1 2 --cap-steps 150000
+--cap-seconds 600`, then `--impls sb3-thesis --cap-seconds 600`. `--json OUT` writes flat figures:
 `IMPL_steps_to_target_median`, `IMPL_seconds_to_target_median`,
 `IMPL_seeds_reaching_target`, `IMPL_seeds`, and per seed `IMPL_seedS_steps_to_target`,
 `_seconds_to_target`, `_cpu_seconds_to_target`, `_final_success_rate`,
@@ -58,7 +62,8 @@ from training.run import RunOptions, build, mirror_maps, task_config, task_metad
 from training.tasks import QuadEnv
 from training.vector import QuadVectorEnv
 
-IMPLS = ("ours", "sb3-thesis", "sb3-ours")
+IMPLS = ("ours", "ours-as-sb3", "sb3-ours", "sb3-thesis")
+DEFAULT_IMPLS = ("ours", "sb3-ours", "sb3-thesis")
 TARGET_SUCCESS = 0.99
 TARGET_RISE_S = 1.0
 EVAL_SEED = 0
@@ -140,8 +145,14 @@ class Race:
                 "stop": self.stop_reason or "cap_steps", "evaluations": len(self.history)}
 
 
-def run_ours(preset: str, seed: int, cap_steps: int, race: Race) -> dict[str, Any]:
+def run_ours(preset: str, seed: int, cap_steps: int, race: Race, as_sb3: bool = False) -> dict[str, Any]:
     env, config, metadata = build(RunOptions(task="hover", preset=preset, seed=seed, steps=cap_steps))
+    if as_sb3:
+        from training.sb3_adapter import sb3_compatible
+
+        config, dropped = sb3_compatible(config)
+        for line in dropped:
+            race.log(f"    as SB3: {line}")
     race.metadata = metadata
 
     def callback(progress: td3.Progress) -> bool:
@@ -199,8 +210,8 @@ def warm_up() -> None:
 def run_one(impl: str, preset: str, seed: int, args) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix=f"sb3_hover_{impl}_") as workdir:
         race = Race(args.eval_every, args.episodes, args.cap_seconds, Path(workdir), {})
-        if impl == "ours":
-            return run_ours(preset, seed, args.cap_steps, race)
+        if impl.startswith("ours"):
+            return run_ours(preset, seed, args.cap_steps, race, as_sb3=impl == "ours-as-sb3")
         return run_sb3(impl, preset, seed, args.cap_steps, race)
 
 
@@ -239,14 +250,15 @@ def main() -> None:
     parser = bench_parser(__doc__)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0],
                         help="seeds, one after the other (default: 0)")
-    parser.add_argument("--impls", nargs="+", choices=IMPLS, default=list(IMPLS),
-                        help=f"implementations to run (default: {' '.join(IMPLS)})")
+    parser.add_argument("--impls", nargs="+", choices=IMPLS, default=list(DEFAULT_IMPLS),
+                        help=f"implementations to run, of {', '.join(IMPLS)} "
+                             f"(default: {' '.join(DEFAULT_IMPLS)})")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="fast",
-                        help="our preset, for ours and sb3-ours (default: fast)")
+                        help="our preset, for ours, ours-as-sb3 and sb3-ours (default: fast)")
     parser.add_argument("--cap-steps", type=int, default=150_000,
                         help="environment steps at most per run (default: 150000, issue 3's hover budget)")
-    parser.add_argument("--cap-seconds", type=float, default=40.0,
-                        help="training CPU seconds at most per run, evaluations excluded (default: 40)")
+    parser.add_argument("--cap-seconds", type=float, default=30.0,
+                        help="training CPU seconds at most per run, evaluations excluded (default: 30)")
     parser.add_argument("--eval-every", type=int, default=10_000,
                         help="environment steps between evaluations (default: 10000)")
     parser.add_argument("--episodes", type=int, default=100,
