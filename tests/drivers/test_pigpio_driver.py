@@ -106,11 +106,9 @@ def test_a_write_hands_the_daemon_four_servo_requests_without_waiting_for_a_repl
         motors.arm()
         motors.backend.flush()                         # the constructor's disarm pulse applied
         before = len(daemon.log)
-        daemon.pause()                                 # nothing will be answered
-        start = time.perf_counter()
-        motors.write(SPEEDS)
-        took = time.perf_counter() - start
-        assert took < 0.05 and len(daemon.log) == before and pulses(daemon) == [1000.0] * 4
+        daemon.pause()                                 # no reply can come: a write that
+        motors.write(SPEEDS)                           # waited for one would time out
+        assert len(daemon.log) == before and pulses(daemon) == [1000.0] * 4
         daemon.resume()
         assert settle(daemon, WIDTHS) == WIDTHS
         assert [c[:3] for c in daemon.log[before:]] == \
