@@ -50,14 +50,36 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
+def run_reporting_errors(name: str, run, args: argparse.Namespace) -> int:
+    """`run(args)`, with bad input (ValueError, OSError) as one clear line and exit status 2."""
+    try:
+        return int(run(args) or 0)
+    except (ValueError, OSError) as exc:   # bad input: one clear line, no traceback
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv).parse_args(argv)
-    try:
-        return int(args.run(args) or 0)
-    except (ValueError, OSError) as exc:   # bad input: one clear line, no traceback
-        print(f"quad {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    return run_reporting_errors(f"quad {args.command}", args.run, args)
+
+
+def standalone(prog: str, command: str, argv: list[str] | None = None) -> int:
+    """One subcommand as its own console script (`export-policy`, `sitl-bench`)."""
+    module = command_module(command)
+    parser = argparse.ArgumentParser(prog=prog, description=(module.__doc__ or "").strip(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.add_arguments(parser)
+    return run_reporting_errors(prog, module.run, parser.parse_args(argv))
+
+
+def export_policy_main(argv: list[str] | None = None) -> int:
+    return standalone("export-policy", "export-policy", argv)
+
+
+def sitl_bench_main(argv: list[str] | None = None) -> int:
+    return standalone("sitl-bench", "sitl", argv)
 
 
 if __name__ == "__main__":

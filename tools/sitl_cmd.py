@@ -316,15 +316,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The `sitl-bench` console script: `quad sitl` on its own."""
-    parser = argparse.ArgumentParser(prog="sitl-bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except (ValueError, OSError) as exc:
-        print(f"sitl-bench: error: {exc}", file=sys.stderr)
-        return 2
+    from tools.cli import sitl_bench_main
+    return sitl_bench_main(argv)
 
 
 if __name__ == "__main__":

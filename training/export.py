@@ -169,15 +169,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The `export-policy` console script."""
-    parser = argparse.ArgumentParser(prog="export-policy", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except (ValueError, OSError) as exc:
-        print(f"export-policy: error: {exc}", file=sys.stderr)
-        return 2
+    from tools.cli import export_policy_main
+    return export_policy_main(argv)
 
 
 if __name__ == "__main__":
