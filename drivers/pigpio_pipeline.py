@@ -16,7 +16,8 @@ command, four per tick; here a tick costs one `send` and one non-blocking `recv`
 Bounds: at most `max_unanswered` requests may be outstanding after a send; beyond that the
 call waits for the daemon, and raises `TimeoutError` if it stays silent for `timeout_s`
 (a stalled pigpiod is a fault, not something to queue behind). `sync()` sends a TICK
-request and reads up to its reply: every request before it has then run.
+request and reads up to its reply (the daemon echoes p1, a token): every request before
+it has then run.
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ class CommandPipeline:
         self.unanswered = 0
         self.errors = 0                           # error replies seen, all time
         self._failures: list[tuple[int, int, int, int]] = []
-        self._ticks_seen = 0
+        self._tick_token = 0                      # p1 of the last TICK sent by sync()
+        self._last_tick = None                    # p1 of the last TICK answered
         self._broken = ""
 
     # --- what callers use --------------------------------------------------------------
@@ -97,11 +99,11 @@ class CommandPipeline:
         """Waits until the daemon has run everything sent so far (up to `timeout_s`) and
         raises any error among the replies."""
         self._check_usable()
-        ticks = self._ticks_seen
-        self._send_all(_REPLY.pack(TICK, 0, 0, 0))
+        self._tick_token = token = (self._tick_token + 1) % 2**32
+        self._send_all(_REPLY.pack(TICK, token, 0, 0))        # the daemon echoes the token
         self.unanswered += 1
         deadline = time.monotonic() + self.timeout_s
-        while self._ticks_seen == ticks:
+        while self._last_tick != token:       # (a reply to an earlier, abandoned sync is not it)
             self._read_once(deadline)
         self.unanswered = 0                       # everything before the TICK is answered
         self._raise_failures()
@@ -168,7 +170,7 @@ class CommandPipeline:
         for offset in range(0, whole, 16):
             cmd, gpio, value, result = _REPLY.unpack_from(inbox, offset)
             if cmd == TICK:
-                self._ticks_seen += 1
+                self._last_tick = gpio
             elif cmd not in self._commands:
                 self._broken = f"a reply to command {cmd}, which was never sent"
                 raise ConnectionError(f"pigpio daemon {self.where}: {self._broken}")

@@ -189,6 +189,22 @@ def test_an_error_reply_to_the_last_write_is_raised_by_flush_and_close(daemon):
     assert [daemon.pulse_us(g) for g in (17, 18, 27)] == [1000.0] * 3
 
 
+def test_a_flush_after_one_that_timed_out_waits_for_its_own_tick(daemon):
+    with motors_on(daemon, timeout_s=0.05) as motors:
+        motors.arm()
+        motors.backend.flush()
+        daemon.pause()
+        with pytest.raises(TimeoutError):
+            motors.backend.flush()                      # its TICK stays queued
+        daemon.permitted = {17, 18, 27}
+        motors.write(SPEEDS)                            # GPIO 22 will be refused
+        daemon.reply_chunk = 16                         # replies one by one: the stale TICK first
+        daemon.resume()
+        with pytest.raises(PigpioCommandError, match="refused servo pulse 1325 on GPIO 22"):
+            motors.backend.flush()                      # reads past the stale TICK to its own
+        daemon.permitted, daemon.reply_chunk = None, 0
+
+
 def test_a_gpio_the_daemon_does_not_permit_fails_at_start_naming_it():
     with fake.FakePigpiod(permitted={17, 18, 22}) as daemon:
         with pytest.raises(OSError, match=r"GPIO 27 cannot be an output.*permission mask"):
