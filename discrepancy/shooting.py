@@ -27,7 +27,7 @@ from sim import rotations
 from sim.dynamics import Model, step
 from sim.state import MOTOR, POS, QUAT, RATE, VEL
 from sim.vehicle import Vehicle
-from sysid.fit import _schur_step, pose_errors
+from sysid.fit import pose_errors, schur_step
 
 NUISANCES = 12
 CHUNK = 4000
@@ -396,7 +396,7 @@ def fit_parameters(problem: Problem, theta0: np.ndarray) -> OutputFit:
                   np.einsum("wr,wrp->p", w * r, big_a),
                   np.einsum("wr,wrk->wk", w * r, jac_b))
         while True:
-            step_a, step_b, _ = _schur_step(*normal, damping)
+            step_a, step_b, _ = schur_step(*normal, damping)
             trial_theta = np.clip(theta + step_a.reshape(n_set, n_par) * scale, lower, upper)
             trial_nuis = nuis + step_b
             trial = problem.linearise(trial_theta, trial_nuis)
@@ -416,7 +416,7 @@ def fit_parameters(problem: Problem, theta0: np.ndarray) -> OutputFit:
     inverse = np.full((n_set * n_par,) * 2, np.inf)
     if normal is not None:
         try:
-            inverse = _schur_step(*normal, 0.0)[2]
+            inverse = schur_step(*normal, 0.0)[2]
         except np.linalg.LinAlgError:
             pass
     return OutputFit(theta, nuis, cost, iteration, inverse)

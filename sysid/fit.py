@@ -413,7 +413,7 @@ class _Problem:
             hess_b = np.einsum("wr,wrk,wrl->wkl", w, jac_b, jac_b)
             cross = np.einsum("wr,wrp,wrk->wpk", w, jac_a, jac_b)
             while True:
-                step_a, step_b, _ = _schur_step(hess_a, hess_b, cross, grad_a, grad_b, damping)
+                step_a, step_b, _ = schur_step(hess_a, hess_b, cross, grad_a, grad_b, damping)
                 trial = z + np.concatenate([step_a, step_b.ravel()])
                 trial[:n_par] = np.clip(trial[:n_par], -limit, limit)
                 trial_cost, _ = self.robust(self.residuals(trial))
@@ -435,7 +435,7 @@ class _Problem:
             if improvement < cfg.cost_tolerance * cost and settled:
                 message = "converged: cost and parameters settled"
                 break
-        _, _, covariance = _schur_step(hess_a, hess_b, cross, grad_a, grad_b, 0.0)
+        _, _, covariance = schur_step(hess_a, hess_b, cross, grad_a, grad_b, 0.0)
         return _Solution(z, r, covariance, iteration, evaluations, message)
 
 
@@ -450,7 +450,7 @@ class _Solution:
     message: str
 
 
-def _schur_step(hess_a, hess_b, cross, grad_a, grad_b, damping):
+def schur_step(hess_a, hess_b, cross, grad_a, grad_b, damping):
     """Solve the damped normal equations for the parameter step and every window's step."""
     eye = np.eye(hess_b.shape[1])
     damped_b = hess_b + (damping * np.einsum("wkk->wk", hess_b)[:, :, None] + 1e-12) * eye
