@@ -58,6 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="observe the measurement of N control periods ago (default: 0)")
     parser.add_argument("--estimated-velocities", action="store_true",
                         help="observe velocities and rates differenced from the poses, as the runtime does")
+    parser.add_argument("--shaping", type=float, default=0.0, metavar="K",
+                        help="position task: potential-based shaping Φ = −K·distance to the target "
+                             "[1/m] for the learner (Ng et al. 1999; leaves the optimal policy of the "
+                             "SPEC reward unchanged); default 0: off")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the run into")
     parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
     bar = parser.add_mutually_exclusive_group()
@@ -72,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, steps=args.steps, envs=args.envs, learning_starts=args.learning_starts,
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
-        estimated_velocities=args.estimated_velocities, progress=args.progress)
+        estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary
     mean = s["mean_return_last_100"]

@@ -40,6 +40,12 @@ def vehicle_rngs(seed: int | None) -> Rngs:
     return episode, episode.spawn(1)[0]
 
 
+def shaping(config: TaskConfig, target: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """γ Φ(s') − Φ(s), Φ = −shaping_m ‖target − position‖ (TaskConfig.shaping_m) [N]."""
+    k, gamma = config.shaping_m, config.shaping_gamma
+    return k * (np.linalg.norm(target - before, axis=1) - gamma * np.linalg.norm(target - after, axis=1))
+
+
 class Fleet:
     """The state of N vehicles on one task; `reset` some of them, `step` all of them."""
 
@@ -135,6 +141,7 @@ class Fleet:
         """Advance every vehicle one control period; (reward, terminated, truncated), each [N]."""
         c = self.config
         action = np.clip(np.asarray(action, dtype=float).reshape(self.n, 4), -1.0, 1.0)
+        previous_position = self.state[:, POS].copy()
         state = self._integrate(action_to_command(action, self.cmd_low, self.cmd_high))
         if self.hover:                                      # the rig holds the centre of mass
             state[:, POS] = c.hover_position_m
@@ -147,6 +154,8 @@ class Fleet:
         truncated = (self.tick >= c.episode_steps) & ~terminated
         self.prev_action = action
         self.episode_return += r
+        if c.shaping_m > 0 and not self.hover:   # before a new target is drawn: Φ of one target
+            r = r + shaping(c, self.target, previous_position, state[:, POS])
         if not self.hover:
             due = (self.tick % c.target_period_steps == 0) & ~(terminated | truncated)
             for i in np.flatnonzero(due):

@@ -97,6 +97,8 @@ class RunOptions:
     """control periods between a measurement and the observation built from it"""
     estimated_velocities: bool = False
     """observe velocities and rates differenced from the poses instead of the true ones"""
+    shaping_m: float = 0.0
+    """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
     progress: bool | None = None
     """progress bar: True, False, or None (only on a terminal)"""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -114,6 +116,9 @@ class RunOptions:
              f"learning_starts must be >= 0, got {self.learning_starts}"),
             (self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}"),
             (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
+            (self.shaping_m >= 0, f"shaping must be >= 0, got {self.shaping_m}"),
+            (self.shaping_m == 0 or self.task == Task.POSITION.value,
+             "shaping is for the position task (the hover reward has no target distance)"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -134,6 +139,9 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["reward"] = options.reward
     if options.randomise:
         overrides["randomisation"] = RANDOMISE
+    if options.shaping_m:
+        overrides["shaping_m"] = options.shaping_m
+        overrides["shaping_gamma"] = train_config(options).gamma
     if options.mocap_noise or options.latency_ticks:
         sigmas = (MOCAP_POSITION_SIGMA_M, MOCAP_ATTITUDE_SIGMA_RAD) if options.mocap_noise else (0.0, 0.0)
         overrides["noise"] = ObservationNoise(*sigmas, latency_ticks=options.latency_ticks)
@@ -198,6 +206,8 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--layout", options.layout]
     if options.latency_ticks:
         parts += ["--latency-ticks", str(options.latency_ticks)]
+    if options.shaping_m:
+        parts += ["--shaping", repr(options.shaping_m)]
     for name in ("randomise", "mocap_noise", "estimated_velocities"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")

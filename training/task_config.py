@@ -80,6 +80,13 @@ class TaskConfig:
     """Time constant of that filter [s]."""
     integral_limit_m_s: float = 2.0
     """Clip of each component of the position-error integral (layouts with int_err) [m s]."""
+    shaping_m: float = 0.0
+    """Potential-based shaping for training (Ng, Harada & Russell 1999): the learner gets
+    r + γ Φ(s') − Φ(s) with Φ = −shaping_m · ‖target − position‖ [1/m]. It leaves the
+    optimal policies of the SPEC reward unchanged but gives a gradient towards the target
+    where the SPEC reward is clipped to zero (more than ≈0.3 m away). 0: off (SPEC §6)."""
+    shaping_gamma: float = 0.99
+    """The γ of that shaping term: the learner's discount factor."""
 
     def __post_init__(self):
         # accept plain strings and mappings, as gymnasium.make(..., reward="type2") passes them
@@ -102,6 +109,9 @@ class TaskConfig:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be positive")
         if self.velocity_filter_tau_s < 0:
             raise ValueError(f"velocity_filter_tau_s = {self.velocity_filter_tau_s!r}: must be >= 0")
+        if self.shaping_m < 0 or not 0 < self.shaping_gamma <= 1:
+            raise ValueError(f"shaping_m = {self.shaping_m!r}, shaping_gamma = {self.shaping_gamma!r}: "
+                             f"need shaping_m >= 0 and 0 < shaping_gamma <= 1")
 
     @classmethod
     def for_task(cls, task: Task | str, **overrides: Any) -> TaskConfig:
