@@ -62,6 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="position task: potential-based shaping Φ = −K·distance to the target "
                              "[1/m] for the learner (Ng et al. 1999; leaves the optimal policy of the "
                              "SPEC reward unchanged); default 0: off")
+    parser.add_argument("--smoothness", type=float, default=0.0, metavar="W",
+                        help="the learner also pays W·mean(Δa²) outside the SPEC reward's max(0, ·), "
+                             "against min–max motor chatter (changes the objective); default 0: off")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the run into")
     parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
     bar = parser.add_mutually_exclusive_group()
@@ -76,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, steps=args.steps, envs=args.envs, learning_starts=args.learning_starts,
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
-        estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, progress=args.progress)
+        estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
+        progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary
     mean = s["mean_return_last_100"]

@@ -152,8 +152,10 @@ class Fleet:
         r = reward(c.reward.params, self.target - state[:, POS], euler, action, self.prev_action, self.a_base)
         terminated = self.terminated(state, euler)
         truncated = (self.tick >= c.episode_steps) & ~terminated
-        self.prev_action = action
         self.episode_return += r
+        if c.smoothness > 0:
+            r = r - c.smoothness * np.mean(np.square(action - self.prev_action), axis=1)
+        self.prev_action = action
         if c.shaping_m > 0 and not self.hover:   # before a new target is drawn: Φ of one target
             r = r + shaping(c, self.target, previous_position, state[:, POS])
         if not self.hover:

@@ -99,6 +99,8 @@ class RunOptions:
     """observe velocities and rates differenced from the poses instead of the true ones"""
     shaping_m: float = 0.0
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
+    smoothness: float = 0.0
+    """action-change penalty outside the SPEC reward's clip, for the learner (TaskConfig.smoothness)"""
     progress: bool | None = None
     """progress bar: True, False, or None (only on a terminal)"""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -117,6 +119,7 @@ class RunOptions:
             (self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}"),
             (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
             (self.shaping_m >= 0, f"shaping must be >= 0, got {self.shaping_m}"),
+            (self.smoothness >= 0, f"smoothness must be >= 0, got {self.smoothness}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
         ]
@@ -139,6 +142,8 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["reward"] = options.reward
     if options.randomise:
         overrides["randomisation"] = RANDOMISE
+    if options.smoothness:
+        overrides["smoothness"] = options.smoothness
     if options.shaping_m:
         overrides["shaping_m"] = options.shaping_m
         overrides["shaping_gamma"] = train_config(options).gamma
@@ -208,6 +213,8 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--latency-ticks", str(options.latency_ticks)]
     if options.shaping_m:
         parts += ["--shaping", repr(options.shaping_m)]
+    if options.smoothness:
+        parts += ["--smoothness", repr(options.smoothness)]
     for name in ("randomise", "mocap_noise", "estimated_velocities"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")

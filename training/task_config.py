@@ -87,6 +87,11 @@ class TaskConfig:
     where the SPEC reward is clipped to zero (more than ≈0.3 m away). 0: off (SPEC §6)."""
     shaping_gamma: float = 0.99
     """The γ of that shaping term: the learner's discount factor."""
+    smoothness: float = 0.0
+    """Training only: the learner also pays smoothness · mean_i(Δa_i²) outside SPEC's max(0, ·).
+    Inside the clip the SPEC action-change penalty stops counting once the rest of the
+    reward is used up, which is how the thesis' type 1 policy came to switch its motors
+    between minimum and maximum. 0: off (SPEC §6); this changes the objective, shaping does not."""
 
     def __post_init__(self):
         # accept plain strings and mappings, as gymnasium.make(..., reward="type2") passes them
@@ -109,6 +114,8 @@ class TaskConfig:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be positive")
         if self.velocity_filter_tau_s < 0:
             raise ValueError(f"velocity_filter_tau_s = {self.velocity_filter_tau_s!r}: must be >= 0")
+        if self.smoothness < 0:
+            raise ValueError(f"smoothness = {self.smoothness!r}: must be >= 0")
         if self.shaping_m < 0 or not 0 < self.shaping_gamma <= 1:
             raise ValueError(f"shaping_m = {self.shaping_m!r}, shaping_gamma = {self.shaping_gamma!r}: "
                              f"need shaping_m >= 0 and 0 < shaping_gamma <= 1")

@@ -36,3 +36,16 @@ def test_the_learner_gets_the_shaped_reward_but_the_episode_return_stays_the_spe
 def test_bad_shaping_settings_are_refused(bad):
     with pytest.raises(ValueError, match="shaping"):
         TaskConfig.for_task("position", **bad)
+
+
+def test_the_smoothness_penalty_is_paid_outside_the_spec_clip():
+    plain = TaskConfig.for_task("position")
+    smooth = TaskConfig.for_task("position", smoothness=0.5)
+    fleets = [Fleet(c, 2) for c in (plain, smooth)]
+    for fleet in fleets:
+        fleet.reset(np.arange(2), [vehicle_rngs(s) for s in range(2)])
+    chatter = np.array([[1.0, -1.0, 1.0, -1.0], [0.1, 0.1, 0.1, 0.1]])
+    (r_plain, *_), (r_smooth, *_) = (f.step(chatter) for f in fleets)
+    np.testing.assert_allclose(r_smooth, r_plain - 0.5 * np.mean(chatter ** 2, axis=1))
+    assert r_smooth[0] < 0 <= r_plain[0]           # the clip would have hidden this
+    np.testing.assert_allclose(fleets[1].episode_return, r_plain)
