@@ -22,6 +22,7 @@ import numpy as np
 from discrepancy.candidates import Candidate, candidates, with_vbat_range
 from discrepancy.equation import EquationConfig
 from discrepancy.fitting import EquationStage, equation_stage, fit_all_data, output_stage
+from discrepancy.holdout import HoldoutResult
 from discrepancy.residuals import Kinematics, SmoothingConfig, kinematics
 from discrepancy.selection import (
     HeldOut,
@@ -96,6 +97,8 @@ class Analysis:
     wall_s: float
     config: AnalysisConfig
     notes: list[str] = field(default_factory=list)
+    holdout: HoldoutResult | None = None
+    """The extended vehicle on test flights kept out of everything (`holdout.score_holdout`)."""
 
 
 def _families(stages: list[EquationStage]) -> list[EquationStage]:

@@ -64,6 +64,10 @@ def report(analysis: Analysis) -> dict:
                     for r in a.results],
         "seconds": a.wall_s,
     }
+    if a.holdout is not None:
+        h = a.holdout
+        out["test"] = {"logs": h.logs, "windows": h.windows.count, "nominal": h.nominal.rmse(),
+                       "extended": h.extended.rmse(), "gain": h.verdict.gain, "consistency_z": h.verdict.z}
     return _clean(out)
 
 
@@ -90,7 +94,7 @@ def summary(analysis: Analysis) -> str:
                   "RMS, and no extension improves that significantly"
                   + (f" (the best, {best.candidate.effect}, by {best.verdict.gain:.1%})." if best else "."),
                   "", "## What changed", "", "Nothing: vehicle_extended.yaml is the input vehicle."]
-        return "\n".join(lines) + "\n"
+        return "\n".join(lines + _holdout_lines(a)) + "\n"
     ext = w.held.rmse()
     lines += ["## What was wrong", "",
               f"The nominal model misses {REVEALS[a.cause]}: its held-out prediction error is "
@@ -124,7 +128,21 @@ def summary(analysis: Analysis) -> str:
     lines += ["", "## What changed", "",
               "vehicle_extended.yaml is the input vehicle with "
               f"`effects: {a.cause}: {{{_params_text(w.params)}}}`."]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _holdout_lines(a)) + "\n"
+
+
+def _holdout_lines(analysis: Analysis) -> list[str]:
+    """The test flights, in words (none given: nothing)."""
+    h = analysis.holdout
+    if h is None:
+        return []
+    nom, ext = h.nominal.rmse(), h.extended.rmse()
+    return ["", "## On the test flights", "",
+            f"{', '.join(h.logs)}: used neither to fit nor to choose. On their {h.windows.count} windows "
+            f"the nominal model is off by {nom['pos_rmse_m'] * 1000:.2f} mm and "
+            f"{math.degrees(nom['att_rmse_rad']):.3f}° RMS, the extended one by "
+            f"{ext['pos_rmse_m'] * 1000:.2f} mm and {math.degrees(ext['att_rmse_rad']):.3f}°: "
+            f"a gain of {h.verdict.gain:.1%} (z = {h.verdict.z:.1f})."]
 
 
 def write(analysis: Analysis, out: str | Path) -> dict[str, Path]:

@@ -74,21 +74,21 @@ def held_out(vehicle: Vehicle, candidate: Candidate | None, theta_groups: np.nda
     pset = windows.group if candidate is not None else np.zeros(windows.count, dtype=int)
     problem = Problem(vehicle, candidate, windows, pset, config)
     if reference is None:
-        nuis, r, jac = fit_nuisances(problem, theta_groups)
+        nuis, r, jac = fit_nuisances(problem, theta_groups, iterations=config.heldout_iterations)
     else:
         nuis, r, jac = fit_nuisances(problem, theta_groups, reference.nuisances,
-                                     iterations=config.nuisance_iterations, jacobian=reference.jacobian)
+                                     iterations=config.heldout_iterations, jacobian=reference.jacobian)
         # Where the reference or this model is far from the noise level, the reference's
-        # Jacobian is a poor guide (a large model error bends the trajectories): refit
-        # those windows from scratch with their own.
+        # Jacobian is a poor guide (a large model error bends the trajectories): those
+        # windows are fitted from scratch with their own, exactly as the reference was.
+        # Not the better of the two: that would give the candidate two tries to the
+        # reference's one, and far from the data the start-state fit has many minima.
         sse, noise_level = (r ** 2).sum(axis=1), 6.0 * windows.mask.sum(axis=1)
         far = np.flatnonzero((sse > 4.0 * noise_level) | (reference.sse > 4.0 * noise_level))
         if len(far):
             sub = Problem(vehicle, candidate, windows.take(far), pset[far], config)
-            nuis_far, r_far, jac_far = fit_nuisances(sub, theta_groups)
-            better = (r_far ** 2).sum(axis=1) < sse[far]
-            keep = far[better]
-            nuis[keep], r[keep], jac[keep] = nuis_far[better], r_far[better], jac_far[better]
+            nuis[far], r[far], jac[far] = fit_nuisances(sub, theta_groups,
+                                                        iterations=config.heldout_iterations)
     r = r.reshape(windows.count, windows.steps, 6)
     pos = r[..., :3] * config.position_sigma_m
     att = r[..., 3:] * config.attitude_sigma_rad

@@ -15,6 +15,7 @@ that perturb a parameter are just rows with another value (`Candidate.effects`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 
@@ -224,6 +225,10 @@ class ShootingConfig:
     """Robust (soft-ℓ1) loss scale in noise units, for fitting parameters."""
     max_iterations: int = 10
     nuisance_iterations: int = 4
+    heldout_iterations: int = 40
+    """Cap of the start-state fits that score held-out windows: they run to convergence, because
+    a model far from the data (a real vehicle) needs tens of iterations, and an unconverged
+    nominal fit would make every candidate look better for the extra iterations alone."""
     cost_tolerance: float = 1e-4
     """Stop when an iteration lowers the cost by less than this fraction."""
 
@@ -305,12 +310,15 @@ def fit_nuisances(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None =
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each window's nuisances by its own Levenberg–Marquardt (parameters held).
 
-    Every iteration is one batched flight: the Jacobian is taken at the trial point, and
-    a window whose trial is worse keeps its previous point and Jacobian, more damped.
-    Given a `jacobian` (another model's, at nearby nuisances: the start-state sensitivity
-    hardly depends on a small effect), it is kept throughout and each iteration flies
-    only the windows themselves. Returns the nuisances [W, 12], each window's residuals
-    [W, R] and the Jacobian [W, R, 12].
+    Every iteration is one batched flight of the windows still converging: the Jacobian
+    is taken at the trial point, and a window whose trial is worse keeps its previous
+    point and Jacobian, more damped. A window has converged when an accepted step gains
+    less than `cost_tolerance` of its cost, or when no step improves it (damping > 1e6);
+    a rejected step alone is not convergence (a model far from the data is often rejected
+    once before it moves on). Given a `jacobian` (another model's, at nearby nuisances:
+    the start-state sensitivity hardly depends on a small effect), it is kept throughout
+    and each iteration flies only the windows themselves. Returns the nuisances [W, 12],
+    each window's residuals [W, R] and the Jacobian [W, R, 12].
     """
     cfg = problem.config
     n_win = problem.windows.count
@@ -323,25 +331,32 @@ def fit_nuisances(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None =
         r, _, jac_b = problem.linearise(theta, nuis, with_params=False)
     cost = 0.5 * np.sum(r * r, axis=1)
     eye = np.eye(NUISANCES)
+    active = np.ones(n_win, dtype=bool)
     for _ in range(iterations or cfg.nuisance_iterations):
-        hess = np.einsum("wrk,wrl->wkl", jac_b, jac_b)
-        grad = np.einsum("wrk,wr->wk", jac_b, r)
-        diag = np.einsum("wkk->wk", hess)
-        damped = hess + (damping[:, None, None] * diag[:, :, None] + 1e-9) * eye
-        delta = -np.linalg.solve(damped, grad[..., None])[..., 0]
-        trial = nuis + delta
-        if fixed:
-            trial_r, trial_jac = problem.residuals(theta, trial), jac_b
-        else:
-            trial_r, _, trial_jac = problem.linearise(theta, trial, with_params=False)
-        trial_cost = 0.5 * np.sum(trial_r * trial_r, axis=1)
-        better = trial_cost < cost
-        gained = float(np.sum(np.where(better, cost - trial_cost, 0.0)))
-        nuis[better], r[better], jac_b[better] = trial[better], trial_r[better], trial_jac[better]
-        cost = np.where(better, trial_cost, cost)
-        damping = np.where(better, damping / 5.0, damping * 10.0)
-        if gained < cfg.cost_tolerance * cost.sum():
+        idx = np.flatnonzero(active)
+        if not len(idx):
             break
+        sub = problem if len(idx) == n_win else dataclasses.replace(
+            problem, windows=problem.windows.take(idx), pset=problem.pset[idx])
+        jac, res = jac_b[idx], r[idx]
+        hess = np.einsum("wrk,wrl->wkl", jac, jac)
+        grad = np.einsum("wrk,wr->wk", jac, res)
+        diag = np.einsum("wkk->wk", hess)
+        damped = hess + (damping[idx, None, None] * diag[:, :, None] + 1e-9) * eye
+        trial = nuis[idx] - np.linalg.solve(damped, grad[..., None])[..., 0]
+        if fixed:
+            trial_r, trial_jac = sub.residuals(theta, trial), jac
+        else:
+            trial_r, _, trial_jac = sub.linearise(theta, trial, with_params=False)
+        trial_cost = 0.5 * np.sum(trial_r * trial_r, axis=1)
+        better = trial_cost < cost[idx]
+        small = cost[idx] - trial_cost < cfg.cost_tolerance * cost[idx]
+        up = idx[better]
+        nuis[up], r[up], jac_b[up] = trial[better], trial_r[better], trial_jac[better]
+        cost[up] = trial_cost[better]
+        damping[idx] = np.where(better, damping[idx] / 5.0, damping[idx] * 10.0)
+        active[idx[better & small]] = False
+        active[idx[~better & (damping[idx] > 1e6)]] = False
     return nuis, r, jac_b
 
 

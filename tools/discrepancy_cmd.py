@@ -10,7 +10,9 @@ and scored on data not used to fit it: alternate blocks of --block seconds of on
 or whole logs when several are given. The cause is the effect with the best penalised
 held-out score whose gain passes --min-gain, else `none`; effects that explain the data
 about as well are reported as confused with it. Samples below --floor-clearance rest on
-the floor and are left out; lost frames are gaps, never interpolated.
+the floor and are left out; lost frames are gaps, never interpolated. A --test flight is
+kept out of all of that: only the nominal and the extended vehicle fly it, which measures
+the written vehicle on data it has never seen (fit on four flights, test on the fifth).
 
 Writes DIR/report.json (cause, params, gain = 1 - E_extended / E_nominal on held-out 1 s
 windows, the nominal and extended pose RMSE, every candidate's params, gain and score),
@@ -20,6 +22,7 @@ effect under `effects:`, loadable as is) and DIR/residuals_*.png (unless --no-pl
 example:
   quad discrepancy flight.csv --vehicle sim/vehicles/thesis.yaml --out discrepancy_out
   quad discrepancy f1.csv f2.csv f3.csv --vehicle my_quad.yaml --out out --no-plots
+  quad discrepancy f1.csv f2.csv f3.csv f4.csv --test f5.csv --vehicle my_quad.yaml --out fold5
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import dataclasses
 from pathlib import Path
 
 from discrepancy.analysis import AnalysisConfig, analyse
+from discrepancy.holdout import score_holdout
 from discrepancy.report import write
 from sim.flightlog import read_log
 from sim.vehicle import load_vehicle
@@ -40,6 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", required=True, metavar="VEHICLE.yaml", help="the nominal vehicle model")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, summary.md, "
                         "vehicle_extended.yaml and the plots")
+    parser.add_argument("--test", action="append", default=[], metavar="LOG.csv",
+                        help="a flight kept out of the fit and the choice of cause, on which only the "
+                             "nominal and the extended vehicle are compared (report.json 'test'); "
+                             "repeat for several")
     parser.add_argument("--no-plots", action="store_true", help="skip the residual plots (faster)")
     parser.add_argument("--block", type=float, default=defaults.block_s, metavar="S",
                         help=f"length of the held-out time blocks of one log (default: {defaults.block_s:g})")
@@ -57,6 +65,10 @@ def run(args: argparse.Namespace) -> int:
     if args.block <= 0 or args.min_gain < 0 or args.floor_clearance < 0 or args.refine < 0:
         raise ValueError(f"--block must be positive and --min-gain, --floor-clearance, --refine not negative "
                          f"(got {args.block}, {args.min_gain}, {args.floor_clearance}, {args.refine})")
+    both = {str(Path(p).resolve()) for p in args.logs} & {str(Path(p).resolve()) for p in args.test}
+    if both:
+        raise ValueError(f"{', '.join(sorted(both))}: is both fitted and tested (a log and a --test); "
+                         "a test flight must be a new one")
     vehicle = load_vehicle(args.vehicle)
     logs = [read_log(path) for path in args.logs]
     base = AnalysisConfig()
@@ -65,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
         tracks=dataclasses.replace(base.tracks, floor_clearance_m=args.floor_clearance),
         selection=dataclasses.replace(base.selection, min_gain=args.min_gain))
     analysis = analyse(logs, vehicle, config, progress=print)
+    if args.test:
+        analysis.holdout = score_holdout(analysis, [read_log(path) for path in args.test])
     paths = write(analysis, args.out)
     if not args.no_plots:
         from discrepancy.plots import plot
@@ -73,5 +87,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"cause: {analysis.cause}" + (f" {w.params}, held-out gain {w.verdict.gain:.1%}" if w else ""))
     if analysis.confused:
         print(f"confused with: {', '.join(analysis.confused)}")
+    if analysis.holdout is not None:
+        h = analysis.holdout
+        print(f"test flights: gain {h.verdict.gain:.1%} (z {h.verdict.z:.1f}) on {h.windows.count} windows")
     print(f"{analysis.wall_s:.1f} s; wrote {', '.join(str(p) for p in paths.values())}")
     return 0
