@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The main job on a bundled default: the flight runtime flies square_z against the simulator
+# process (software in the loop, lockstep), and the report is printed.
 demo: $(STAMP)
-	$(BIN)/quad simulate --vehicle sim/vehicles/thesis.yaml --trajectory square_z --controller pid \
-	    --out demo/square_z.csv --plot demo/square_z.png
+	$(BIN)/quad sitl --scenario square_z --policy pid --lockstep --out demo/sitl
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
