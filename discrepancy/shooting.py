@@ -233,7 +233,8 @@ class ShootingConfig:
     """Stop when an iteration lowers the cost by less than this fraction."""
 
 
-def _nuisance_scale(config: ShootingConfig) -> np.ndarray:
+def nuisance_scale(config: ShootingConfig) -> np.ndarray:
+    """Size of one unit of each nuisance: position [m], attitude [rad], velocity, rate."""
     return np.array([config.position_sigma_m] * 3 + [config.attitude_sigma_rad] * 3 + [0.1] * 6)
 
 
@@ -279,7 +280,7 @@ class Problem:
 
     def residuals(self, theta: np.ndarray, nuis: np.ndarray) -> np.ndarray:
         pos, quat = fly(self.vehicle, self.candidate, self.theta_rows(theta, 1), self.windows,
-                        nuis * _nuisance_scale(self.config))
+                        nuis * nuisance_scale(self.config))
         return _finite(scaled_errors(self.windows, pos, quat, self.config))
 
     def linearise(self, theta: np.ndarray, nuis: np.ndarray, with_params: bool = True):
@@ -297,7 +298,7 @@ class Problem:
             rows = rows.reshape(n_win * reps, -1)
         tiled = self.windows.take(np.repeat(np.arange(n_win), reps))
         pos, quat = fly(self.vehicle, self.candidate, rows, tiled,
-                        starts.reshape(-1, NUISANCES) * _nuisance_scale(self.config))
+                        starts.reshape(-1, NUISANCES) * nuisance_scale(self.config))
         flown = _finite(scaled_errors(tiled, pos, quat, self.config)).reshape(n_win, reps, -1)
         r = flown[:, 0]
         jac_b = np.swapaxes((flown[:, 1:NUISANCES + 1] - r[:, None]) / eps_n, 1, 2)
