@@ -80,6 +80,14 @@ def count_gaps(t: np.ndarray, factor: float = 1.5) -> int:
     return int((steps > factor * np.median(steps)).sum())
 
 
+def import_sidecar(fmt: str, path: str | Path, t0: float, read: int, columns: dict[str, np.ndarray],
+                   dropped: Counter, **extra: Any) -> dict[str, Any]:
+    """The sidecar every importer writes: where the rows came from and what became of them."""
+    return {"kind": "import", "format": fmt, "source_file": str(path), "source_sha256": file_sha256(path),
+            "source_start_time_s": t0, "rows_read": read, "rows_written": len(columns["t"]),
+            "dropped_rows": dict(dropped), "gaps": count_gaps(columns["t"]), **extra}
+
+
 def check_enough_rows(columns: dict[str, np.ndarray], read: int, dropped: Counter, source: str) -> None:
     """Refuse an import that kept too little: fewer than 2 rows, or under half the rows read."""
     kept = len(columns["t"])

@@ -34,9 +34,8 @@ from sim.importers import (
     STANDARD_GRAVITY_MPS2,
     ImportedFlight,
     check_enough_rows,
-    count_gaps,
     drop_repeated_times,
-    file_sha256,
+    import_sidecar,
     keep_rows,
 )
 from sim.vehicle import Vehicle
@@ -203,20 +202,12 @@ def import_nanobench(path: str | Path, options: NanoBenchOptions = NanoBenchOpti
         present.append("accelerometer")
     check_enough_rows(columns, read, dropped, str(path))
 
-    sidecar: dict[str, Any] = {
-        "kind": "import",
-        "format": "nanobench",
-        "source_file": str(path),
-        "source_sha256": file_sha256(path),
-        "source_start_time_s": t0,
-        "rows_read": read,
-        "rows_written": len(columns["t"]),
-        "dropped_rows": dict(dropped),
-        "gaps": count_gaps(columns["t"]),
-        "floor_height_m": floor,
-        "floor_height_from": floor_source,
-        "optional_columns": present,
-        "conversions": {
+    sidecar = import_sidecar(
+        "nanobench", path, t0, read, columns, dropped,
+        floor_height_m=floor,
+        floor_height_from=floor_source,
+        optional_columns=present,
+        conversions={
             "position": "NED = (x, -y, -(z - floor_height_m)) of the Vicon z-up world; Vicon x kept as north",
             "attitude": "q body FRD -> NED = (qw, qx, -qy, -qz) of the scalar-last Vicon quaternion "
                         "(body FLU -> z-up world), normalised, sign continuous from qw >= 0",
@@ -227,7 +218,7 @@ def import_nanobench(path: str | Path, options: NanoBenchOptions = NanoBenchOpti
             "accelerometer": f"(x, -y, -z) of imu_acc_* [g] x {STANDARD_GRAVITY_MPS2} m/s^2, body FLU -> FRD",
             "time": "t - t of the first kept row [s]; lost frames left as gaps",
         },
-    }
+    )
     metadata = metadata_beside(path)
     if metadata is not None:
         sidecar["source_metadata"] = metadata

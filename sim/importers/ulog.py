@@ -29,9 +29,8 @@ from sim.flightlog import FlightLogError
 from sim.importers import (
     ImportedFlight,
     check_enough_rows,
-    count_gaps,
     drop_repeated_times,
-    file_sha256,
+    import_sidecar,
 )
 from sim.vehicle import Vehicle
 
@@ -232,20 +231,12 @@ def import_ulog(path: str | Path, options: ULogOptions = ULogOptions(),
                 present.append(label)
     check_enough_rows(columns, read, dropped, str(path))
 
-    sidecar: dict[str, Any] = {
-        "kind": "import",
-        "format": "ulog",
-        "source_file": str(path),
-        "source_sha256": file_sha256(path),
-        "source_start_time_s": t0,
-        "rows_read": read,
-        "rows_written": len(columns["t"]),
-        "dropped_rows": dict(dropped),
-        "gaps": count_gaps(columns["t"]),
-        "command_unit": "pwm_us" if unit == "pwm" else "normalised",
-        "optional_columns": present,
+    sidecar = import_sidecar(
+        "ulog", path, t0, read, columns, dropped,
+        command_unit="pwm_us" if unit == "pwm" else "normalised",
+        optional_columns=present,
         **notes,
-        "conversions": {
+        conversions={
             "time": "ULog timestamps [us] of the pose topic x 1e-6, from the first kept row",
             "position": "as logged (PX4 NED)",
             "attitude": "as logged (PX4 q body FRD -> NED, scalar first), interpolated to the pose times "
@@ -257,7 +248,7 @@ def import_ulog(path: str | Path, options: ULogOptions = ULogOptions(),
             "accelerometer": "sensor_combined.accelerometer_m_s2 (FRD specific force), interpolated",
             "max_hold_s": options.max_hold_s,
         },
-    }
+    )
     if vehicle is not None:
         sidecar.update(vehicle=vehicle.to_mapping(), vehicle_file=vehicle.source)
     return ImportedFlight(columns, sidecar, dropped)
