@@ -20,6 +20,7 @@ example:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -32,10 +33,10 @@ import numpy as np
 from _common import cpu_name
 from _common import parser as bench_parser
 
-from discrepancy.analysis import Analysis, AnalysisConfig, analyse
+from discrepancy.analysis import AnalysisConfig, analyse
 from discrepancy.candidates import Candidate, Param
-from discrepancy.holdout import holdout_windows, score_holdout
-from discrepancy.report import report, write
+from discrepancy.holdout import score_holdout
+from discrepancy.report import write
 from discrepancy.residuals import kinematics
 from discrepancy.selection import held_out, judge
 from discrepancy.shooting import cut_windows, flight_blocks, fly, nuisance_scale
@@ -69,25 +70,25 @@ PLACEBO_K = 1.0 + 1e-5
 window): its "gain" is the noise floor of the held-out score on real flights."""
 
 
-def candidate_test_gains(analysis: Analysis, test_log) -> dict[str, float]:
-    """Every candidate's held-out gain on the test flight, with its parameters fitted on the others,
-    and the placebo's (`PLACEBO_K`). A candidate that is not the cause carries one parameter set
-    per inner fold: their mean.
+def candidate_test_gains(vehicle: Vehicle, fold_report: dict, test_log) -> dict[str, float]:
+    """Every candidate of a fold's report.json scored on its test flight, and the placebo (`PLACEBO_K`).
+
+    A candidate's reported parameters are the mean of its inner folds' (the cause: refitted on
+    all four); each flies as the vehicle with that effect, from its best start states.
     """
-    windows = holdout_windows(analysis, [test_log])
-    shooting = analysis.config.shooting
-    nominal = held_out(analysis.vehicle, None, None, windows, shooting)
-    groups = int(windows.group.max()) + 1
+    config = AnalysisConfig()
+    windows = flight_windows(vehicle, test_log, config)
+    nominal = held_out(vehicle, None, None, windows, config.shooting)
+    entries = [(c["effect"], c["params"]) for c in fold_report["candidates"]]
     gains = {}
-    for r in analysis.results:
-        theta = np.repeat(r.theta_groups.mean(axis=0)[None, :], groups, axis=0)
-        held = held_out(analysis.vehicle, r.candidate, theta, windows, shooting, reference=nominal)
-        gains[r.candidate.label] = judge(nominal, held, len(r.candidate.params)).gain
-        if r.candidate.effect == "thrust_gain":
-            held = held_out(analysis.vehicle, r.candidate, np.full((groups, 1), PLACEBO_K), windows, shooting,
-                            reference=nominal)
-            verdict = judge(nominal, held, 1)
-            gains["placebo"], gains["placebo_z"] = verdict.gain, verdict.z
+    for effect, params in entries + [("placebo", {"k": PLACEBO_K})]:
+        name = "thrust_gain" if effect == "placebo" else effect
+        extended = dataclasses.replace(vehicle, effects=vehicle.effects.with_effect(name, **params))
+        held = held_out(extended, None, None, windows, config.shooting, reference=nominal)
+        verdict = judge(nominal, held, len(params))
+        gains[effect] = verdict.gain
+        if effect == "placebo":
+            gains["placebo_z"] = verdict.z
     return gains
 
 
@@ -116,34 +117,40 @@ def axis_errors(nominal: Vehicle, extended: Vehicle, log, config: AnalysisConfig
     return out
 
 
-def fold(logs: dict[str, Path], test: str, vehicle: Vehicle, out: Path) -> dict:
-    """Fit on every flight but `test`, score on `test`; the fold's report.json in out/<test>/."""
+def fold(logs: dict[str, Path], test: str, vehicle: Vehicle, out: Path) -> None:
+    """Fit on every flight but `test`, score the written vehicle on `test`: out/without_<test>/."""
     clock = time.perf_counter()
     train = [read_log(path) for name, path in logs.items() if name != test]
-    test_log = read_log(logs[test])
     analysis = analyse(train, vehicle, progress=lambda message: print(f"  [{test}] {message}", flush=True))
-    analysis.holdout = score_holdout(analysis, [test_log])
+    analysis.holdout = score_holdout(analysis, [read_log(logs[test])])
     write(analysis, out / f"without_{test}")
-    row = report(analysis)
+    h = analysis.holdout
+    print(f"fold without {test}: {analysis.cause} {analysis.winner.params if analysis.winner else {}}, "
+          f"gain on {test} {h.verdict.gain:.3f} ({time.perf_counter() - clock:.0f} s)", flush=True)
+
+
+def fold_row(folder: Path, test: str, vehicle: Vehicle) -> dict:
+    """A fold's report.json with its test flight's scores of every candidate and per axis."""
+    row = json.loads((folder / f"without_{test}" / "report.json").read_text())
+    test_log = read_log(folder / "logs" / f"{test}.csv")
+    extended = load_vehicle(folder / f"without_{test}" / "vehicle_extended.yaml")
     row["fold"] = test
-    row["candidate_test_gains"] = candidate_test_gains(analysis, test_log)
-    row["test_axes"] = axis_errors(vehicle, analysis.extended, test_log, analysis.config)
-    row["fold_seconds"] = time.perf_counter() - clock
+    row["candidate_test_gains"] = candidate_test_gains(vehicle, row, test_log)
+    row["test_axes"] = axis_errors(vehicle, extended, test_log)
     return row
 
 
-def all_flights(logs: dict[str, Path], vehicle: Vehicle, out: Path, plots: Path | None) -> dict:
+def all_flights(logs: dict[str, Path], vehicle: Vehicle, out: Path) -> None:
     """The analysis of all flights together (held-out flights only inside it), with its plots."""
+    from discrepancy.plots import plot
+
     analysis = analyse([read_log(p) for p in logs.values()], vehicle,
                        progress=lambda message: print(f"  [all] {message}", flush=True))
     write(analysis, out / "all")
-    if plots is not None:
-        from discrepancy.plots import plot
-        keep = {"residuals_inertia", "residuals_motor_imbalance", "residuals_battery_sag", "residuals_drag"}
-        for path in plot(analysis, out / "all"):
-            if path.stem in keep:
-                shutil.copy(path, plots / f"all_{path.name}")
-    return report(analysis)
+    plot(analysis, out / "all")
+
+
+ALL_PLOTS = ("residuals_inertia", "residuals_motor_imbalance", "residuals_com_offset")
 
 
 def _params_text(params: dict) -> str:
@@ -296,40 +303,23 @@ def inertia_profile(vehicle: Vehicle, logs: dict[str, Path], plots: Path | None)
     return {"factors": list(PROFILE_FACTORS), "gains": out}
 
 
-def axes_only(folder: Path, vehicle: Vehicle, json_out: str | None) -> None:
-    """Per-axis errors on each fold's test flight from the files of an earlier run."""
-    rows = []
-    for fold_dir in sorted(folder.glob("without_*")):
-        name = fold_dir.name.removeprefix("without_")
-        extended = load_vehicle(fold_dir / "vehicle_extended.yaml")
-        rows.append({"fold": name, "test_axes": axis_errors(vehicle, extended, read_log(folder / "logs" /
-                                                                                       f"{name}.csv"))})
-    print_axes(rows)
-    if json_out:
-        Path(json_out).write_text(json.dumps({"folds": rows}, indent=2) + "\n")
-
-
 def main() -> None:
     parser = bench_parser(__doc__)
     parser.add_argument("--data", type=Path, default=DATA, help=f"the NanoBench folder (default: {DATA})")
     parser.add_argument("--vehicle", default=str(bundled_vehicle("crazyflie21")),
                         help="nominal vehicle (default: the bundled crazyflie21.yaml)")
-    parser.add_argument("--out", type=Path, help="keep the imported logs and each fold's report here "
+    parser.add_argument("--out", type=Path, help="keep the imported logs and each fold's files here "
                                                 "(default: a temporary folder)")
     parser.add_argument("--folds", nargs="+", metavar="NAME", help="held-out flights to run (default: all)")
     parser.add_argument("--all", action="store_true", help="also analyse all flights together")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write the study's figures here")
+    parser.add_argument("--rescore", type=Path, metavar="DIR",
+                        help="no fitting: score the test flights of an earlier run's --out DIR again")
     parser.add_argument("--profile", action="store_true",
                         help="only the held-out gain of the nominal vehicle with Ixx, Iyy times 1..50, "
                              "per flight (no fit)")
-    parser.add_argument("--axes", type=Path, metavar="DIR",
-                        help="only the per-axis errors of an earlier run's --out DIR (its logs and the "
-                             "folds' vehicle_extended.yaml), without refitting")
     args = parser.parse_args()
     vehicle = load_vehicle(args.vehicle)
-    if args.axes is not None:
-        axes_only(args.axes, vehicle, args.json)
-        return
     if args.profile:
         with tempfile.TemporaryDirectory() as tmp:
             profile = inertia_profile(vehicle, import_flights(args.data, Path(tmp), vehicle), args.plots)
@@ -337,19 +327,24 @@ def main() -> None:
             Path(args.json).write_text(json.dumps(profile, indent=2) + "\n")
         return
     with tempfile.TemporaryDirectory() as tmp:
-        out = args.out or Path(tmp)
-        logs = import_flights(args.data, out / "logs", vehicle)
-        rows = []
-        for name in args.folds or list(logs):
-            if name not in logs:
-                raise SystemExit(f"--folds: no flight {name!r} in {args.data} (have {', '.join(logs)})")
-            rows.append(fold(logs, name, vehicle, out))
-            print(f"fold without {name}: {rows[-1]['cause']} {rows[-1]['params']}, gain on {name} "
-                  f"{rows[-1]['test']['gain']:.3f} ({rows[-1]['fold_seconds']:.0f} s)", flush=True)
-        together = all_flights(logs, vehicle, out, args.plots) if args.all else None
+        out = args.rescore or args.out or Path(tmp)
+        if args.rescore is None:
+            logs = import_flights(args.data, out / "logs", vehicle)
+            for name in args.folds or list(logs):
+                if name not in logs:
+                    raise SystemExit(f"--folds: no flight {name!r} in {args.data} (have {', '.join(logs)})")
+                fold(logs, name, vehicle, out)
+            if args.all:
+                all_flights(logs, vehicle, out)
+        names = sorted(p.name.removeprefix("without_") for p in out.glob("without_*"))
+        rows = [fold_row(out, name, vehicle) for name in names if not args.folds or name in args.folds]
+        together = json.loads((out / "all" / "report.json").read_text()) if (out / "all").exists() else None
         if args.plots is not None:
             plot_folds(rows, vehicle, args.plots)
-    print(f"\nquad discrepancy on the NanoBench flights ({', '.join(logs)}), {vehicle.source}, "
+            for stem in ALL_PLOTS:
+                if (out / "all" / f"{stem}.png").exists():
+                    shutil.copy(out / "all" / f"{stem}.png", args.plots / f"all_{stem}.png")
+    print(f"\nquad discrepancy on the NanoBench flights ({', '.join(names)}), {vehicle.source}, "
           f"on {cpu_name()}")
     print_table(rows, vehicle)
     if together is not None:
