@@ -25,6 +25,17 @@ CASES = {
     "inertia": ("inertia", {"ixx": 0.065, "iyy": 0.065}, "square_z_30s"),
     "external_force": ("external_force", {"fx_n": 0.0, "fy_n": -0.75, "fz_n": 0.0}, "square_z_30s"),
     "battery_sag": ("battery_sag", {"s_per_s": 1e-3}, "square_z_30s"),   # 3 % over the flight
+    # every effect again at another magnitude, on another plan (fast translations; hops for the floor)
+    "none_dash": (None, {}, "dash"),
+    "drag_dash": ("drag", {"d_xy": 1.25}, "dash"),                        # 0.49 N s/m per kg
+    "motor_lag_dash": ("motor_lag", {"tau_s": 0.035}, "dash"),
+    "ground_effect_hops": ("ground_effect", {"rotor_radius_m": 0.12}, "hops"),
+    "thrust_gain_dash": ("thrust_gain", {"k": 0.96}, "dash"),
+    "motor_imbalance_dash": ("motor_imbalance", {"motor": 4, "k": 0.92}, "dash"),
+    "com_offset_dash": ("com_offset", {"dx_m": 0.01, "dy_m": 0.0}, "dash"),
+    "inertia_dash": ("inertia", {"ixx": 0.045, "iyy": 0.045}, "dash"),
+    "external_force_dash": ("external_force", {"fx_n": 1.0, "fy_n": 0.0, "fz_n": 0.0}, "dash"),
+    "battery_sag_dash": ("battery_sag", {"s_per_s": 6e-4}, "dash"),        # 2.9 % over 48 s
 }
 
 
@@ -35,7 +46,7 @@ def analyses(synthetic_log, nominal):
             for name, (effect, params, plan) in CASES.items()}
 
 
-@pytest.mark.parametrize("name", [n for n in CASES if n != "none"])
+@pytest.mark.parametrize("name", [n for n in CASES if CASES[n][0] is not None])
 def test_the_hidden_effect_is_named_fitted_within_15_percent_and_gains(analyses, name):
     effect, params, _ = CASES[name]
     result = analyses[name]
@@ -51,8 +62,9 @@ def test_the_hidden_effect_is_named_fitted_within_15_percent_and_gains(analyses,
     assert result.winner.verdict.gain > 0.0
 
 
-def test_a_flight_with_nothing_hidden_is_answered_none(analyses):
-    result = analyses["none"]
+@pytest.mark.parametrize("name", [n for n in CASES if CASES[n][0] is None])
+def test_a_flight_with_nothing_hidden_is_answered_none(analyses, name):
+    result = analyses[name]
     assert result.cause == "none"
     assert result.winner is None and result.extended == result.vehicle
     assert all(r.verdict.gain < 0.01 for r in result.results)
