@@ -21,6 +21,7 @@ import dataclasses
 import enum
 import json
 import math
+import socket
 import struct
 import threading
 import time
@@ -62,6 +63,18 @@ def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequen
     if listen:
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     return config
+
+
+def free_loopback_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port on 127.0.0.1 that nothing listens on now (SITL and tests pick their endpoints so)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def free_loopback_endpoint() -> str:
+    """A Zenoh endpoint `tcp/127.0.0.1:PORT` on a free port."""
+    return f"tcp/127.0.0.1:{free_loopback_port()}"
 
 
 def open_session(zenoh_cfg: Any):

@@ -22,7 +22,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from firmware_py.zenoh_link import free_loopback_endpoint
 from sim.errors import read_yaml
 from sim.flightlog import read_log
 from sim.trajectories import steady_state_errors
@@ -40,12 +40,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "firmware_py" / "configs" / "sitl.yaml"
 DEFAULT_POLICY = ROOT / "policy" / "models" / "position.onnx"
 MODES = ("DISARMED", "ARMED", "FLYING", "FAILSAFE", "TERMINATED")
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -113,7 +107,7 @@ def fly(args) -> dict:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    endpoint = free_endpoint()
+    endpoint = free_loopback_endpoint()
     config = load_config(_runtime_yaml(args, out, endpoint))         # fails here naming the key
     period = config.control_period_s
     if period is None:

@@ -4,7 +4,6 @@ endpoints, no multicast scouting (drivers.sim)."""
 from __future__ import annotations
 
 import queue
-import socket
 import struct
 import time
 
@@ -13,18 +12,13 @@ import zenoh
 
 from drivers import open_driver
 from drivers.sim import motors_key, peer_config
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+from firmware_py.zenoh_link import free_loopback_endpoint
 
 
 @pytest.fixture(scope="module")
 def sitl():
     """A subscriber session listening on loopback, like the SITL process: (endpoint, session)."""
-    endpoint = free_endpoint()
+    endpoint = free_loopback_endpoint()
     session = zenoh.open(peer_config(listen=[endpoint]))
     yield endpoint, session
     session.close()

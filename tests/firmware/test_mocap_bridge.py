@@ -14,22 +14,16 @@ import pytest
 
 from firmware_py.pose import decode_pose
 from firmware_py.vicon import FrameConversion, ViconBridge, encode_vicon_packet
-from firmware_py.zenoh_link import open_session
+from firmware_py.zenoh_link import free_loopback_port, open_session
 from tools.mocap_bridge_cmd import add_arguments, run
 
 DEG = math.pi / 180
 
 
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def ground():
     """The listening side (the drone, say): (endpoint, session)."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     session = open_session({"mode": "peer", "listen": [endpoint]})
     yield endpoint, session
     session.close()
@@ -125,7 +119,7 @@ def test_the_bridge_publishes_the_named_object_in_ned_and_counts_the_rest(ground
 def test_quad_mocap_bridge_forwards_a_renamed_object_in_an_enu_arena_and_prints_counters(ground, capsys):
     endpoint, session = ground
     subscriber, received = subscribe(session, "mocap/drone7/pose")
-    port = free_port(socket.SOCK_DGRAM)
+    port = free_loopback_port(socket.SOCK_DGRAM)
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(["--object", "vicon_quad=drone7", "--port", str(port), "--bind", "127.0.0.1",

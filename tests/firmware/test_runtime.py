@@ -22,6 +22,7 @@ import zenoh
 
 from drivers.sim import peer_config
 from firmware_py.pose import encode_pose
+from firmware_py.zenoh_link import free_loopback_port
 from sim.flightlog import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,17 +30,11 @@ VEHICLE = ROOT / "sim" / "vehicles" / "thesis.yaml"
 PEER = ROOT / "tests" / "firmware" / "peers" / "gcs_peer.py"
 
 
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class Arena:
     """What the runtime talks to over Zenoh: a level pose at 100 Hz; motors and status heard."""
 
     def __init__(self):
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         self.session = zenoh.open(peer_config(listen=[self.endpoint]))
         self.motors: queue.Queue = queue.Queue()
         self.status: dict = {}
@@ -115,7 +110,7 @@ def test_mavlink_arms_and_terminates_watchdog_is_fed_and_sigterm_disarms_and_clo
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(notify_path)
     notify.settimeout(5.0)
-    port = free_port(socket.SOCK_DGRAM)
+    port = free_loopback_port(socket.SOCK_DGRAM)
     peer = subprocess.Popen([sys.executable, str(PEER), f"udpin:127.0.0.1:{port}"], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True, cwd=ROOT)
     lines: queue.Queue = queue.Queue()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import queue
-import socket
 import struct
 import time
 
@@ -17,6 +16,7 @@ from firmware_py.zenoh_link import (
     STATUS_KEYS,
     ZenohLink,
     encode_setpoint,
+    free_loopback_endpoint,
     open_session,
     parse_command,
     spec_key,
@@ -26,16 +26,10 @@ from firmware_py.zenoh_link import (
 POSE = struct.Struct("<QI7d")
 
 
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
 @pytest.fixture(scope="module")
 def sessions():
     """(the drone's session, listening; the ground's session, connected to it)."""
-    endpoint = free_endpoint()
+    endpoint = free_loopback_endpoint()
     drone = open_session(ZenohConfig(mode="peer", listen=(endpoint,)))
     ground = open_session({"mode": "peer", "connect": [endpoint]})
     yield drone, ground
