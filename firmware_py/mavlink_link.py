@@ -37,9 +37,11 @@ from firmware_py.zenoh_link import CommandInbox
 os.environ["MAVLINK20"] = "1"                    # before pymavlink chooses its message set
 from pymavlink import mavutil  # noqa: E402
 
+from firmware_py.supervisor import Mode
+
 mavlink = mavutil.mavlink
 
-MODES = ("DISARMED", "ARMED", "FLYING", "FAILSAFE", "TERMINATED")
+MODES = tuple(mode.name for mode in Mode)
 """The supervisor's modes; a mode's index is HEARTBEAT's custom_mode."""
 ARMED_MODES = frozenset({"ARMED", "FLYING", "FAILSAFE"})
 SYSTEM_STATE = {"DISARMED": mavlink.MAV_STATE_STANDBY, "ARMED": mavlink.MAV_STATE_ACTIVE,

@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from firmware_py.loop import MODE_INDEX
+from firmware_py.supervisor import Mode
 from firmware_py.zenoh_link import free_loopback_endpoint
 from sim.errors import read_yaml
 from sim.flightlog import read_log
@@ -39,7 +41,6 @@ from tools.sitl_sim import SCENARIOS, SimConfig, get_scenario
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "firmware_py" / "configs" / "sitl.yaml"
 DEFAULT_POLICY = ROOT / "policy" / "models" / "position.onnx"
-MODES = ("DISARMED", "ARMED", "FLYING", "FAILSAFE", "TERMINATED")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -195,7 +196,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
     t0 = side.get("t0_monotonic_s", 0.0)
     # the true state at each runtime tick (exact in lockstep, interpolated in real time)
     t_log = flight.t
-    flying = flight["mode"] == MODES.index("FLYING")
+    flying = flight["mode"] == MODE_INDEX[Mode.FLYING]
     valid = flying & (flight["est_valid"] > 0.5) & (t_log >= truth.t[0]) & (t_log <= truth.t[-1])
 
     def true_at(name):
