@@ -29,7 +29,7 @@ def check_keys(data: Mapping[str, Any], allowed: Iterable[str], required: Iterab
     allowed = tuple(allowed)
     for key in data:
         if key not in allowed:
-            raise ConfigError(source, prefix + str(key), None,
+            raise ConfigError(source, prefix + str(key), data[key],
                               f"unknown key (allowed: {', '.join(allowed)})")
     for key in required:
         if key not in data:
