@@ -196,8 +196,10 @@ def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenari
     assert modes(report) == expected, report["events"]
     events = {e["mode"]: e for e in report["events"]}
     if scenario == "dropout":
-        assert 6.5 <= events["FAILSAFE"]["t"] - 0.5 <= 6.6          # 0.5 s after the last pose
+        armed = events["ARMED"]["t"]    # trajectory (and fault) time counts from `arm`, sent when
+        # the runtime's status says it is ready: in lockstep that frame depends on status delivery
+        assert 6.5 <= events["FAILSAFE"]["t"] - armed <= 6.6        # 0.5 s after the last pose
         terminated = events["TERMINATED"]
-        assert terminated["t"] - 0.5 >= 7.0 and "attitude beyond the limit" in terminated["reason"]
+        assert terminated["t"] - armed >= 7.0 and "attitude beyond the limit" in terminated["reason"]
     else:
         assert report["completed"] and report["steady_state_error_m"][0] is None  # (20 s segment)
