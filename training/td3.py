@@ -64,6 +64,14 @@ class TD3Config:
     mirror_symmetry: bool = False
     """average the actor over the vehicle's mirror images (training.symmetry): exactly
     equivariant, no steady tilt at symmetric states; needs the observation names"""
+    smooth_temporal: float = 0.0
+    """CAPS temporal weight λ_T (Mysore et al. 2021): the actor also pays λ_T·mean|Q|·‖π(s) −
+    π(s')‖, consecutive actions in half-range units, against motor chatter; 0: off"""
+    smooth_spatial: float = 0.0
+    """CAPS spatial weight λ_S: the actor also pays λ_S·mean|Q|·‖π(s) − π(s + ε)‖, ε ~ N(0,
+    smooth_sigma²) per observation value (a flatter, lower-gain policy); 0: off"""
+    smooth_sigma: float = 0.05
+    """σ of the CAPS spatial perturbation, in observation units"""
     num_envs: int = 1
     """environments collected from at once; train() checks the env it is given"""
     torch_threads: int = 1
@@ -294,6 +302,28 @@ def actor_update_due(state: TD3State) -> bool:
     return state.n_updates % delay == 0
 
 
+def action_distance(a: torch.Tensor, b: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """Mean Euclidean distance between two action batches in half-range units (ε keeps the
+    gradient finite at zero)."""
+    return torch.sqrt(torch.square((a - b) / scale).sum(-1) + 1e-8).mean()
+
+
+def smoothness_penalty(state: TD3State, batch: Batch, actions: torch.Tensor) -> torch.Tensor:
+    """CAPS (Mysore et al. 2021, "Regularizing action policies for smooth control"): temporal
+    λ_T‖π(s) − π(s')‖ plus spatial λ_S‖π(s) − π(s + ε)‖, in units of the critic's scale
+    (the caller multiplies by mean|Q|, so one weight means the same for any reward scale)."""
+    cfg, actor = state.config, state.actor
+    penalty = torch.zeros(())
+    if cfg.smooth_temporal > 0:
+        penalty = penalty + cfg.smooth_temporal * action_distance(actor(batch.next_obs), actions,
+                                                                  actor.action_scale)
+    if cfg.smooth_spatial > 0:
+        noise = torch.randn(batch.obs.shape, generator=state.generator) * cfg.smooth_sigma
+        penalty = penalty + cfg.smooth_spatial * action_distance(actor(batch.obs + noise), actions,
+                                                                 actor.action_scale)
+    return penalty
+
+
 def update(state: TD3State, batch: Batch) -> dict[str, float]:
     """One critic step; every policy_delay-th call also an actor step and the target updates."""
     y = td_target(state, batch)
@@ -305,7 +335,9 @@ def update(state: TD3State, batch: Batch) -> dict[str, float]:
     state.n_updates += 1
     metrics = {"critic_loss": critic_loss.item(), "q_mean": q[0].mean().item()}
     if actor_update_due(state):
-        actor_loss = -state.critic(batch.obs, state.actor(batch.obs), slice(0, 1)).mean()
+        actions = state.actor(batch.obs)
+        q_pi = state.critic(batch.obs, actions, slice(0, 1))
+        actor_loss = -q_pi.mean() + q_pi.abs().mean().detach() * smoothness_penalty(state, batch, actions)
         state.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         state.actor_opt.step()

@@ -19,6 +19,7 @@ from training.td3 import (
     load_checkpoint,
     make_state,
     save_checkpoint,
+    smoothness_penalty,
     soft_update,
     target_actions,
     td_target,
@@ -126,6 +127,43 @@ def test_without_delayed_updates_the_actor_changes_on_every_call():
         actor = params(state.actor)
         assert "actor_loss" in update(state, batch)
         assert not same(actor, params(state.actor))
+
+
+def test_without_caps_weights_the_smoothness_penalty_is_zero():
+    state, batch = fresh_state(), random_batch()
+    assert smoothness_penalty(state, batch, state.actor(batch.obs)).item() == 0.0
+
+
+def test_the_temporal_caps_penalty_is_the_mean_distance_between_consecutive_actions():
+    state, batch = fresh_state(replace(TINY, smooth_temporal=0.5)), random_batch()
+    actions = state.actor(batch.obs)
+    expected = 0.5 * torch.linalg.norm(state.actor(batch.next_obs) - actions, dim=-1).mean()
+    assert smoothness_penalty(state, batch, actions).item() == pytest.approx(expected.item(), rel=1e-5)
+
+
+def actor_spread(state, batch):
+    """Mean distance between the actor's answers to consecutive and to perturbed observations."""
+    with torch.no_grad():
+        a = state.actor(batch.obs)
+        temporal = torch.linalg.norm(state.actor(batch.next_obs) - a, dim=-1).mean().item()
+        spatial = torch.linalg.norm(state.actor(batch.obs + 0.3 * torch.randn_like(batch.obs)) - a,
+                                    dim=-1).mean().item()
+    return temporal, spatial
+
+
+@pytest.mark.parametrize("weights", [(1.0, 0.0), (0.0, 1.0)])
+def test_caps_weights_make_the_actor_smoother_than_the_plain_actor_update(weights):
+    batch = random_batch(n=256)
+    spreads = []
+    for temporal, spatial in [(0.0, 0.0), weights]:
+        state = fresh_state(replace(TINY, smooth_temporal=temporal, smooth_spatial=spatial,
+                                    smooth_sigma=0.3, policy_delay=1, actor_lr=3e-3))
+        for _ in range(150):
+            update(state, batch)
+        spreads.append(actor_spread(state, batch))
+    plain, smoothed = spreads
+    which = 0 if weights[0] else 1
+    assert smoothed[which] < 0.5 * plain[which]
 
 
 def test_target_smoothing_noise_is_clipped_and_the_target_action_stays_in_range():
