@@ -65,6 +65,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--smoothness", type=float, default=0.0, metavar="W",
                         help="the learner also pays W·mean(Δa²) outside the SPEC reward's max(0, ·), "
                              "against min–max motor chatter (changes the objective); default 0: off")
+    parser.add_argument("--caps-temporal", type=float, metavar="W",
+                        help="CAPS (Mysore et al. 2021): the actor also pays W·mean|Q|·‖π(s) − π(s')‖ "
+                             "over consecutive states, against motor chatter; the reward stays "
+                             "SPEC's (default: the preset's, 0 for both)")
+    parser.add_argument("--caps-spatial", type=float, metavar="W",
+                        help="CAPS: the actor also pays W·mean|Q|·‖π(s) − π(s + ε)‖, ε ~ N(0, 0.05²) "
+                             "per observation value (a lower-gain policy; default: the preset's)")
+    parser.add_argument("--integral-limit", type=float, metavar="M_S",
+                        help="layouts with int_err: clip of each component of the position-error "
+                             "integral [m s] (default: 2)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the run into")
     parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
     bar = parser.add_mutually_exclusive_group()
@@ -80,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
-        progress=args.progress)
+        caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
+        integral_limit_m_s=args.integral_limit, progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary
     mean = s["mean_return_last_100"]

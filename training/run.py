@@ -101,6 +101,12 @@ class RunOptions:
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
     smoothness: float = 0.0
     """action-change penalty outside the SPEC reward's clip, for the learner (TaskConfig.smoothness)"""
+    caps_temporal: float | None = None
+    """CAPS temporal smoothness weight of the actor (TD3Config.smooth_temporal; default: the preset's)"""
+    caps_spatial: float | None = None
+    """CAPS spatial smoothness weight of the actor (TD3Config.smooth_spatial; default: the preset's)"""
+    integral_limit_m_s: float | None = None
+    """clip of the position-error integral, layouts with int_err (TaskConfig.integral_limit_m_s)"""
     progress: bool | None = None
     """progress bar: True, False, or None (only on a terminal)"""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -120,6 +126,12 @@ class RunOptions:
             (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
             (self.shaping_m >= 0, f"shaping must be >= 0, got {self.shaping_m}"),
             (self.smoothness >= 0, f"smoothness must be >= 0, got {self.smoothness}"),
+            (self.caps_temporal is None or self.caps_temporal >= 0,
+             f"caps_temporal must be >= 0, got {self.caps_temporal}"),
+            (self.caps_spatial is None or self.caps_spatial >= 0,
+             f"caps_spatial must be >= 0, got {self.caps_spatial}"),
+            (self.integral_limit_m_s is None or self.integral_limit_m_s > 0,
+             f"integral_limit_m_s must be > 0, got {self.integral_limit_m_s}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
         ]
@@ -144,6 +156,8 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["randomisation"] = RANDOMISE
     if options.smoothness:
         overrides["smoothness"] = options.smoothness
+    if options.integral_limit_m_s is not None:
+        overrides["integral_limit_m_s"] = options.integral_limit_m_s
     if options.shaping_m:
         overrides["shaping_m"] = options.shaping_m
         overrides["shaping_gamma"] = train_config(options).gamma
@@ -159,7 +173,8 @@ def train_config(options: RunOptions) -> td3.TD3Config:
     if options.algo == "ddpg":
         base = td3.ddpg_config(base)
     overrides: dict[str, Any] = {"seed": options.seed}
-    for name, key in (("steps", "total_steps"), ("envs", "num_envs"), ("learning_starts", "learning_starts")):
+    for name, key in (("steps", "total_steps"), ("envs", "num_envs"), ("learning_starts", "learning_starts"),
+                      ("caps_temporal", "smooth_temporal"), ("caps_spatial", "smooth_spatial")):
         if getattr(options, name) is not None:
             overrides[key] = getattr(options, name)
     return replace(base, **overrides)
@@ -203,9 +218,11 @@ def command_line(options: RunOptions, out: str | Path) -> str:
     if options.reward is not None:
         parts += ["--reward", options.reward]
     parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
-    for name in ("vehicle", "steps", "envs", "learning_starts"):
+    for name in ("vehicle", "steps", "envs", "learning_starts", "caps_temporal", "caps_spatial",
+                 "integral_limit_m_s"):
         if getattr(options, name) is not None:
-            parts += [f"--{name.replace('_', '-')}", str(getattr(options, name))]
+            flag = "integral-limit" if name == "integral_limit_m_s" else name.replace('_', '-')
+            parts += [f"--{flag}", str(getattr(options, name))]
     parts += ["--checkpoint-every", str(options.checkpoint_every)]
     if options.layout != "spec15":
         parts += ["--layout", options.layout]
