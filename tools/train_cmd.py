@@ -21,7 +21,7 @@ import argparse
 
 from training.observation import LAYOUTS
 from training.presets import PRESETS
-from training.run import ALGOS, RANDOMISE, REWARDS, RunOptions, run_training
+from training.run import ALGOS, FLOORS, RANDOMISE, REWARDS, RunOptions, run_training
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,6 +75,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--integral-limit", type=float, metavar="M_S",
                         help="layouts with int_err: clip of each component of the position-error "
                              "integral [m s] (default: 2)")
+    parser.add_argument("--target-z", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                        help="position task: training targets' z uniform in [LOW, HIGH] m, NED "
+                             "(default: SPEC's -2 -1, i.e. 1–2 m up; the evaluation trajectories "
+                             "reach from the floor to 2.5 m)")
+    parser.add_argument("--floor", choices=list(FLOORS),
+                        help="what touching the floor does in training: terminate (SPEC §6, the "
+                             "default) or carry (the vehicle rests on it, as in evaluation)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the run into")
     parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
     bar = parser.add_mutually_exclusive_group()
@@ -91,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
-        integral_limit_m_s=args.integral_limit, progress=args.progress)
+        integral_limit_m_s=args.integral_limit, target_z_m=args.target_z, floor=args.floor,
+        progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary
     mean = s["mean_return_last_100"]

@@ -43,12 +43,13 @@ from training.measurement import ObservationNoise
 from training.presets import PRESETS
 from training.randomisation import Randomisation
 from training.symmetry import mirror_group
-from training.task_config import Task, TaskConfig
+from training.task_config import FloorContact, Task, TaskConfig
 from training.tasks import QuadEnv
 from training.vector import QuadVectorEnv
 
 ALGOS = ("td3", "ddpg")
 REWARDS = ("type1", "type2")
+FLOORS = tuple(f.value for f in FloorContact)
 
 RANDOMISE = Randomisation(mass_rel=0.1, thrust_gain_rel=0.1, inertia_rel=0.1, motor_lag_tau_s=(0.02, 0.06))
 """What `randomise=True` draws per episode: mass, thrust gain and inertia ±10 %, motor lag 20–60 ms."""
@@ -107,6 +108,10 @@ class RunOptions:
     """CAPS spatial smoothness weight of the actor (TD3Config.smooth_spatial; default: the preset's)"""
     integral_limit_m_s: float | None = None
     """clip of the position-error integral, layouts with int_err (TaskConfig.integral_limit_m_s)"""
+    target_z_m: tuple[float, float] | None = None
+    """position task: target z range [m, NED] (TaskConfig.target_z_m; default SPEC's −2 to −1)"""
+    floor: str | None = None
+    """terminate or carry: what touching the floor does in training (TaskConfig.floor)"""
     progress: bool | None = None
     """progress bar: True, False, or None (only on a terminal)"""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -130,6 +135,12 @@ class RunOptions:
              f"caps_temporal must be >= 0, got {self.caps_temporal}"),
             (self.caps_spatial is None or self.caps_spatial >= 0,
              f"caps_spatial must be >= 0, got {self.caps_spatial}"),
+            (self.target_z_m is None or (len(self.target_z_m) == 2
+                                         and -TaskConfig.altitude_limit_m < self.target_z_m[0]
+                                         <= self.target_z_m[1] <= 0),
+             f"target_z_m must be LOW <= HIGH within [-3, 0] m (NED), got {self.target_z_m}"),
+            (self.floor is None or self.floor in FLOORS,
+             f"floor {self.floor!r}: must be one of {', '.join(FLOORS)}"),
             (self.integral_limit_m_s is None or self.integral_limit_m_s > 0,
              f"integral_limit_m_s must be > 0, got {self.integral_limit_m_s}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
@@ -156,6 +167,10 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["randomisation"] = RANDOMISE
     if options.smoothness:
         overrides["smoothness"] = options.smoothness
+    if options.target_z_m is not None:
+        overrides["target_z_m"] = tuple(float(z) for z in options.target_z_m)
+    if options.floor is not None:
+        overrides["floor"] = options.floor
     if options.integral_limit_m_s is not None:
         overrides["integral_limit_m_s"] = options.integral_limit_m_s
     if options.shaping_m:
@@ -223,6 +238,10 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         if getattr(options, name) is not None:
             flag = "integral-limit" if name == "integral_limit_m_s" else name.replace('_', '-')
             parts += [f"--{flag}", str(getattr(options, name))]
+    if options.target_z_m is not None:
+        parts += ["--target-z", *(str(z) for z in options.target_z_m)]
+    if options.floor is not None:
+        parts += ["--floor", options.floor]
     parts += ["--checkpoint-every", str(options.checkpoint_every)]
     if options.layout != "spec15":
         parts += ["--layout", options.layout]
