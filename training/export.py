@@ -107,12 +107,13 @@ def producer_version() -> str:
     return f"quadrl {version} (torch {torch.__version__.split('+')[0]}, onnx {onnx.__version__})"
 
 
-def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: dict[str, Any]) -> Path:
-    """Write the checkpoint's actor to `out_path`. Metadata: the checkpoint's own, then
-    `metadata` over it; train_steps, seed, producer_version and the training config are
-    added. Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
+def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: dict[str, Any],
+                  averaged: bool = False) -> Path:
+    """Write the checkpoint's actor (its Polyak-averaged target actor if `averaged`) to
+    `out_path`. Metadata: the checkpoint's own, then `metadata` over it; train_steps, seed,
+    producer_version, the training config and which actor (`exported_actor`) are added. Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
-    ckpt = load_checkpoint(checkpoint_path)
+    ckpt = load_checkpoint(checkpoint_path, averaged=averaged)
     low = (ckpt.actor.action_bias - ckpt.actor.action_scale).numpy()
     high = (ckpt.actor.action_bias + ckpt.actor.action_scale).numpy()
     if not (np.allclose(low, -1.0) and np.allclose(high, 1.0)):
@@ -121,7 +122,8 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     meta: dict[str, Any] = {"train_steps": ckpt.env_steps, "seed": ckpt.config.seed,
                             "producer_version": producer_version(),
                             "training_config": asdict(ckpt.config),
-                            "obs_normalization": "in_graph" if ckpt.actor.normalize else "none"}
+                            "obs_normalization": "in_graph" if ckpt.actor.normalize else "none",
+                            "exported_actor": "averaged" if averaged else "trained"}
     meta |= ckpt.metadata
     meta |= metadata
     strings = {key: as_text(value) for key, value in meta.items()}
@@ -153,10 +155,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="ACTOR.onnx", help="the ONNX file to write")
     parser.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE",
                         help="set or override one metadata entry (repeatable), e.g. --meta task=hover")
+    parser.add_argument("--averaged", action="store_true",
+                        help="export the target actor (the Polyak average of the trained actor over "
+                             "its last ≈1/τ updates: smoother motor commands) instead of the actor")
 
 
 def run(args: argparse.Namespace) -> int:
-    path = export_policy(args.checkpoint, args.out, parse_meta_args(args.meta))
+    path = export_policy(args.checkpoint, args.out, parse_meta_args(args.meta), averaged=args.averaged)
     from policy.loader import load_policy
     policy = load_policy(path)
     meta = policy.metadata

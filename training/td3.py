@@ -533,8 +533,11 @@ def save_checkpoint(path: str | Path, state: TD3State, *, obs_stats: RunningMean
     return path
 
 
-def load_checkpoint(path: str | Path) -> Checkpoint:
-    """The networks (eval mode), config, statistics and metadata of a saved checkpoint."""
+def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:
+    """The networks (eval mode), config, statistics and metadata of a saved checkpoint.
+
+    `averaged`: the actor is the target actor, the Polyak average (τ) of the trained one over
+    its last ≈1/τ updates — the same network, with the update-to-update noise averaged out."""
     data = torch.load(Path(path), weights_only=True)
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
@@ -546,7 +549,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     mirror = data.get("mirror")
     mirror = None if mirror is None else tuple(np.array(m, np.float32) for m in mirror)
     actor = Actor(data["obs_dim"], low, high, config.actor_hidden, norm, mirror)
-    actor.load_state_dict(data["actor"])
+    actor.load_state_dict(data["actor_target" if averaged else "actor"])
     critic = Critics(data["obs_dim"], len(low), config.critic_hidden, 2 if config.clipped_double_q else 1,
                      norm)
     critic.load_state_dict(data["critic"])

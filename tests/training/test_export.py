@@ -107,6 +107,26 @@ def test_export_refuses_an_actor_whose_actions_are_not_minus_one_to_one(tmp_path
         export_policy(path, tmp_path / "actor.onnx", {})
 
 
+def test_averaged_export_writes_the_target_actor_and_says_so(tmp_path):
+    torch.manual_seed(0)
+    state = make_state(CONFIG, 15, -np.ones(4), np.ones(4))
+    with torch.no_grad():
+        for p in state.actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))      # the trained actor has moved on from its average
+    path = save_checkpoint(tmp_path / "ckpt.pt", state, metadata=TASK_META)
+    obs = np.random.default_rng(3).normal(0.0, 2.0, (200, 15)).astype(np.float32)
+    with torch.no_grad():
+        trained = state.actor(torch.from_numpy(obs)).numpy()
+        average = state.actor_target(torch.from_numpy(obs)).numpy()
+    assert np.abs(trained - average).max() > 0.05
+    for averaged, expected, name in ((False, trained, "trained"), (True, average, "averaged")):
+        policy = load_policy(export_policy(path, tmp_path / f"{name}.onnx", {}, averaged=averaged))
+        assert np.abs(policy.act(obs) - expected).max() < 1e-5
+        assert policy.metadata["exported_actor"] == name
+    assert main([str(path), "--out", str(tmp_path / "cli.onnx"), "--averaged"]) == 0
+    assert np.abs(load_policy(tmp_path / "cli.onnx").act(obs) - average).max() < 1e-5
+
+
 def test_the_export_policy_command_writes_a_loadable_policy_and_reports_it(tmp_path):
     path, _ = checkpoint(tmp_path)
     out = io.StringIO()
