@@ -8,6 +8,12 @@ observations [N, D] from what is known about the vehicles, in the layout's order
   spec15+int_err      … then ix iy iz: ∫Δ dt, clipped (anti-windup)
   spec15+prev_action  … then a1..a4: the action applied at the previous tick
   spec15+int_err+prev_action
+  relative            u v w, φ θ ψ, p q r, Δx Δy Δz: spec15 without the absolute position
+  relative+int_err    … then ix iy iz
+
+The `relative` layouts see the target only through Δ: the nominal dynamics do not depend on
+where the vehicle is, so a policy that cannot see it either behaves the same at every
+altitude and in every corner, including those its training targets did not reach.
 
 Δ = target − position, world frame; u v w and p q r in the body frame. Slices come
 from `layout.slice("delta")`, never from literal indices.
@@ -31,6 +37,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
 """Every group an observation may hold, with the names of its values."""
 
 SPEC15 = ("position", "velocity", "euler", "rates", "delta")
+RELATIVE = SPEC15[1:]
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,8 @@ LAYOUTS: dict[str, Layout] = {
         Layout("spec15+int_err", SPEC15 + ("int_err",)),
         Layout("spec15+prev_action", SPEC15 + ("prev_action",)),
         Layout("spec15+int_err+prev_action", SPEC15 + ("int_err", "prev_action")),
+        Layout("relative", RELATIVE),
+        Layout("relative+int_err", RELATIVE + ("int_err",)),
     )
 }
 

@@ -23,6 +23,17 @@ def test_that_extended_layouts_append_their_group_after_spec15():
     assert layout("spec15+int_err+prev_action").dim == 22
 
 
+def test_that_relative_layouts_are_spec15_without_the_absolute_position():
+    args = ([[0.3, -0.4, -1.2]], [[4.0, 5.0, 6.0]], [[0.1, 0.2, 0.3]], [[7.0, 8.0, 9.0]])
+    target = [[0.5, 0.5, -1.5]]
+    full = observe(layout("spec15"), *args, target)
+    assert np.array_equal(observe(layout("relative"), *args, target), full[:, 3:])
+    assert layout("relative+int_err").names == layout("spec15+int_err").names[3:]
+    shifted = ([[2.3, 1.6, -0.2]],) + args[1:]       # the same Δ one metre further on each axis
+    assert np.allclose(observe(layout("relative"), *shifted, [[2.5, 2.5, -0.5]]),
+                       observe(layout("relative"), *args, target))
+
+
 def test_that_a_layout_is_found_again_from_its_metadata_names():
     for spec in LAYOUTS.values():
         assert layout_from_names(spec.obs_layout()) is spec
