@@ -21,7 +21,7 @@ import argparse
 
 from training.observation import LAYOUTS
 from training.presets import PRESETS
-from training.run import ALGOS, FLOORS, RANDOMISE, REWARDS, RunOptions, run_training
+from training.run import ALGOS, FLOORS, RANDOMISE, RANDOMISED, REWARDS, RunOptions, run_training
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,12 +46,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="environment steps between checkpoints; 0: final.pt only (default: 100000)")
     parser.add_argument("--layout", choices=list(LAYOUTS), default="spec15",
                         help="observation layout (default: spec15, SPEC §6)")
-    parser.add_argument("--randomise", action="store_true",
+    parser.add_argument("--randomise", nargs="?", const="all", default=False, metavar="WHAT",
                         help=f"randomise the vehicle per episode: mass ±{RANDOMISE.mass_rel * 100:g} %%, "
                              f"thrust gain ±{RANDOMISE.thrust_gain_rel * 100:g} %%, inertia "
                              f"±{RANDOMISE.inertia_rel * 100:g} %%, motor lag "
                              f"{RANDOMISE.motor_lag_tau_s[0] * 1e3:g}–"
-                             f"{RANDOMISE.motor_lag_tau_s[1] * 1e3:g} ms")
+                             f"{RANDOMISE.motor_lag_tau_s[1] * 1e3:g} ms; WHAT picks some of "
+                             f"{','.join(RANDOMISED)} (default: all)")
     parser.add_argument("--mocap-noise", action="store_true",
                         help="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
     parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",

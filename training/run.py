@@ -54,6 +54,23 @@ FLOORS = tuple(f.value for f in FloorContact)
 RANDOMISE = Randomisation(mass_rel=0.1, thrust_gain_rel=0.1, inertia_rel=0.1, motor_lag_tau_s=(0.02, 0.06))
 """What `randomise=True` draws per episode: mass, thrust gain and inertia ±10 %, motor lag 20–60 ms."""
 
+RANDOMISED = {"mass": "mass_rel", "thrust_gain": "thrust_gain_rel", "inertia": "inertia_rel",
+              "motor_lag": "motor_lag_tau_s"}
+"""The parameters `randomise` may name, each drawn from RANDOMISE's range."""
+
+
+def randomisation(which: bool | str) -> Randomisation:
+    """RANDOMISE for True or "all"; for a comma-separated subset of RANDOMISED, only those."""
+    if which is True or which == "all":
+        return RANDOMISE
+    names = [n.strip() for n in str(which).split(",") if n.strip()]
+    unknown = [n for n in names if n not in RANDOMISED]
+    if unknown or not names:
+        raise ValueError(f"randomise {which!r}: name one or more of {', '.join(RANDOMISED)} "
+                         f"(comma-separated) or all")
+    return replace(Randomisation(), **{RANDOMISED[n]: getattr(RANDOMISE, RANDOMISED[n]) for n in names})
+
+
 MOCAP_POSITION_SIGMA_M = 0.0005
 MOCAP_ATTITUDE_SIGMA_RAD = math.radians(0.2)
 """`mocap_noise=True`: the motion-capture noise of `quad simulate --mocap-noise` (σ 0.5 mm, 0.2°)."""
@@ -90,8 +107,9 @@ class RunOptions:
     """environment steps between checkpoints/step_N.pt; 0: only final.pt"""
     layout: str = "spec15"
     """observation layout (training.observation.LAYOUTS)"""
-    randomise: bool = False
-    """randomise the vehicle per episode (RANDOMISE)"""
+    randomise: bool | str = False
+    """randomise the vehicle per episode: True/"all" (RANDOMISE) or a comma-separated subset
+    of RANDOMISED, e.g. mass,thrust_gain"""
     mocap_noise: bool = False
     """motion-capture noise on the observed pose"""
     latency_ticks: int = 0
@@ -119,6 +137,8 @@ class RunOptions:
 
     def __post_init__(self):
         Task(self.task)
+        if isinstance(self.randomise, str):
+            randomisation(self.randomise)        # a ValueError names the bad value
         checks = [
             (self.algo in ALGOS, f"algo {self.algo!r}: must be one of {', '.join(ALGOS)}"),
             (self.preset in PRESETS, f"preset {self.preset!r}: must be one of {', '.join(PRESETS)}"),
@@ -164,7 +184,7 @@ def task_config(options: RunOptions) -> TaskConfig:
     if options.reward is not None:
         overrides["reward"] = options.reward
     if options.randomise:
-        overrides["randomisation"] = RANDOMISE
+        overrides["randomisation"] = randomisation(options.randomise)
     if options.smoothness:
         overrides["smoothness"] = options.smoothness
     if options.target_z_m is not None:
@@ -251,7 +271,11 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--shaping", repr(options.shaping_m)]
     if options.smoothness:
         parts += ["--smoothness", repr(options.smoothness)]
-    for name in ("randomise", "mocap_noise", "estimated_velocities"):
+    if options.randomise:
+        parts.append("--randomise")
+        if options.randomise not in (True, "all"):
+            parts.append(str(options.randomise))
+    for name in ("mocap_noise", "estimated_velocities"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")
     return shlex.join([*parts, "--out", str(out)])

@@ -147,15 +147,19 @@ def test_the_python_api_trains_a_single_env_with_robustness_options_and_records_
 def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_command(tmp_path):
     assert quad("position", *TINY, "--checkpoint-every", 0, "--layout", "spec15+int_err",
                 "--caps-temporal", 0.1, "--caps-spatial", 0.02, "--integral-limit", 0.3,
-                "--target-z", -2.7, -0.3, "--floor", "carry", "--out", tmp_path) == 0
+                "--target-z", -2.7, -0.3, "--floor", "carry", "--randomise", "mass,thrust_gain",
+                "--out", tmp_path) == 0
     ckpt = load_checkpoint(tmp_path / "final.pt")
     assert ckpt.config.smooth_temporal == 0.1 and ckpt.config.smooth_spatial == 0.02
     task = json.loads(load_policy(tmp_path / "actor.onnx").metadata["task_config"])
     assert task["integral_limit_m_s"] == 0.3 and task["target_z_m"] == [-2.7, -0.3]
     assert task["floor"] == "carry"
+    assert task["randomisation"] == {"mass_rel": 0.1, "thrust_gain_rel": 0.1, "inertia_rel": 0.0,
+                                     "motor_lag_tau_s": None}
     command = json.loads((tmp_path / "config.json").read_text())["command"]
     assert ("--caps-temporal 0.1 --caps-spatial 0.02 --integral-limit 0.3 --target-z -2.7 -0.3 "
             "--floor carry") in command
+    assert "--randomise mass,thrust_gain --out" in command
 
 
 def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path, monkeypatch):
@@ -179,8 +183,10 @@ def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path
     (["position", "--caps-temporal", "-1"], "caps_temporal must be >= 0"),
     (["position", "--integral-limit", "0"], "integral_limit_m_s must be > 0"),
     (["position", "--target-z", "-1", "-2"], "target_z_m must be LOW <= HIGH"),
+    (["position", "--randomise", "mass,wind"], "randomise 'mass,wind': name one or more of mass"),
     (["hover", "--vehicle", "no/such/vehicle.yaml"], "no/such/vehicle.yaml"),
 ], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "negative caps", "zero integral limit", "target z reversed",
+                    "unknown randomised parameter",
                     "missing vehicle"])
 def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, message):
     assert quad(*argv, "--out", tmp_path / "run") == 2
