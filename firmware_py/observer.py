@@ -9,6 +9,8 @@ builder repeats:
 - `int_err`: zero on the first observation after a reset; from then on, before each
   observation, ∫ ← clip(∫ + Δ · dt, ±limit) per axis, with dt the control period and the
   limit the policy's `integral_limit_m_s` (2 m s unless its task_config says otherwise);
+- the observed Δ shortened to the policy's `delta_limit_m` when it has one (the integral
+  takes the true Δ);
 - `prev_action`: the action applied at the previous tick, zero after a reset;
 - the hover task (a gyro rig): position held at the rig's point, velocities zero, Δ zero.
 
@@ -19,6 +21,7 @@ they did at the start of every training episode.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -67,7 +70,7 @@ class ObservationBuilder:
 
     def __init__(self, spec: str | Sequence[str] | Layout, control_period_s: float,
                  integral_limit_m_s: float = DEFAULT_INTEGRAL_LIMIT_M_S,
-                 rig_position: Sequence[float] | None = None):
+                 rig_position: Sequence[float] | None = None, delta_limit_m: float = 0.0):
         if not control_period_s > 0:
             raise ValueError(f"control_period_s = {control_period_s!r}: must be positive")
         if not integral_limit_m_s > 0:
@@ -75,6 +78,10 @@ class ObservationBuilder:
         self.layout = resolve_layout(spec)
         self.control_period_s = float(control_period_s)
         self.integral_limit_m_s = float(integral_limit_m_s)
+        if not delta_limit_m >= 0:
+            raise ValueError(f"delta_limit_m = {delta_limit_m!r}: must be >= 0 (0: off)")
+        self.delta_limit_m = float(delta_limit_m)
+        """The observed Δ's length limit, as in training (TaskConfig.delta_limit_m; 0: off)."""
         self.rig_position = None if rig_position is None else np.array(rig_position, dtype=float)
         """The hover task: the rig's point, observed instead of the position (velocities zero)."""
         self.int_err = np.zeros(3)
@@ -98,7 +105,7 @@ class ObservationBuilder:
         rig = None
         if str(metadata.get("task", "")) == "hover":
             rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
-        return cls(metadata["obs_layout"], period, limit, rig)
+        return cls(metadata["obs_layout"], period, limit, rig, float(task_config.get("delta_limit_m", 0.0)))
 
     def reset(self) -> None:
         """Start as a training episode starts: no integral, no previous action."""
@@ -123,6 +130,12 @@ class ObservationBuilder:
             limit, dt = self.integral_limit_m_s, self.control_period_s
             for i in range(3):
                 integral[i] = min(max(integral[i] + delta[i] * dt, -limit), limit)
+        cap = self.delta_limit_m
+        if cap > 0:         # after the integral, which integrates the true error (as training)
+            norm = math.sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2])
+            if norm > cap:
+                scale = cap / norm
+                delta = [delta[0] * scale, delta[1] * scale, delta[2] * scale]
         if last_action is None:
             previous = [0.0, 0.0, 0.0, 0.0]
         else:

@@ -76,6 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--integral-limit", type=float, metavar="M_S",
                         help="layouts with int_err: clip of each component of the position-error "
                              "integral [m s] (default: 2)")
+    parser.add_argument("--delta-limit", type=float, metavar="M",
+                        help="the policy sees Δ = target − position shortened to at most M metres "
+                             "(direction kept; the reward sees the true distance), so a far waypoint "
+                             "asks for no more than a near one (default: off)")
     parser.add_argument("--target-z", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         help="position task: training targets' z uniform in [LOW, HIGH] m, NED "
                              "(default: SPEC's -2 -1, i.e. 1–2 m up; the evaluation trajectories "
@@ -99,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
-        integral_limit_m_s=args.integral_limit, target_z_m=args.target_z, floor=args.floor,
+        integral_limit_m_s=args.integral_limit, delta_limit_m=args.delta_limit, target_z_m=args.target_z, floor=args.floor,
         progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary

@@ -173,7 +173,8 @@ class Fleet:
         """Observations [N, D] in the configured layout (float32)."""
         pos, vel, euler, rates = self._kinematics
         return observe(self.spec, pos, vel, euler, rates, self.target,
-                       int_err=self.int_err, prev_action=self.prev_action)
+                       int_err=self.int_err, prev_action=self.prev_action,
+                       delta_limit=self.config.delta_limit_m)
 
     def motor_state(self) -> np.ndarray | None:
         """Actual rotor speeds [N, 4] with motor lag, else None."""

@@ -101,14 +101,24 @@ def layout_from_names(obs_layout: str) -> Layout:
     raise ValueError(f"no known observation layout has the names {obs_layout!r}")
 
 
+def limit_delta(delta: np.ndarray, limit: float) -> np.ndarray:
+    """Δ [N, 3] with every row longer than `limit` shortened to it, direction kept (0: as is).
+    Written as the runtime's scalar code computes it, so both give the same bits."""
+    if not limit > 0:
+        return delta
+    norm = np.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1] + delta[:, 2] * delta[:, 2])
+    scale = np.where(norm > limit, limit / np.where(norm > 0, norm, 1.0), 1.0)
+    return delta * scale[:, None]
+
+
 def observe(spec: Layout, position, velocity, euler, rates, target, *,
-            int_err=None, prev_action=None, dtype=np.float32) -> np.ndarray:
+            int_err=None, prev_action=None, delta_limit: float = 0.0, dtype=np.float32) -> np.ndarray:
     """Observations [N, spec.dim] from arrays [N, 3] (prev_action [N, 4]).
 
     position, target: world NED [m]; velocity: body (u, v, w) [m/s]; euler: (φ, θ, ψ)
     [rad]; rates: body (p, q, r) [rad/s]; int_err: ∫(target − position) dt [m s];
     prev_action: the last normalised action. The extras are needed only if the layout
-    holds them.
+    holds them. delta_limit: the observed Δ's length limit (limit_delta; 0: off).
     """
     position = np.atleast_2d(np.asarray(position, dtype=float))
     values = {
@@ -116,7 +126,7 @@ def observe(spec: Layout, position, velocity, euler, rates, target, *,
         "velocity": velocity,
         "euler": euler,
         "rates": rates,
-        "delta": np.asarray(target, dtype=float) - position,
+        "delta": limit_delta(np.asarray(target, dtype=float) - position, delta_limit),
         "int_err": int_err,
         "prev_action": prev_action,
     }

@@ -126,6 +126,8 @@ class RunOptions:
     """CAPS spatial smoothness weight of the actor (TD3Config.smooth_spatial; default: the preset's)"""
     integral_limit_m_s: float | None = None
     """clip of the position-error integral, layouts with int_err (TaskConfig.integral_limit_m_s)"""
+    delta_limit_m: float | None = None
+    """length limit of the observed Δ (TaskConfig.delta_limit_m; default off)"""
     target_z_m: tuple[float, float] | None = None
     """position task: target z range [m, NED] (TaskConfig.target_z_m; default SPEC's −2 to −1)"""
     floor: str | None = None
@@ -161,6 +163,8 @@ class RunOptions:
              f"target_z_m must be LOW <= HIGH within [-3, 0] m (NED), got {self.target_z_m}"),
             (self.floor is None or self.floor in FLOORS,
              f"floor {self.floor!r}: must be one of {', '.join(FLOORS)}"),
+            (self.delta_limit_m is None or self.delta_limit_m > 0,
+             f"delta_limit_m must be > 0, got {self.delta_limit_m}"),
             (self.integral_limit_m_s is None or self.integral_limit_m_s > 0,
              f"integral_limit_m_s must be > 0, got {self.integral_limit_m_s}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
@@ -191,6 +195,8 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["target_z_m"] = tuple(float(z) for z in options.target_z_m)
     if options.floor is not None:
         overrides["floor"] = options.floor
+    if options.delta_limit_m is not None:
+        overrides["delta_limit_m"] = options.delta_limit_m
     if options.integral_limit_m_s is not None:
         overrides["integral_limit_m_s"] = options.integral_limit_m_s
     if options.shaping_m:
@@ -254,9 +260,9 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--reward", options.reward]
     parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
     for name in ("vehicle", "steps", "envs", "learning_starts", "caps_temporal", "caps_spatial",
-                 "integral_limit_m_s"):
+                 "integral_limit_m_s", "delta_limit_m"):
         if getattr(options, name) is not None:
-            flag = "integral-limit" if name == "integral_limit_m_s" else name.replace('_', '-')
+            flag = name.removesuffix("_m_s").removesuffix("_m").replace('_', '-')
             parts += [f"--{flag}", str(getattr(options, name))]
     if options.target_z_m is not None:
         parts += ["--target-z", *(str(z) for z in options.target_z_m)]

@@ -80,6 +80,10 @@ class TaskConfig:
     """Time constant of that filter [s]."""
     integral_limit_m_s: float = 2.0
     """Clip of each component of the position-error integral (layouts with int_err) [m s]."""
+    delta_limit_m: float = 0.0
+    """The observed Δ is shortened to at most this length, its direction kept [m]: a far
+    target looks like one this far away, so a waypoint step never asks for more than a
+    step of this size does. The reward sees the true distance. 0: off (SPEC §6)."""
     shaping_m: float = 0.0
     """Potential-based shaping for training (Ng, Harada & Russell 1999): the learner gets
     r + γ Φ(s') − Φ(s) with Φ = −shaping_m · ‖target − position‖ [1/m]. It leaves the
@@ -116,6 +120,8 @@ class TaskConfig:
             raise ValueError(f"velocity_filter_tau_s = {self.velocity_filter_tau_s!r}: must be >= 0")
         if self.smoothness < 0:
             raise ValueError(f"smoothness = {self.smoothness!r}: must be >= 0")
+        if self.delta_limit_m < 0:
+            raise ValueError(f"delta_limit_m = {self.delta_limit_m!r}: must be >= 0 (0: off)")
         if self.shaping_m < 0 or not 0 < self.shaping_gamma <= 1:
             raise ValueError(f"shaping_m = {self.shaping_m!r}, shaping_gamma = {self.shaping_gamma!r}: "
                              f"need shaping_m >= 0 and 0 < shaping_gamma <= 1")

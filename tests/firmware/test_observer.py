@@ -35,14 +35,19 @@ def test_the_defaults_are_training_s():
     assert DEFAULT_RIG_POSITION == tuple(config.hover_position_m)
 
 
+@pytest.mark.parametrize("delta_limit", [0.0, 0.4], ids=["true delta", "delta limited"])
 @pytest.mark.parametrize("name", list(LAYOUTS))
-def test_observations_equal_those_of_a_training_episode_step_by_step(name):
+def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta_limit):
     """A real training Fleet (true velocities) with targets changing every 7 steps; the builder sees
     the Fleet's kinematics, its targets and the actions it applied."""
-    env = QuadEnv("position", layout=name, target_period_steps=7)
+    env = QuadEnv("position", layout=name, target_period_steps=7, delta_limit_m=delta_limit)
     obs, _ = env.reset(seed=3)
     fleet = env.fleet
-    builder = ObservationBuilder(name, env.config.control_period_s, env.config.integral_limit_m_s)
+    builder = ObservationBuilder.from_metadata(
+        {"obs_layout": layout(name).obs_layout(), "control_period_s": env.config.control_period_s,
+         "task": "position", "task_config": env.config.to_dict()})
+    if delta_limit:
+        assert np.linalg.norm(obs[layout(name).slice("delta")]) == pytest.approx(delta_limit)
     builder.reset()
     rng = np.random.default_rng(0)
     action = None
