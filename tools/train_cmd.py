@@ -103,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
-        integral_limit_m_s=args.integral_limit, delta_limit_m=args.delta_limit, target_z_m=args.target_z, floor=args.floor,
+        integral_limit_m_s=args.integral_limit, delta_limit_m=args.delta_limit,
+        target_z_m=args.target_z, floor=args.floor,
         progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary

@@ -111,7 +111,8 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
                   averaged: bool = False) -> Path:
     """Write the checkpoint's actor (its Polyak-averaged target actor if `averaged`) to
     `out_path`. Metadata: the checkpoint's own, then `metadata` over it; train_steps, seed,
-    producer_version, the training config and which actor (`exported_actor`) are added. Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
+    producer_version, the training config and which actor (`exported_actor`) are added.
+    Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
     ckpt = load_checkpoint(checkpoint_path, averaged=averaged)
     low = (ckpt.actor.action_bias - ckpt.actor.action_scale).numpy()

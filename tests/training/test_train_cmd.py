@@ -187,7 +187,8 @@ def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path
     (["position", "--target-z", "-1", "-2"], "target_z_m must be LOW <= HIGH"),
     (["position", "--randomise", "mass,wind"], "randomise 'mass,wind': name one or more of mass"),
     (["hover", "--vehicle", "no/such/vehicle.yaml"], "no/such/vehicle.yaml"),
-], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "negative caps", "zero integral limit", "target z reversed",
+], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "negative caps",
+        "zero integral limit", "target z reversed",
                     "unknown randomised parameter",
                     "missing vehicle"])
 def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, message):
