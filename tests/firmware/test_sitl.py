@@ -144,6 +144,15 @@ def test_pid_takes_off_and_flies_a_short_square_on_the_estimate_within_a_decimet
     assert json.loads((tmp_path / "report.json").read_text())["trajectory"] == "square"
 
 
+def test_the_bundled_position_policy_flies_square_z_on_the_runtime_s_estimate(tmp_path):
+    """Issue 4's target is ≤ 0.05 m; the interim policy's measured level is 0.116 m (README)."""
+    report = sitl(tmp_path, "--scenario", "square_z")          # the default policy: the bundled one
+    assert report["controller"].endswith("position.onnx")
+    assert report["completed"] and modes(report) == [("DISARMED", "ARMED"), ("ARMED", "FLYING")]
+    assert report["max_steady_state_error_m"] < 0.15
+    assert report["tick"]["deadline_misses"] == 0 and report["answer_timeouts"] == 0
+
+
 def test_an_exported_actor_flies_and_every_motor_command_is_its_output_for_the_logged_estimate(tmp_path):
     from firmware_py.observer import ObservationBuilder
     from policy.loader import load_policy

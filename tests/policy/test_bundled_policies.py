@@ -1,13 +1,21 @@
 """The bundled policies meet the targets of issue 3 (a reduced episode count; bench/ has the full
 protocol) and carry metadata the runtime accepts for the bundled thesis vehicle."""
 
+import json
 from pathlib import Path
 
 import pytest
 
 from policy.loader import load_policy
 from sim.vehicle import bundled_vehicle, load_vehicle
-from training.evaluate import hover_report, open_setup, run_hover
+from training.evaluate import (
+    hover_report,
+    open_setup,
+    position_report,
+    run_hover,
+    run_position_policy,
+    select_trajectories,
+)
 
 MODELS = Path(__file__).resolve().parents[2] / "policy" / "models"
 THESIS_SHA = load_vehicle(bundled_vehicle("thesis")).sha256()
@@ -26,3 +34,25 @@ def test_the_hover_policy_recovers_from_80_degrees_every_time_within_a_second():
     assert report["success_rate"] == 1.0                      # target ≥ 0.99 (thesis 0.94)
     assert report["never_settled"] == 0
     assert report["rise_time_s"] <= 1.0                       # thesis 1.58 s
+
+
+def test_the_interim_position_policy_is_for_the_bundled_vehicle_and_sees_what_it_was_trained_on():
+    meta = load_policy(MODELS / "position.onnx").metadata
+    assert meta["task"] == "position" and meta["reward"] == "type2"
+    assert meta["vehicle_sha256"] == THESIS_SHA and meta["control_period_s"] == pytest.approx(0.02)
+    assert meta["obs_layout"][-3:] == ("ix", "iy", "iz")
+    task = meta["task_config"]
+    task = json.loads(task) if isinstance(task, str) else task
+    assert task["delta_limit_m"] == 0.5 and task["estimated_velocities"]
+
+
+def test_the_interim_position_policy_flies_every_trajectory_to_its_measured_level():
+    """Issue 3's targets (≤ 0.02 m, steady motors) are NOT met yet: this guards the level
+    measured when it was bundled (max 0.173 m, motor std ≤ 49 rad/s, docs/results.md) so a
+    change that makes it worse fails here."""
+    flights = run_position_policy(open_setup("position", MODELS / "position.onnx"), select_trajectories("all"))
+    report = position_report(flights, "position.onnx")
+    assert report["all_completed"]
+    assert report["max_steady_state_error_m"] <= 0.2
+    stds = [s for t in report["trajectories"].values() for s in t["motor_std_rad_s"] if s is not None]
+    assert max(stds) <= 60.0                                    # min–max chatter is 160–290
