@@ -50,7 +50,8 @@ def test_the_interim_position_policy_flies_every_trajectory_to_its_measured_leve
     """Issue 3's targets (≤ 0.02 m, steady motors) are NOT met yet: this guards the level
     measured when it was bundled (max 0.173 m, motor std ≤ 49 rad/s, docs/results.md) so a
     change that makes it worse fails here."""
-    flights = run_position_policy(open_setup("position", MODELS / "position.onnx"), select_trajectories("all"))
+    setup = open_setup("position", MODELS / "position.onnx")
+    flights = run_position_policy(setup, select_trajectories("all"))
     report = position_report(flights, "position.onnx")
     assert report["all_completed"]
     assert report["max_steady_state_error_m"] <= 0.2
