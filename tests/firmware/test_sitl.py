@@ -208,7 +208,9 @@ def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenari
     if scenario == "dropout":
         armed = events["ARMED"]["t"]    # trajectory (and fault) time counts from `arm`, sent when
         # the runtime's status says it is ready: in lockstep that frame depends on status delivery
-        assert 6.5 <= events["FAILSAFE"]["t"] - armed <= 6.6        # 0.5 s after the last pose
+        # 0.5 s after the last pose; the runtime logs ARMED when it takes the command, which
+        # may be a tick or two after the frame that sent it (so ±2 control periods)
+        assert 6.46 <= events["FAILSAFE"]["t"] - armed <= 6.6
         terminated = events["TERMINATED"]
         assert terminated["t"] - armed >= 7.0 and "attitude beyond the limit" in terminated["reason"]
     else:
