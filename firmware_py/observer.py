@@ -9,6 +9,7 @@ builder repeats:
 - `int_err`: zero on the first observation after a reset; from then on, before each
   observation, ∫ ← clip(∫ + Δ · dt, ±limit) per axis, with dt the control period and the
   limit the policy's `integral_limit_m_s` (2 m s unless its task_config says otherwise);
+  with an `integral_radius_m`, only while ‖Δ‖ ≤ that radius (else the integral holds);
 - the observed Δ shortened to the policy's `delta_limit_m` when it has one (the integral
   takes the true Δ);
 - `prev_action`: the action applied at the previous tick, zero after a reset;
@@ -70,7 +71,8 @@ class ObservationBuilder:
 
     def __init__(self, spec: str | Sequence[str] | Layout, control_period_s: float,
                  integral_limit_m_s: float = DEFAULT_INTEGRAL_LIMIT_M_S,
-                 rig_position: Sequence[float] | None = None, delta_limit_m: float = 0.0):
+                 rig_position: Sequence[float] | None = None, delta_limit_m: float = 0.0,
+                 integral_radius_m: float = 0.0):
         if not control_period_s > 0:
             raise ValueError(f"control_period_s = {control_period_s!r}: must be positive")
         if not integral_limit_m_s > 0:
@@ -81,6 +83,10 @@ class ObservationBuilder:
         if not delta_limit_m >= 0:
             raise ValueError(f"delta_limit_m = {delta_limit_m!r}: must be >= 0 (0: off)")
         self.delta_limit_m = float(delta_limit_m)
+        if not integral_radius_m >= 0:
+            raise ValueError(f"integral_radius_m = {integral_radius_m!r}: must be >= 0 (0: off)")
+        self.integral_radius_m = float(integral_radius_m)
+        """Integrate only while ‖Δ‖ ≤ this, as in training (TaskConfig.integral_radius_m; 0: always)."""
         """The observed Δ's length limit, as in training (TaskConfig.delta_limit_m; 0: off)."""
         self.rig_position = None if rig_position is None else np.array(rig_position, dtype=float)
         """The hover task: the rig's point, observed instead of the position (velocities zero)."""
@@ -105,7 +111,8 @@ class ObservationBuilder:
         rig = None
         if str(metadata.get("task", "")) == "hover":
             rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
-        return cls(metadata["obs_layout"], period, limit, rig, float(task_config.get("delta_limit_m", 0.0)))
+        return cls(metadata["obs_layout"], period, limit, rig, float(task_config.get("delta_limit_m", 0.0)),
+                   float(task_config.get("integral_radius_m", 0.0)))
 
     def reset(self) -> None:
         """Start as a training episode starts: no integral, no previous action."""
@@ -124,15 +131,18 @@ class ObservationBuilder:
         else:
             position, velocity, delta = self._rig, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         integral = self._integral
+        norm = math.sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2])
+        radius = self.integral_radius_m
         if self._fresh:
             self._fresh = False
+        elif radius > 0 and norm > radius:
+            pass            # conditional integration: far from the target the integral holds
         else:
             limit, dt = self.integral_limit_m_s, self.control_period_s
             for i in range(3):
                 integral[i] = min(max(integral[i] + delta[i] * dt, -limit), limit)
         cap = self.delta_limit_m
         if cap > 0:         # after the integral, which integrates the true error (as training)
-            norm = math.sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2])
             if norm > cap:
                 scale = cap / norm
                 delta = [delta[0] * scale, delta[1] * scale, delta[2] * scale]

@@ -76,6 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--integral-limit", type=float, metavar="M_S",
                         help="layouts with int_err: clip of each component of the position-error "
                              "integral [m s] (default: 2)")
+    parser.add_argument("--integral-radius", type=float, metavar="M",
+                        help="layouts with int_err: integrate only while the vehicle is within M "
+                             "metres of its target (conditional integration: a transit does not wind "
+                             "the integral up; default: always integrate)")
     parser.add_argument("--delta-limit", type=float, metavar="M",
                         help="the policy sees Δ = target − position shortened to at most M metres "
                              "(direction kept; the reward sees the true distance), so a far waypoint "
@@ -103,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
-        integral_limit_m_s=args.integral_limit, delta_limit_m=args.delta_limit,
+        integral_limit_m_s=args.integral_limit, integral_radius_m=args.integral_radius,
+        delta_limit_m=args.delta_limit,
         target_z_m=args.target_z, floor=args.floor,
         progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)

@@ -114,7 +114,7 @@ def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: An
     kw: dict[str, Any] = dict(vehicle=setup.vehicle_path,
                               layout=layout_from_names(",".join(policy.obs_layout)).name,
                               control_period_s=policy.control_period_s)
-    for key in ("integral_limit_m_s", "delta_limit_m", "substeps"):
+    for key in ("integral_limit_m_s", "integral_radius_m", "delta_limit_m", "substeps"):
         if key in env:
             kw[key] = env[key]
     if sensing == "trained":

@@ -166,7 +166,7 @@ class Fleet:
         self._kinematics = self.sensing.kinematics()
         if self.spec.has("int_err"):
             self.int_err = integrate_error(self.int_err, self.target - self._kinematics[0], self.dt,
-                                           c.integral_limit_m_s)
+                                           c.integral_limit_m_s, c.integral_radius_m)
         return r, terminated, truncated
 
     def observe(self) -> np.ndarray:

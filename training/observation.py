@@ -138,9 +138,18 @@ def observe(spec: Layout, position, velocity, euler, rates, target, *,
     return out
 
 
-def integrate_error(int_err: np.ndarray, delta: np.ndarray, dt: float, limit: float) -> np.ndarray:
-    """One tick of the position-error integral: clip(∫ + Δ dt, ±limit) per axis [m s]."""
-    return np.clip(int_err + delta * dt, -limit, limit)
+def integrate_error(int_err: np.ndarray, delta: np.ndarray, dt: float, limit: float,
+                    radius: float = 0.0) -> np.ndarray:
+    """One tick of the position-error integral: clip(∫ + Δ dt, ±limit) per axis [m s].
+
+    radius > 0: conditional integration (an anti-windup scheme) — a vehicle whose ‖Δ‖ is
+    above `radius` keeps its integral, so the transit to a far target does not wind it up
+    and, near the target, the integral holds the steady-state error alone."""
+    out = np.clip(int_err + delta * dt, -limit, limit)
+    if radius > 0:
+        far = np.linalg.norm(delta, axis=-1) > radius
+        out[far] = int_err[far]
+    return out
 
 
 def action_to_command(action, low: float, high: float) -> np.ndarray:

@@ -126,6 +126,8 @@ class RunOptions:
     """CAPS spatial smoothness weight of the actor (TD3Config.smooth_spatial; default: the preset's)"""
     integral_limit_m_s: float | None = None
     """clip of the position-error integral, layouts with int_err (TaskConfig.integral_limit_m_s)"""
+    integral_radius_m: float | None = None
+    """conditional integration: ‖Δ‖ above which the integral holds (TaskConfig.integral_radius_m)"""
     delta_limit_m: float | None = None
     """length limit of the observed Δ (TaskConfig.delta_limit_m; default off)"""
     target_z_m: tuple[float, float] | None = None
@@ -167,6 +169,8 @@ class RunOptions:
              f"delta_limit_m must be > 0, got {self.delta_limit_m}"),
             (self.integral_limit_m_s is None or self.integral_limit_m_s > 0,
              f"integral_limit_m_s must be > 0, got {self.integral_limit_m_s}"),
+            (self.integral_radius_m is None or self.integral_radius_m >= 0,
+             f"integral_radius_m must be >= 0, got {self.integral_radius_m}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
         ]
@@ -199,6 +203,8 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["delta_limit_m"] = options.delta_limit_m
     if options.integral_limit_m_s is not None:
         overrides["integral_limit_m_s"] = options.integral_limit_m_s
+    if options.integral_radius_m is not None:
+        overrides["integral_radius_m"] = options.integral_radius_m
     if options.shaping_m:
         overrides["shaping_m"] = options.shaping_m
         overrides["shaping_gamma"] = train_config(options).gamma
@@ -260,7 +266,7 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--reward", options.reward]
     parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
     for name in ("vehicle", "steps", "envs", "learning_starts", "caps_temporal", "caps_spatial",
-                 "integral_limit_m_s", "delta_limit_m"):
+                 "integral_limit_m_s", "integral_radius_m", "delta_limit_m"):
         if getattr(options, name) is not None:
             flag = name.removesuffix("_m_s").removesuffix("_m").replace('_', '-')
             parts += [f"--{flag}", str(getattr(options, name))]

@@ -80,6 +80,10 @@ class TaskConfig:
     """Time constant of that filter [s]."""
     integral_limit_m_s: float = 2.0
     """Clip of each component of the position-error integral (layouts with int_err) [m s]."""
+    integral_radius_m: float = 0.0
+    """The integral integrates only while ‖Δ‖ ≤ this (conditional integration): the transit
+    to a new target leaves it as it was, so near a target it holds the steady-state error
+    only, not the wind-up of the last step. 0: always integrate."""
     delta_limit_m: float = 0.0
     """The observed Δ is shortened to at most this length, its direction kept [m]: a far
     target looks like one this far away, so a waypoint step never asks for more than a
@@ -120,6 +124,8 @@ class TaskConfig:
             raise ValueError(f"velocity_filter_tau_s = {self.velocity_filter_tau_s!r}: must be >= 0")
         if self.smoothness < 0:
             raise ValueError(f"smoothness = {self.smoothness!r}: must be >= 0")
+        if self.integral_radius_m < 0:
+            raise ValueError(f"integral_radius_m = {self.integral_radius_m!r}: must be >= 0 (0: off)")
         if self.delta_limit_m < 0:
             raise ValueError(f"delta_limit_m = {self.delta_limit_m!r}: must be >= 0 (0: off)")
         if self.shaping_m < 0 or not 0 < self.shaping_gamma <= 1:

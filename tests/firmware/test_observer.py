@@ -35,12 +35,14 @@ def test_the_defaults_are_training_s():
     assert DEFAULT_RIG_POSITION == tuple(config.hover_position_m)
 
 
-@pytest.mark.parametrize("delta_limit", [0.0, 0.4], ids=["true delta", "delta limited"])
+@pytest.mark.parametrize(("delta_limit", "radius"), [(0.0, 0.0), (0.4, 0.0), (0.4, 2.0)],
+                         ids=["true delta", "delta limited", "conditional integral"])
 @pytest.mark.parametrize("name", list(LAYOUTS))
-def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta_limit):
+def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta_limit, radius):
     """A real training Fleet (true velocities) with targets changing every 7 steps; the builder sees
     the Fleet's kinematics, its targets and the actions it applied."""
-    env = QuadEnv("position", layout=name, target_period_steps=7, delta_limit_m=delta_limit)
+    env = QuadEnv("position", layout=name, target_period_steps=7, delta_limit_m=delta_limit,
+                  integral_radius_m=radius)
     obs, _ = env.reset(seed=3)
     fleet = env.fleet
     builder = ObservationBuilder.from_metadata(
@@ -51,8 +53,10 @@ def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta
     builder.reset()
     rng = np.random.default_rng(0)
     action = None
+    held = 0
     for k in range(40):
         pos, vel, euler, rates = (a[0] for a in fleet._kinematics)
+        held += bool(k and np.linalg.norm(fleet.target[0] - pos) > radius > 0)
         mine = builder.update(as_estimate(pos, vel, euler, rates), fleet.target[0], action)
         assert mine.shape == (1, layout(name).dim) and mine.dtype == np.float32
         np.testing.assert_array_equal(mine[0], obs, err_msg=f"step {k}")
@@ -60,6 +64,8 @@ def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta
         obs, *_ = env.step(action)
     if layout(name).has("int_err"):
         assert np.abs(builder.int_err).max() > 0.1
+    if radius:
+        assert 0 < held < 39          # both branches of the conditional integral were taken
 
 
 def test_the_hover_rig_observes_the_rig_point_and_no_velocity_as_training_does():

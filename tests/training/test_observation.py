@@ -74,3 +74,12 @@ def test_that_the_action_maps_minus_one_zero_plus_one_to_100_425_750_rad_s():
 def test_that_the_error_integral_accumulates_and_is_clipped():
     out = integrate_error(np.array([[0.0, 1.9, -1.9]]), np.array([[1.0, 10.0, -10.0]]), 0.02, 2.0)
     np.testing.assert_allclose(out, [[0.02, 2.0, -2.0]])
+
+
+def test_that_a_conditional_integral_holds_while_the_target_is_far():
+    before = np.array([[0.1, 0.1, 0.1], [0.1, 0.1, 0.1]])
+    delta = np.array([[0.3, 0.0, 0.4], [0.03, 0.0, 0.04]])        # 0.5 m and 0.05 m away
+    out = integrate_error(before, delta, 0.02, 2.0, radius=0.2)
+    np.testing.assert_array_equal(out[0], before[0])
+    np.testing.assert_allclose(out[1], [0.1006, 0.1, 0.1008])
+    np.testing.assert_allclose(integrate_error(before, delta, 0.02, 2.0)[0], [0.106, 0.1, 0.108])
