@@ -281,6 +281,8 @@ class Runtime:
             "setpoints_rejected": loop.setpoints_rejected, "rows_logged": loop.rows_logged,
             "log_parts": [str(p) for p in self.log.parts], "log_dropped_rows": self.log.dropped_rows,
             "startup_s": self.built_s, "arm_refusal": self.arm_refusal,
+            "lockstep_waits_timed_out": loop.lockstep_waits_timed_out,
+            "lockstep_triggers_overwritten": getattr(loop.scheduler, "overwritten", 0),
         }
 
     def close(self) -> None:

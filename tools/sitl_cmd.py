@@ -237,6 +237,8 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
         "dropped_frames": summary.get("pose", {}).get("dropped_frames"),
         "frames": side.get("frames"), "poses_sent": side.get("poses_sent"),
         "answer_timeouts": side.get("answer_timeouts"),
+        "lockstep_waits_timed_out": summary.get("lockstep_waits_timed_out"),
+        "lockstep_triggers_overwritten": summary.get("lockstep_triggers_overwritten"),
         "flight_log": str(flight.path), "truth_log": str(out / "truth.csv"),
         "control_period_s": period_s, "segment_s": scenario.trajectory.segment_s,
     }

@@ -275,12 +275,19 @@ class MocapQueue:
 # --- the network side ------------------------------------------------------------------------
 
 class MotorInbox:
-    """The newest motor command, and a wait for the one answering a given time stamp."""
+    """The newest motor command, and a wait for the one answering a given time stamp.
+
+    Lockstep calls `expect` before it announces a frame: only a command that arrives after
+    that counts as the answer. The runtime's driver sends its disarm value once at start-up,
+    stamped with the lockstep clock's initial time 0, which is frame 0's stamp too; taken as
+    frame 0's answer it let the simulator run a frame ahead of the runtime, so which pose the
+    runtime's first ticks saw depended on thread timing (two runs of one scenario diverged)."""
 
     def __init__(self):
         self._cond = threading.Condition()
         self.stamp, self.omega = -1, (0.0, 0.0, 0.0, 0.0)
         self.received = self.malformed = 0
+        self._expected_after = 0
 
     def on_sample(self, sample) -> None:
         payload = bytes(sample.payload.to_bytes())
@@ -293,9 +300,16 @@ class MotorInbox:
             self.received += 1
             self._cond.notify_all()
 
-    def wait_for(self, stamp: int, timeout_s: float) -> tuple[float, ...] | None:
+    def expect(self) -> None:
+        """From now on, only newly arriving commands answer `wait_for`."""
         with self._cond:
-            if self._cond.wait_for(lambda: self.stamp == stamp, timeout_s):
+            self._expected_after = self.received
+
+    def wait_for(self, stamp: int, timeout_s: float) -> tuple[float, ...] | None:
+        """The command stamped `stamp` that arrived since `expect`, or None after `timeout_s`."""
+        with self._cond:
+            if self._cond.wait_for(lambda: self.received > self._expected_after and self.stamp == stamp,
+                                   timeout_s):
                 return self.omega
         return None
 
@@ -452,6 +466,7 @@ def run_lockstep(net: SimNet, world: SitlWorld, ground: Ground, config: SimConfi
         ground.frame(world.t, stamp, block=True)
         measured = queue.measure(world, stamp)
         newest = _publish_due(net, queue, world.t)
+        net.motors.expect()
         net.clock.put(SITL_CLOCK.pack(stamp, newest, ground.sent))
         omega = net.motors.wait_for(stamp, config.answer_timeout_s)
         if omega is None:

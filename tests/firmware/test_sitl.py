@@ -154,6 +154,25 @@ def test_the_bundled_position_policy_flies_the_square_on_the_runtime_s_estimate(
     assert report["tick"]["deadline_misses"] == 0 and report["answer_timeouts"] == 0
 
 
+def test_lockstep_is_deterministic_two_flights_of_one_scenario_are_identical(tmp_path):
+    """The same policy, scenario and seed twice: the same true trajectory to the last bit, and the
+    runtime saw the same frames at the same ticks (a policy that wobbles amplifies any difference)."""
+    from sim.flightlog import read_log
+
+    runs = [sitl(tmp_path / name, "--scenario", "liftoff", "--segment-s", "2") for name in ("a", "b")]
+    truths = [read_log(r["truth_log"]) for r in runs]
+    flights = [read_log(r["flight_log"]) for r in runs]
+    assert len(truths[0]) == len(truths[1]) > 100
+    for name in ("t", "x", "y", "z", "qw", "qx", "m1", "m2", "m3", "m4"):
+        np.testing.assert_array_equal(truths[0][name], truths[1][name], err_msg=name)
+    for name in ("t", "frame", "est_x", "est_u"):
+        np.testing.assert_array_equal(flights[0][name], flights[1][name], err_msg=name)
+    assert flights[0]["t"][0] == 0.0 and flights[0]["frame"][0] == 0     # frame 0 at tick 0
+    for report in runs:
+        assert report["answer_timeouts"] == report["lockstep_waits_timed_out"] == 0
+        assert report["lockstep_triggers_overwritten"] == 0
+
+
 def test_an_exported_actor_flies_and_every_motor_command_is_its_output_for_the_logged_estimate(tmp_path):
     from firmware_py.observer import ObservationBuilder
     from policy.loader import load_policy
