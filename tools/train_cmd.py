@@ -57,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
     parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",
                         help="observe the measurement of N control periods ago (default: 0)")
+    parser.add_argument("--validate", action="store_true",
+                        help="position task: fly every checkpoint and the final state on six random "
+                             "validation trajectories (not SPEC's four) and keep the best as "
+                             "best.pt / best.onnx, with the scores in validation.csv")
     parser.add_argument("--estimated-velocities", action="store_true",
                         help="observe velocities and rates differenced from the poses, as the runtime does")
     parser.add_argument("--shaping", type=float, default=0.0, metavar="K",
@@ -105,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, steps=args.steps, envs=args.envs, learning_starts=args.learning_starts,
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
-        estimated_velocities=args.estimated_velocities, shaping_m=args.shaping, smoothness=args.smoothness,
+        estimated_velocities=args.estimated_velocities, validate=args.validate,
+        shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
         integral_limit_m_s=args.integral_limit, integral_radius_m=args.integral_radius,
         delta_limit_m=args.delta_limit,
@@ -120,4 +125,8 @@ def run(args: argparse.Namespace) -> int:
           + (" (stopped early)" if s["stopped_early"] else ""))
     print(f"written to {done.out}: final.pt, actor.onnx, episodes.csv/png, steps.csv/png, config.json, "
           f"{len(done.checkpoints)} checkpoint(s)")
+    if done.best is not None:
+        best = s["validation"]
+        print(f"best validation score {best['score_m']:.3f} m: {best['best']}, kept as best.pt and best.onnx "
+              f"(scores in validation.csv)")
     return 0

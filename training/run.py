@@ -16,6 +16,9 @@ a progress bar and writes periodic checkpoints, then writes into the output fold
     episodes.csv, episodes.png return per episode with its 100-episode mean (thesis fig. 7.1)
     steps.csv, steps.png       reward per time step, mean over the vehicles (thesis fig. 7.2)
     summary.json               wall time, steps/s, episodes, the last 100-episode mean
+    validation.csv, best.pt, best.onnx
+                               `validate` (position): every checkpoint and final.pt flown on
+                               the validation trajectories (training.validation); the best kept
 
 Everything but summary.json (timings) is a function of the options: two runs with the
 same options write identical CSVs and weights. Ctrl-C ends training early and still
@@ -116,6 +119,9 @@ class RunOptions:
     """control periods between a measurement and the observation built from it"""
     estimated_velocities: bool = False
     """observe velocities and rates differenced from the poses instead of the true ones"""
+    validate: bool = False
+    """position task: fly every checkpoint on the validation trajectories, keep the best
+    (training.validation)"""
     shaping_m: float = 0.0
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
     smoothness: float = 0.0
@@ -173,6 +179,8 @@ class RunOptions:
              f"integral_radius_m must be >= 0, got {self.integral_radius_m}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
+            (not self.validate or self.task == Task.POSITION.value,
+             "validate is for the position task (hover has quad evaluate's own episodes)"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -287,7 +295,7 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts.append("--randomise")
         if options.randomise not in (True, "all"):
             parts.append(str(options.randomise))
-    for name in ("mocap_noise", "estimated_velocities"):
+    for name in ("mocap_noise", "estimated_velocities", "validate"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")
     return shlex.join([*parts, "--out", str(out)])
@@ -308,12 +316,13 @@ class Monitor:
     checkpoints, and a stop request (Ctrl-C) honoured at the next step."""
 
     def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
-                 show: bool | None):
+                 show: bool | None, validate: bool = False):
         from tqdm import tqdm
 
         self.out, self.metadata, self.every = out, metadata, every
         self.next_checkpoint = every if every else math.inf
         self.checkpoints: list[Path] = []
+        self.validation = Validations(out) if validate else None
         self.stop = False
         self.last_postfix, self.shown = 0.0, 0
         self.bar = tqdm(total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True,
@@ -334,12 +343,50 @@ class Monitor:
             # the running observation statistics are not in Progress; the networks' buffers hold them
             td3.save_checkpoint(path, progress.state, env_steps=progress.env_steps, metadata=self.metadata)
             self.checkpoints.append(path)
+            if self.validation is not None:
+                self.bar.write(self.validation.add(path, progress.env_steps))
             while self.next_checkpoint <= progress.env_steps:
                 self.next_checkpoint += self.every
         return self.stop
 
     def close(self) -> None:
         self.bar.close()
+
+
+class Validations:
+    """The validation score of each checkpoint (validation.csv); the best one as best.pt."""
+
+    def __init__(self, out: Path):
+        self.out, self.rows = out, []
+        self.best: tuple[float, Path] | None = None
+
+    def add(self, checkpoint: Path, env_steps: int) -> str:
+        import shutil
+
+        from training.validation import validate_checkpoint
+
+        result = validate_checkpoint(checkpoint)
+        score = result["score_m"]
+        figures = ("score_m", "completed", "motor_std_max_rad_s")
+        self.rows.append([env_steps, checkpoint.name, score]
+                         + [result[s][key] for s in ("ideal", "trained") for key in figures])
+        better = self.best is None or score < self.best[0]
+        if better:
+            self.best = (score, checkpoint)
+            shutil.copyfile(checkpoint, self.out / "best.pt")
+        self.write()
+        return (f"validation at {env_steps} steps: {score:.3f} m (ideal {result['ideal']['score_m']:.3f}, "
+                f"trained sensing {result['trained']['score_m']:.3f}){', best so far' if better else ''}")
+
+    def write(self) -> Path:
+        path = self.out / "validation.csv"
+        with path.open("w", newline="") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(["env_steps", "checkpoint", "score_m", "ideal_score_m", "ideal_completed",
+                             "ideal_motor_std_max_rad_s", "trained_score_m", "trained_completed",
+                             "trained_motor_std_max_rad_s"])
+            writer.writerows(self.rows)
+        return path
 
 
 class stop_on_interrupt:
@@ -431,6 +478,8 @@ class RunResult:
     final: Path
     actor: Path
     summary: dict[str, Any]
+    best: Path | None = None
+    """best.onnx: the checkpoint with the best validation score (RunOptions.validate)"""
 
 
 def prepare_out(out: Path, overwrite: bool) -> None:
@@ -454,7 +503,7 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
               "metadata": {k: v for k, v in metadata.items() if k != "task_config"}, "versions": versions()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
 
-    monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress)
+    monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress, options.validate)
     try:
         with stop_on_interrupt(monitor):
             result = td3.train(config, env, monitor, mirror_maps(config, metadata))
@@ -463,6 +512,11 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     final = td3.save_checkpoint(out / "final.pt", result.state, obs_stats=result.obs_stats,
                                 env_steps=result.env_steps, metadata=metadata)
     actor = export_policy(final, out / "actor.onnx", {})
+    best = None
+    if monitor.validation is not None:
+        if not monitor.validation.rows or monitor.validation.rows[-1][0] != result.env_steps:
+            print(monitor.validation.add(final, result.env_steps))
+        best = export_policy(out / "best.pt", out / "best.onnx", {})
 
     write_episodes_csv(result, out / "episodes.csv")
     means = step_means(result)
@@ -480,5 +534,8 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
                "wall_s": result.wall_s, "steps_per_s": result.env_steps / max(result.wall_s, 1e-9),
                f"mean_return_last_{RETURN_WINDOW}": float(np.mean(recent)) if len(recent) else None,
                "updates": result.state.n_updates, "stopped_early": result.env_steps < config.total_steps}
+    if monitor.validation is not None:
+        score, chosen = monitor.validation.best
+        summary["validation"] = {"best": chosen.name, "score_m": score}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return RunResult(out, result, monitor.checkpoints, final, actor, summary)
+    return RunResult(out, result, monitor.checkpoints, final, actor, summary, best)

@@ -1,0 +1,70 @@
+"""Checkpoint selection by validation flights (training.validation, quad train --validate)."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from sim.trajectories import TRAJECTORIES
+from training.run import RunOptions, run_training
+from training.td3 import load_checkpoint
+from training.validation import (
+    CRASH_PENALTY_M,
+    Validation,
+    flight_score,
+    validate_policy,
+    validation_trajectories,
+)
+
+
+def test_validation_trajectories_are_fixed_inside_the_envelope_and_not_the_spec_ones():
+    v = Validation()
+    first, again = validation_trajectories(v), validation_trajectories(v)
+    assert [t.waypoints for t in first] == [t.waypoints for t in again]
+    assert len(first) == v.trajectories and all(len(t.waypoints) == v.waypoints for t in first)
+    points = np.array([w for t in first for w in t.waypoints])
+    assert np.abs(points[:, :2]).max() <= v.xy_m
+    assert v.z_m[0] <= points[:, 2].min() and points[:, 2].max() <= v.z_m[1]
+    spec = {w for t in TRAJECTORIES.values() for w in t.waypoints}
+    assert not spec & {tuple(w) for w in points}
+    other = validation_trajectories(Validation(seed=1))
+    assert other[0].waypoints != first[0].waypoints
+
+
+def test_a_flight_that_ends_early_scores_the_crash_penalty():
+    assert flight_score({"max_steady_state_error_m": 0.03, "completed": True}) == 0.03
+    assert flight_score({"max_steady_state_error_m": None, "completed": False}) == CRASH_PENALTY_M
+    assert flight_score({"max_steady_state_error_m": 0.03, "completed": False}) == CRASH_PENALTY_M
+
+
+def test_the_bundled_policy_s_validation_score_is_its_evaluation_level():
+    """The interim policy flies SPEC's trajectories within 10–17 cm: its validation flights
+    (other waypoints, same envelope) must land in that range too, and all complete."""
+    small = Validation(trajectories=2, waypoints=2)
+    result = validate_policy("policy/models/position.onnx", small)
+    for sensing in ("ideal", "trained"):
+        assert result[sensing]["completed"] == 2
+        assert 0.03 < result[sensing]["score_m"] < 0.3
+    assert result["score_m"] == max(result["ideal"]["score_m"], result["trained"]["score_m"])
+
+
+def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp_path):
+    base = dict(task="position", preset="fast", steps=2000, learning_starts=500, checkpoint_every=1000,
+                progress=False)
+    plain = run_training(RunOptions(**base), tmp_path / "plain")
+    chosen = run_training(RunOptions(**base, validate=True), tmp_path / "validated")
+    for name in ("actor", "critic"):
+        a = getattr(load_checkpoint(plain.final), name).state_dict()
+        b = getattr(load_checkpoint(chosen.final), name).state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    with (tmp_path / "validated" / "validation.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["checkpoint"] for r in rows] == [p.name for p in chosen.checkpoints]      # 1008, 2000 steps
+    assert int(rows[-1]["env_steps"]) == chosen.summary["env_steps"]
+    scores = [float(r["score_m"]) for r in rows]
+    best = rows[int(np.argmin(scores))]["checkpoint"]
+    assert chosen.summary["validation"] == {"best": best, "score_m": pytest.approx(min(scores))}
+    kept = tmp_path / "validated" / "checkpoints" / best
+    assert (tmp_path / "validated" / "best.pt").read_bytes() == kept.read_bytes()
+    assert chosen.best is not None and chosen.best.exists()
