@@ -58,8 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",
                         help="observe the measurement of N control periods ago (default: 0)")
     parser.add_argument("--validate", action="store_true",
-                        help="position task: fly every checkpoint and the final state on six random "
-                             "validation trajectories (not SPEC's four) and keep the best as "
+                        help="fly every checkpoint and the final state on validation flights "
+                             "(position: six random waypoint sequences, not SPEC's four; hover: 100 "
+                             "episodes from seeds the evaluation does not use) and keep the best as "
                              "best.pt / best.onnx, with the scores in validation.csv")
     parser.add_argument("--estimated-velocities", action="store_true",
                         help="observe velocities and rates differenced from the poses, as the runtime does")
@@ -127,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(done.checkpoints)} checkpoint(s)")
     if done.best is not None:
         best = s["validation"]
-        print(f"best validation score {best['score_m']:.3f} m: {best['best']}, kept as best.pt and best.onnx "
-              f"(scores in validation.csv)")
+        unit = "s (mean rise time)" if args.task == "hover" else "m (mean worst steady-state error)"
+        print(f"best validation score {best['score']:.3f} {unit}: {best['best']}, kept as best.pt and "
+              f"best.onnx (scores in validation.csv)")
     return 0

@@ -17,8 +17,8 @@ a progress bar and writes periodic checkpoints, then writes into the output fold
     steps.csv, steps.png       reward per time step, mean over the vehicles (thesis fig. 7.2)
     summary.json               wall time, steps/s, episodes, the last 100-episode mean
     validation.csv, best.pt, best.onnx
-                               `validate` (position): every checkpoint and final.pt flown on
-                               the validation trajectories (training.validation); the best kept
+                               `validate`: every checkpoint and final.pt flown on validation
+                               flights (training.validation); the best kept
 
 Everything but summary.json (timings) is a function of the options: two runs with the
 same options write identical CSVs and weights. Ctrl-C ends training early and still
@@ -120,7 +120,7 @@ class RunOptions:
     estimated_velocities: bool = False
     """observe velocities and rates differenced from the poses instead of the true ones"""
     validate: bool = False
-    """position task: fly every checkpoint on the validation trajectories, keep the best
+    """fly every checkpoint on validation flights (other than the evaluation's), keep the best
     (training.validation)"""
     shaping_m: float = 0.0
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
@@ -179,8 +179,6 @@ class RunOptions:
              f"integral_radius_m must be >= 0, got {self.integral_radius_m}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
-            (not self.validate or self.task == Task.POSITION.value,
-             "validate is for the position task (hover has quad evaluate's own episodes)"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -366,25 +364,20 @@ class Validations:
         from training.validation import validate_checkpoint
 
         result = validate_checkpoint(checkpoint)
-        score = result["score_m"]
-        figures = ("score_m", "completed", "motor_std_max_rad_s")
-        self.rows.append([env_steps, checkpoint.name, score]
-                         + [result[s][key] for s in ("ideal", "trained") for key in figures])
+        score = result["score"]
+        self.rows.append({"env_steps": env_steps, "checkpoint": checkpoint.name, **result})
         better = self.best is None or score < self.best[0]
         if better:
             self.best = (score, checkpoint)
             shutil.copyfile(checkpoint, self.out / "best.pt")
         self.write()
-        return (f"validation at {env_steps} steps: {score:.3f} m (ideal {result['ideal']['score_m']:.3f}, "
-                f"trained sensing {result['trained']['score_m']:.3f}){', best so far' if better else ''}")
+        return f"validation at {env_steps} steps: score {score:.3f}{', best so far' if better else ''}"
 
     def write(self) -> Path:
         path = self.out / "validation.csv"
         with path.open("w", newline="") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(["env_steps", "checkpoint", "score_m", "ideal_score_m", "ideal_completed",
-                             "ideal_motor_std_max_rad_s", "trained_score_m", "trained_completed",
-                             "trained_motor_std_max_rad_s"])
+            writer = csv.DictWriter(f, fieldnames=list(self.rows[0]), lineterminator="\n")
+            writer.writeheader()
             writer.writerows(self.rows)
         return path
 
@@ -514,7 +507,7 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     actor = export_policy(final, out / "actor.onnx", {})
     best = None
     if monitor.validation is not None:
-        if not monitor.validation.rows or monitor.validation.rows[-1][0] != result.env_steps:
+        if not monitor.validation.rows or monitor.validation.rows[-1]["env_steps"] != result.env_steps:
             print(monitor.validation.add(final, result.env_steps))
         best = export_policy(out / "best.pt", out / "best.onnx", {})
 
@@ -536,6 +529,6 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
                "updates": result.state.n_updates, "stopped_early": result.env_steps < config.total_steps}
     if monitor.validation is not None:
         score, chosen = monitor.validation.best
-        summary["validation"] = {"best": chosen.name, "score_m": score}
+        summary["validation"] = {"best": chosen.name, "score": score}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return RunResult(out, result, monitor.checkpoints, final, actor, summary, best)

@@ -1,16 +1,22 @@
-"""Which checkpoint of a position run to keep: fly each on validation trajectories, keep the best.
+"""Which checkpoint of a run to keep: fly each on validation flights, keep the best.
 
-A position run's quality moves by 5–20 cm between checkpoints 10⁵ steps apart (docs/results.md),
-and the last one is often not the best. Stable-Baselines3's `EvalCallback` answers this by
-evaluating periodically and saving the best model; this does the same for `quad train
---validate`. SPEC §7's four trajectories are the test, so choosing on them would fit the
-test: the validation trajectories are drawn at random, from their own seed, over the same
-envelope (x, y within ±1 m, altitude 0.3–2.5 m, 20 s per waypoint, start at rest on the
-floor) and flown by `training.evaluate.run_position_policy`, the evaluation's own code.
+A position run's quality moves by 5–20 cm between checkpoints 10⁵ steps apart and the last
+one is often not the best (docs/results.md); hover seeds differ in whether their last state
+holds a small tilt. Stable-Baselines3's `EvalCallback` answers this by evaluating
+periodically and saving the best model; `quad train --validate` does the same. SPEC §7's
+protocol is the test, so choosing on it would fit the test: validation flies its own draws.
 
-Score (metres, lower is better): the mean over the trajectories of each one's worst
-steady-state error, a flight that ends early counting as `CRASH_PENALTY_M`; flown with
-ideal sensing and with the training's measurement chain, the worse of the two counts.
+- position: random waypoint sequences from their own seed over the evaluation's envelope
+  (x, y within ±1 m, altitude 0.3–2.5 m, 20 s per waypoint, start at rest on the floor),
+  flown by `training.evaluate.run_position_policy`, the evaluation's own code. Score [m]:
+  the mean over the flights of each one's worst steady-state error, a flight that ends early
+  counting as `CRASH_PENALTY_M`; flown with ideal sensing and with the training's
+  measurement chain, the worse of the two counts.
+- hover: `HoverValidation.episodes` episodes of the SPEC §7 hover protocol from seeds no
+  evaluation uses. Score [s]: the mean rise time, an episode that tips over or never
+  settles counting as the whole episode.
+
+Lower scores are better.
 """
 
 from __future__ import annotations
@@ -61,25 +67,54 @@ def flight_score(report: dict[str, Any]) -> float:
     return CRASH_PENALTY_M if worst is None or not report["completed"] else float(worst)
 
 
-def validate_policy(policy_path: str | Path, v: Validation = Validation()) -> dict[str, Any]:
-    """Fly an exported position policy on the validation trajectories; its score and figures."""
+@dataclass(frozen=True)
+class HoverValidation:
+    episodes: int = 100
+    seed: int = 7_000_001
+    """Evaluation episodes use seeds 0–99 (quad evaluate) and 1000+ (the CI test)."""
+
+
+def validate_position(policy_path: str | Path, v: Validation = Validation()) -> dict[str, Any]:
+    """Fly an exported position policy on the validation trajectories: "score" [m] and figures,
+    flat (`ideal_…`, `trained_…` per sensing)."""
     from training.evaluate import open_setup, run_position_policy, trajectory_report
 
     setup = open_setup("position", policy_path)
     trajectories = validation_trajectories(v)
-    result: dict[str, Any] = {}
+    result: dict[str, Any] = {"score": 0.0}
     for sensing in SENSINGS:
         reports = [trajectory_report(f) for f in run_position_policy(setup, trajectories, sensing=sensing)]
         scores = [flight_score(r) for r in reports]
         stds = [s for r in reports for s in r["motor_std_rad_s"] if s is not None]
-        result[sensing] = {"score_m": float(np.mean(scores)), "worst_m": float(max(scores)),
-                           "completed": sum(r["completed"] for r in reports),
-                           "motor_std_max_rad_s": float(max(stds)) if stds else None}
-    result["score_m"] = max(result[s]["score_m"] for s in SENSINGS)
+        result |= {f"{sensing}_score_m": float(np.mean(scores)), f"{sensing}_worst_m": float(max(scores)),
+                   f"{sensing}_completed": sum(r["completed"] for r in reports),
+                   f"{sensing}_motor_std_max_rad_s": float(max(stds)) if stds else None}
+    result["score"] = max(result[f"{s}_score_m"] for s in SENSINGS)
     return result
 
 
-def validate_checkpoint(checkpoint: str | Path, v: Validation = Validation()) -> dict[str, Any]:
+def validate_hover(policy_path: str | Path, v: HoverValidation = HoverValidation()) -> dict[str, Any]:
+    """The hover protocol on the validation seeds: "score" [s] and the report's figures."""
+    from training.evaluate import hover_report, open_setup, run_hover
+
+    run = run_hover(open_setup("hover", policy_path), episodes=v.episodes, seed=v.seed)
+    report = hover_report(run)
+    rise = [e["rise_time_s"] for e in report["per_episode"]]
+    whole = float(run.t[-1])
+    score = float(np.mean([whole if r is None else r for r in rise]))
+    return {"score": score, "success_rate": report["success_rate"], "settled": report["settled"],
+            "rise_time_s": report["rise_time_s"], "rise_time_max_s": report["rise_time_max_s"]}
+
+
+def validate_policy(policy_path: str | Path) -> dict[str, Any]:
+    """`validate_hover` or `validate_position`, as the policy's task says."""
+    from policy.loader import load_policy
+
+    task = load_policy(policy_path).metadata["task"]
+    return validate_hover(policy_path) if task == "hover" else validate_position(policy_path)
+
+
+def validate_checkpoint(checkpoint: str | Path) -> dict[str, Any]:
     """`validate_policy` on the checkpoint's actor, exported to a temporary file. The torch
     random state is left as it was, so validating does not change the training run."""
     import torch
@@ -88,4 +123,4 @@ def validate_checkpoint(checkpoint: str | Path, v: Validation = Validation()) ->
 
     with torch.random.fork_rng(devices=[]), tempfile.TemporaryDirectory() as tmp:
         path = export_policy(checkpoint, Path(tmp) / "actor.onnx", {})
-        return validate_policy(path, v)
+        return validate_policy(path)

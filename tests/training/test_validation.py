@@ -1,6 +1,7 @@
 """Checkpoint selection by validation flights (training.validation, quad train --validate)."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -11,9 +12,11 @@ from training.run import RunOptions, run_training
 from training.td3 import load_checkpoint
 from training.validation import (
     CRASH_PENALTY_M,
+    HoverValidation,
     Validation,
     flight_score,
-    validate_policy,
+    validate_hover,
+    validate_position,
     validation_trajectories,
 )
 
@@ -42,11 +45,17 @@ def test_the_bundled_policy_s_validation_score_is_its_evaluation_level():
     """The interim policy flies SPEC's trajectories within 10–17 cm: its validation flights
     (other waypoints, same envelope) must land in that range too, and all complete."""
     small = Validation(trajectories=2, waypoints=2)
-    result = validate_policy("policy/models/position.onnx", small)
+    result = validate_position("policy/models/position.onnx", small)
     for sensing in ("ideal", "trained"):
-        assert result[sensing]["completed"] == 2
-        assert 0.03 < result[sensing]["score_m"] < 0.3
-    assert result["score_m"] == max(result["ideal"]["score_m"], result["trained"]["score_m"])
+        assert result[f"{sensing}_completed"] == 2
+        assert 0.03 < result[f"{sensing}_score_m"] < 0.3
+    assert result["score"] == max(result["ideal_score_m"], result["trained_score_m"])
+
+
+def test_the_bundled_hover_policy_s_validation_score_is_its_rise_time():
+    result = validate_hover("policy/models/hover.onnx", HoverValidation(episodes=20))
+    assert result["success_rate"] == 1.0 and result["settled"] == 20
+    assert result["score"] == pytest.approx(result["rise_time_s"]) and 0.3 < result["score"] < 1.2
 
 
 def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp_path):
@@ -62,9 +71,11 @@ def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp
         rows = list(csv.DictReader(f))
     assert [r["checkpoint"] for r in rows] == [p.name for p in chosen.checkpoints]      # 1008, 2000 steps
     assert int(rows[-1]["env_steps"]) == chosen.summary["env_steps"]
-    scores = [float(r["score_m"]) for r in rows]
+    scores = [float(r["score"]) for r in rows]
     best = rows[int(np.argmin(scores))]["checkpoint"]
-    assert chosen.summary["validation"] == {"best": best, "score_m": pytest.approx(min(scores))}
+    assert chosen.summary["validation"] == {"best": best, "score": pytest.approx(min(scores))}
     kept = tmp_path / "validated" / "checkpoints" / best
     assert (tmp_path / "validated" / "best.pt").read_bytes() == kept.read_bytes()
     assert chosen.best is not None and chosen.best.exists()
+    command = json.loads((tmp_path / "validated" / "config.json").read_text())["command"]
+    assert command.endswith(f"--validate --out {tmp_path / 'validated'}")
