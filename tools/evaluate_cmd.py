@@ -1,8 +1,9 @@
 """Evaluate a policy (or the PID baseline) on the protocol of SPEC §7 and write its report.
 
-hover: 100 episodes (--episodes) of 1200 steps on the gyro rig from roll, pitch, yaw
-uniform in ±80°; success = no attitude termination; rise time = time until |φ| and |θ|
-stay below 0.05 rad (mean over the successful episodes that settle).
+hover: 100 episodes (--episodes) of 1200 steps (24 s; at another control period, as many
+steps as 24 s takes) on the gyro rig from roll, pitch, yaw uniform in ±80°; success = no
+attitude termination; rise time = time until |φ| and |θ| stay below 0.05 rad (mean over
+the successful episodes that settle).
 position: each evaluation trajectory from rest at (0, 0, -0.02), a new waypoint every
 20 s, the floor carrying the vehicle; only the attitude and geofence limits end a flight
 early (a failure). Per waypoint: the steady-state error (mean distance over its last

@@ -57,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
     parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",
                         help="observe the measurement of N control periods ago (default: 0)")
+    parser.add_argument("--control-period", type=float, metavar="S",
+                        help="the policy's control period in seconds (default 0.02, SPEC's 50 Hz); the "
+                             "episode, the target period, the discount's horizon and the updates per "
+                             "simulated second stay what they are in seconds (e.g. 0.004 for 250 Hz)")
     parser.add_argument("--validate", action="store_true",
                         help="fly every checkpoint and the final state on validation flights "
                              "(position: six random waypoint sequences, not SPEC's four; hover: 100 "
@@ -111,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, validate=args.validate,
+        control_period_s=args.control_period,
         shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
         integral_limit_m_s=args.integral_limit, integral_radius_m=args.integral_radius,

@@ -155,9 +155,12 @@ class HoverRun:
     wall_s: float
 
 
-def run_hover(setup: Setup, episodes: int = 100, seed: int = 0, steps: int = EPISODE_STEPS,
+def run_hover(setup: Setup, episodes: int = 100, seed: int = 0, steps: int | None = None,
               sensing: str = "ideal") -> HoverRun:
-    """The hover protocol, all `episodes` at once on the hover task's rig."""
+    """The hover protocol, all `episodes` at once on the hover task's rig. steps: per episode;
+    default SPEC's 1200 at 50 Hz, i.e. 24 s, as many steps as that takes at the policy's period."""
+    if steps is None:
+        steps = round(EPISODE_STEPS * 0.02 / setup.policy.control_period_s)
     if episodes < 1 or steps < 1:
         raise ValueError(f"episodes and steps must be positive (got {episodes}, {steps})")
     config = task_config(setup, "hover", sensing, episode_steps=steps,

@@ -119,6 +119,10 @@ class RunOptions:
     """control periods between a measurement and the observation built from it"""
     estimated_velocities: bool = False
     """observe velocities and rates differenced from the poses instead of the true ones"""
+    control_period_s: float | None = None
+    """the policy's control period [s] (default SPEC's 0.02); the run is kept the same in
+    seconds: episode length, target period, the discount's horizon and the updates per
+    simulated second are scaled by 0.02 / period (`time_scaled`)"""
     validate: bool = False
     """fly every checkpoint on validation flights (other than the evaluation's), keep the best
     (training.validation)"""
@@ -179,6 +183,8 @@ class RunOptions:
              f"integral_radius_m must be >= 0, got {self.integral_radius_m}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
+            (self.control_period_s is None or 0.0005 <= self.control_period_s <= 0.1,
+             f"control_period_s must be within 0.0005–0.1 s, got {self.control_period_s}"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -191,10 +197,24 @@ class RunOptions:
                 raise ValueError(message)
 
 
+SPEC_PERIOD_S = 0.02
+"""The control period SPEC §6's step counts and TD3's γ are given for."""
+
+
+def time_scale(options: RunOptions) -> float:
+    """Control steps per SPEC step: 0.02 s / the run's period (1 at SPEC's period)."""
+    return 1.0 if options.control_period_s is None else SPEC_PERIOD_S / options.control_period_s
+
+
 def task_config(options: RunOptions) -> TaskConfig:
     """SPEC §6's task with the run's options over it."""
     overrides: dict[str, Any] = dict(layout=options.layout, vehicle=options.vehicle,
                                      estimated_velocities=options.estimated_velocities)
+    if options.control_period_s is not None:
+        spec, scale = TaskConfig.for_task(options.task), time_scale(options)
+        overrides.update(control_period_s=options.control_period_s,
+                         episode_steps=round(spec.episode_steps * scale),
+                         target_period_steps=round(spec.target_period_steps * scale))
     if options.reward is not None:
         overrides["reward"] = options.reward
     if options.randomise:
@@ -226,6 +246,9 @@ def train_config(options: RunOptions) -> td3.TD3Config:
     if options.algo == "ddpg":
         base = td3.ddpg_config(base)
     overrides: dict[str, Any] = {"seed": options.seed}
+    scale = time_scale(options)
+    if scale != 1.0:        # the same horizon in seconds and the same updates per simulated second
+        overrides.update(gamma=base.gamma ** (1.0 / scale), updates_per_step=base.updates_per_step / scale)
     for name, key in (("steps", "total_steps"), ("envs", "num_envs"), ("learning_starts", "learning_starts"),
                       ("caps_temporal", "smooth_temporal"), ("caps_spatial", "smooth_spatial")):
         if getattr(options, name) is not None:
@@ -265,6 +288,11 @@ def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.nda
     return mirror_group(metadata["obs_layout"].split(","))
 
 
+UNITLESS_FLAGS = {"integral_limit_m_s": "integral_limit", "integral_radius_m": "integral_radius",
+                  "delta_limit_m": "delta_limit", "control_period_s": "control_period"}
+"""RunOptions fields whose `quad train` flag drops the unit."""
+
+
 def command_line(options: RunOptions, out: str | Path) -> str:
     """The `quad train` command that repeats this run."""
     parts = ["quad", "train", options.task]
@@ -272,9 +300,9 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--reward", options.reward]
     parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
     for name in ("vehicle", "steps", "envs", "learning_starts", "caps_temporal", "caps_spatial",
-                 "integral_limit_m_s", "integral_radius_m", "delta_limit_m"):
+                 "integral_limit_m_s", "integral_radius_m", "delta_limit_m", "control_period_s"):
         if getattr(options, name) is not None:
-            flag = name.removesuffix("_m_s").removesuffix("_m").replace('_', '-')
+            flag = UNITLESS_FLAGS.get(name, name).replace('_', '-')
             parts += [f"--{flag}", str(getattr(options, name))]
     if options.target_z_m is not None:
         parts += ["--target-z", *(str(z) for z in options.target_z_m)]
