@@ -218,8 +218,11 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
     events = [{"t": _finite(e.get("t", math.nan) - t0) if isinstance(e.get("t"), int | float) else None,
                "mode": e.get("to_mode", e.get("mode")), "from": e.get("from_mode"), "reason": e.get("reason")}
               for e in summary.get("events", [])]
+    terminated = [e["t"] for e in events if e["mode"] == Mode.TERMINATED.name]
     return {
-        "completed": bool(side["completed"] and reached),
+        # a flight the runtime terminated (motors cut) lies on the floor "within limits": not completed
+        "completed": bool(side["completed"] and reached and not terminated),
+        "terminated_at_s": terminated[0] if terminated else None,
         "trajectory": scenario.trajectory.name,
         "scenario": scenario.name,
         "steady_state_error_m": [_finite(e) for e in errors],

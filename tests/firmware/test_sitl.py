@@ -232,5 +232,6 @@ def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenari
         assert 6.46 <= events["FAILSAFE"]["t"] - armed <= 6.6
         terminated = events["TERMINATED"]
         assert terminated["t"] - armed >= 7.0 and "attitude beyond the limit" in terminated["reason"]
+        assert not report["completed"] and report["terminated_at_s"] == terminated["t"]
     else:
         assert report["completed"] and report["steady_state_error_m"][0] is None  # (20 s segment)
