@@ -61,6 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the policy's control period in seconds (default 0.02, SPEC's 50 Hz); the "
                              "episode, the target period, the discount's horizon and the updates per "
                              "simulated second stay what they are in seconds (e.g. 0.004 for 250 Hz)")
+    parser.add_argument("--runtime-estimator", action="store_true",
+                        help="observe what the flight runtime's own estimator makes of the poses "
+                             "(position, attitude, velocities, rates; with --mocap-noise, of noisy "
+                             "ones): the policy trains on the estimate it will fly on")
     parser.add_argument("--validate", action="store_true",
                         help="fly every checkpoint and the final state on validation flights "
                              "(position: six random waypoint sequences, not SPEC's four; hover: 100 "
@@ -115,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, validate=args.validate,
+        runtime_estimator=args.runtime_estimator,
         control_period_s=args.control_period,
         shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,

@@ -118,7 +118,7 @@ def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: An
         if key in env:
             kw[key] = env[key]
     if sensing == "trained":
-        for key in ("noise", "estimated_velocities", "velocity_filter_tau_s"):
+        for key in ("noise", "estimated_velocities", "velocity_filter_tau_s", "runtime_estimator"):
             if key in env:
                 kw[key] = env[key]
     return TaskConfig.for_task(task, **kw, **overrides)

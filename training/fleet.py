@@ -71,7 +71,8 @@ class Fleet:
         self.episode_return = np.zeros(n)
         self.rngs: list[Rngs | None] = [None] * n
         self.sensing = Sensing(n, config.noise, config.estimated_velocities, config.velocity_filter_tau_s,
-                               self.dt, measure_position=not self.hover)
+                               self.dt, measure_position=not self.hover,
+                               runtime_estimator=config.runtime_estimator)
         self._kinematics = self.sensing.kinematics()
 
     # --- episodes ---------------------------------------------------------------------------

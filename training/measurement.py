@@ -9,7 +9,12 @@ kinematics an observation is built from:
 3. velocities and rates are either the true ones of that (delayed) tick, or — with
    `estimated_velocities` — finite differences of consecutive delayed poses smoothed by
    a first-order filter v̂ ← v̂ + α (v_diff − v̂), α = dt / (τ + dt). A stand-in for the
-   runtime's real estimator, that keeps the policy from relying on perfect velocities.
+   runtime's real estimator, that keeps the policy from relying on perfect velocities;
+4. or — with `runtime_estimator` — everything (position, attitude, velocities, rates) is
+   what the runtime's own estimator (`firmware_py.estimator.PoseEstimator`, default
+   tuning) makes of the delayed measured poses, one estimator per vehicle, warmed up on
+   half a second of the resting vehicle's poses as the runtime's is before arming. The
+   policy then learns on the estimate it will fly on, lag and noise included.
 
 Noise comes in blocks drawn from each vehicle's own generator, so a vehicle's stream does
 not depend on how many others share the batch.
@@ -23,6 +28,9 @@ import numpy as np
 
 from sim import rotations
 from sim.state import POS, QUAT, RATE, VEL
+
+WARMUP_TICKS = 25
+"""Poses of the resting vehicle a runtime estimator takes before an episode starts."""
 
 NOISE_BLOCK = 256
 """Ticks of noise drawn at once per vehicle."""
@@ -70,12 +78,49 @@ def rates_from_quaternions(q_prev: np.ndarray, q_next: np.ndarray, dt: float) ->
     return vec * scale / dt
 
 
+class RuntimeEstimation:
+    """One runtime `PoseEstimator` per vehicle; `kinematics` as `Sensing.kinematics` gives them."""
+
+    def __init__(self, n: int, dt: float):
+        from firmware_py.estimator import PoseEstimator
+
+        self.dt = dt
+        self.estimators = [PoseEstimator() for _ in range(n)]
+        self.t = np.zeros(n)
+        self.out = np.zeros((4, n, 3))          # position, body velocity, euler, body rates
+
+    def feed(self, i: int, pose: np.ndarray) -> None:
+        """Vehicle i's measured pose (x y z qw qx qy qz) of its current tick."""
+        from firmware_py.pose import PoseSample
+
+        t = float(self.t[i])
+        sample = PoseSample(0, 0, pose[:3], pose[3:7], t)
+        estimate = self.estimators[i].update(sample, t)
+        out = self.out
+        out[0, i], out[1, i] = estimate.position, estimate.velocity_body
+        out[2, i], out[3, i] = estimate.euler, estimate.rates
+
+    def reset(self, i: int, warmup: np.ndarray) -> None:
+        """Start vehicle i afresh on its poses [K, 7] of the ticks −(K−1)…0, oldest first."""
+        self.estimators[i].reset()
+        for k, pose in enumerate(warmup):
+            self.t[i] = (k - len(warmup) + 1) * self.dt
+            self.feed(i, pose)
+
+    def update(self, poses: np.ndarray) -> None:
+        """Every vehicle's measured pose [N, 7] of the next tick."""
+        self.t += self.dt
+        for i in range(len(poses)):
+            self.feed(i, poses[i])
+
+
 class Sensing:
     """The measurement chain of N vehicles; `reset` some, `update` all once per tick."""
 
     def __init__(self, n: int, noise: ObservationNoise, estimated: bool, filter_tau_s: float,
-                 dt: float, measure_position: bool = True):
+                 dt: float, measure_position: bool = True, runtime_estimator: bool = False):
         self.noise, self.estimated, self.dt = noise, estimated, dt
+        self.runtime = RuntimeEstimation(n, dt) if runtime_estimator else None
         self.alpha = dt / (filter_tau_s + dt)
         self.sigma_pos = noise.position_sigma_m if measure_position else 0.0
         self.sigma_att = noise.attitude_sigma_rad
@@ -124,6 +169,12 @@ class Sensing:
         self.prev_pose[index] = sample[:, :7]
         self.vel_world_est[index] = 0.0
         self.rate_est[index] = 0.0
+        if self.runtime is not None:        # the resting vehicle's poses before the episode
+            warmup = [self._measure(state, index)[:, :7] for _ in range(WARMUP_TICKS - 1)]
+            warmup.append(sample[:, :7])
+            stacked = np.stack(warmup, axis=1)
+            for j, i in enumerate(index):
+                self.runtime.reset(int(i), stacked[j])
 
     def update(self, state: np.ndarray, euler: np.ndarray | None = None) -> None:
         """Take this tick's measurement of every vehicle and advance the estimator."""
@@ -136,6 +187,8 @@ class Sensing:
             self.vel_world_est += self.alpha * (vel_raw - self.vel_world_est)
             self.rate_est += self.alpha * (rate_raw - self.rate_est)
             self.prev_pose = pose
+        if self.runtime is not None:
+            self.runtime.update(self.delayed()[:, :7])
 
     def delayed(self) -> np.ndarray:
         """The measurement the policy gets now [N, 16] (the oldest in the latency buffer)."""
@@ -143,6 +196,8 @@ class Sensing:
 
     def kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(position, body velocity, euler, body rates) [N, 3] each, as the policy sees them."""
+        if self.runtime is not None:
+            return tuple(self.runtime.out)
         m = self.delayed()
         pos, quat = m[:, :3], m[:, 3:7]
         if self.estimated:

@@ -119,6 +119,8 @@ class RunOptions:
     """control periods between a measurement and the observation built from it"""
     estimated_velocities: bool = False
     """observe velocities and rates differenced from the poses instead of the true ones"""
+    runtime_estimator: bool = False
+    """observe the runtime's own estimate of the poses (TaskConfig.runtime_estimator)"""
     control_period_s: float | None = None
     """the policy's control period [s] (default SPEC's 0.02); the run is kept the same in
     seconds: episode length, target period, the discount's horizon and the updates per
@@ -209,7 +211,8 @@ def time_scale(options: RunOptions) -> float:
 def task_config(options: RunOptions) -> TaskConfig:
     """SPEC §6's task with the run's options over it."""
     overrides: dict[str, Any] = dict(layout=options.layout, vehicle=options.vehicle,
-                                     estimated_velocities=options.estimated_velocities)
+                                     estimated_velocities=options.estimated_velocities,
+                                     runtime_estimator=options.runtime_estimator)
     if options.control_period_s is not None:
         spec, scale = TaskConfig.for_task(options.task), time_scale(options)
         overrides.update(control_period_s=options.control_period_s,
@@ -321,7 +324,7 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts.append("--randomise")
         if options.randomise not in (True, "all"):
             parts.append(str(options.randomise))
-    for name in ("mocap_noise", "estimated_velocities", "validate"):
+    for name in ("mocap_noise", "estimated_velocities", "runtime_estimator", "validate"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")
     return shlex.join([*parts, "--out", str(out)])

@@ -76,6 +76,10 @@ class TaskConfig:
     noise: ObservationNoise = field(default_factory=ObservationNoise)
     estimated_velocities: bool = False
     """Observe velocities and rates differenced from the (noisy, delayed) poses, filtered."""
+    runtime_estimator: bool = False
+    """Observe what the runtime's estimator (firmware_py.estimator, default tuning) makes of
+    the (noisy, delayed) poses: position, attitude, velocities and rates (overrides
+    estimated_velocities)."""
     velocity_filter_tau_s: float = 0.03
     """Time constant of that filter [s]."""
     integral_limit_m_s: float = 2.0
