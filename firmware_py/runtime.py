@@ -26,7 +26,7 @@ import os
 import signal
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,7 @@ import numpy as np
 
 from drivers import open_driver
 from firmware_py import notify
-from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
+from firmware_py.config import EstimatorConfig, RuntimeConfig, load_runtime_config, parse_runtime_config
 from firmware_py.estimator import PoseEstimator, StateEstimate
 from firmware_py.logwriter import BackgroundLogWriter
 from firmware_py.loop import LOG_COLUMNS, FlightLoop
@@ -421,6 +421,26 @@ def run_config(path: str | Path) -> int:
              " (lockstep)" if runtime.config.lockstep else "")
     if runtime.arm_refusal:
         log.warning("arming will be refused: %s", runtime.arm_refusal)
+    differs = estimator_tuning_differences(runtime.policy_metadata, runtime.config.estimator)
+    if differs:
+        log.warning("the policy was trained on this runtime's estimator with another tuning: %s",
+                    ", ".join(differs))
     return runtime.run()
+
+
+def estimator_tuning_differences(metadata: dict[str, Any] | None, tuning: EstimatorConfig) -> list[str]:
+    """'key: trained → configured' for each estimator setting that differs from the one a policy
+    trained with --runtime-estimator learned on (metadata estimator_config); [] if none or n/a."""
+    trained = (metadata or {}).get("estimator_config")
+    if isinstance(trained, str):
+        try:
+            trained = json.loads(trained)
+        except json.JSONDecodeError:
+            return []
+    if not isinstance(trained, dict):
+        return []
+    now = asdict(tuning)
+    return [f"{key}: {trained[key]!r} → {now[key]!r}" for key in now
+            if key in trained and trained[key] != now[key]]
 
 

@@ -269,11 +269,16 @@ def make_env(config: TaskConfig, num_envs: int):
 def task_metadata(config: TaskConfig, env) -> dict[str, Any]:
     """SPEC §8's task keys (and the task configuration) for the checkpoints and the artifact."""
     fleet = env.fleet
-    return {"obs_layout": fleet.spec.obs_layout(), "action_low_rad_s": fleet.cmd_low,
-            "action_high_rad_s": fleet.cmd_high, "control_period_s": config.control_period_s,
-            "task": config.task.value, "reward": config.reward.value,
-            "vehicle_sha256": fleet.vehicle.sha256(), "vehicle_name": fleet.vehicle.name,
-            "task_config": config.to_dict()}
+    out = {"obs_layout": fleet.spec.obs_layout(), "action_low_rad_s": fleet.cmd_low,
+           "action_high_rad_s": fleet.cmd_high, "control_period_s": config.control_period_s,
+           "task": config.task.value, "reward": config.reward.value,
+           "vehicle_sha256": fleet.vehicle.sha256(), "vehicle_name": fleet.vehicle.name,
+           "task_config": config.to_dict()}
+    if config.runtime_estimator:        # the tuning it learned on, for the runtime to compare
+        from firmware_py.config import EstimatorConfig
+
+        out["estimator_config"] = asdict(EstimatorConfig())
+    return out
 
 
 def build(options: RunOptions) -> tuple[Any, td3.TD3Config, dict[str, Any]]:

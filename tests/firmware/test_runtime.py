@@ -201,3 +201,18 @@ def test_a_missing_policy_file_is_named_before_anything_opens(tmp_path, arena):
     out, _ = runtime.communicate(timeout=20)
     assert runtime.returncode == 2 and "policy" in out and "nowhere/actor.onnx" in out
     assert not (tmp_path / "logs").exists()
+
+
+def test_a_policy_trained_on_another_estimator_tuning_is_named_key_by_key():
+    from dataclasses import asdict, replace
+
+    from firmware_py.config import EstimatorConfig
+    from firmware_py.runtime import estimator_tuning_differences
+
+    trained = asdict(EstimatorConfig())
+    assert estimator_tuning_differences({"estimator_config": json.dumps(trained)}, EstimatorConfig()) == []
+    tuned = replace(EstimatorConfig(), attitude_jerk_psd=100.0)
+    assert estimator_tuning_differences({"estimator_config": json.dumps(trained)}, tuned) == [
+        f"attitude_jerk_psd: {trained['attitude_jerk_psd']!r} → 100.0"]
+    assert estimator_tuning_differences({"estimator_config": "not json"}, tuned) == []
+    assert estimator_tuning_differences(None, tuned) == []
