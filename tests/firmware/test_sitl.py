@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from sim.vehicle import bundled_vehicle, load_vehicle
 from tools.sitl_sim import SCENARIOS, Fault, MocapQueue, SitlWorld, get_scenario
 
 VEHICLE = load_vehicle(bundled_vehicle("thesis"))
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def world(scenario="hover", **kw) -> SitlWorld:
@@ -152,6 +154,14 @@ def test_the_bundled_position_policy_flies_the_square_on_the_runtime_s_estimate(
     assert report["completed"] and modes(report) == [("DISARMED", "ARMED"), ("ARMED", "FLYING")]
     assert report["max_steady_state_error_m"] < 0.2
     assert report["tick"]["deadline_misses"] == 0 and report["answer_timeouts"] == 0
+
+
+def test_the_runtime_ticks_at_a_250_hz_policy_s_own_period_and_it_holds_level(tmp_path):
+    report = sitl(tmp_path, "--scenario", "hover", "--policy",
+                  str(ROOT / "policy" / "models" / "hover_250hz.onnx"), "--duration", "3")
+    assert report["control_period_s"] == pytest.approx(0.004)
+    assert report["completed"] and report["tick"]["ticks"] >= 3.0 / 0.004
+    assert report["answer_timeouts"] == 0 and report["estimator"]["rate_rmse_radps"] < 0.1
 
 
 def test_lockstep_is_deterministic_two_flights_of_one_scenario_are_identical(tmp_path):

@@ -36,6 +36,16 @@ def test_the_hover_policy_recovers_from_80_degrees_every_time_within_a_second():
     assert report["rise_time_s"] <= 1.0                       # thesis 1.58 s
 
 
+def test_the_250_hz_hover_policy_runs_at_4_ms_and_recovers_as_the_50_hz_one_does():
+    """hover_250hz.onnx: quad train hover --control-period 0.004 --validate (README); 100
+    evaluation episodes gave 99 % and 0.39 s; 40 others here (24 s = 6000 steps each)."""
+    setup = open_setup("hover", MODELS / "hover_250hz.onnx")
+    assert setup.policy.control_period_s == pytest.approx(0.004) and setup.vehicle_matches
+    report = hover_report(run_hover(setup, episodes=40, seed=1000))
+    assert report["episode_steps"] == 6000
+    assert report["success_rate"] >= 0.95 and report["rise_time_s"] <= 1.0
+
+
 def test_the_interim_position_policy_is_for_the_bundled_vehicle_and_sees_what_it_was_trained_on():
     meta = load_policy(MODELS / "position.onnx").metadata
     assert meta["task"] == "position" and meta["reward"] == "type2"
