@@ -119,7 +119,7 @@ class EstimatorConfig:
     """Measurement noise of the attitude, per body axis."""
     position_jerk_psd: float = 1.0
     """Process noise: spectral density of the jerk [m²/s⁵]."""
-    attitude_jerk_psd: float = 10.0
+    attitude_jerk_psd: float = 100.0
     """Process noise: spectral density of the angular jerk [rad²/s⁵]."""
     position_accel_tau_s: float = 0.3
     """The acceleration decays with this time constant (Singer model) [s]."""
