@@ -150,7 +150,8 @@ class ObservationBuilder:
             previous = [0.0, 0.0, 0.0, 0.0]
         else:
             previous = [min(max(a, -1.0), 1.0) if a == a else 0.0 for a in np.asarray(last_action).tolist()]
-        parts = {"position": position, "velocity": velocity, "euler": estimate.euler.tolist(),
+        parts = {"position": position, "altitude": position[2:3], "velocity": velocity,
+                 "euler": estimate.euler.tolist(),
                  "rates": estimate.rates.tolist(), "delta": delta, "int_err": integral,
                  "prev_action": previous}
         values: list[float] = []

@@ -10,10 +10,14 @@ observations [N, D] from what is known about the vehicles, in the layout's order
   spec15+int_err+prev_action
   relative            u v w, φ θ ψ, p q r, Δx Δy Δz: spec15 without the absolute position
   relative+int_err    … then ix iy iz
+  relative+alt+int_err  relative, then z (the altitude alone), then ix iy iz
 
 The `relative` layouts see the target only through Δ: the nominal dynamics do not depend on
 where the vehicle is, so a policy that cannot see it either behaves the same at every
-altitude and in every corner, including those its training targets did not reach.
+altitude and in every corner, including those its training targets did not reach. But it
+cannot see the floor either, and a floor contact ends a training episode: `relative+alt`
+keeps x and y out and z in (session 4 found the relative policies holding 14–18 cm above
+every target).
 
 Δ = target − position, world frame; u v w and p q r in the body frame. Slices come
 from `layout.slice("delta")`, never from literal indices.
@@ -27,6 +31,7 @@ import numpy as np
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "position": ("x", "y", "z"),
+    "altitude": ("z",),
     "velocity": ("u", "v", "w"),
     "euler": ("phi", "theta", "psi"),
     "rates": ("p", "q", "r"),
@@ -81,6 +86,8 @@ LAYOUTS: dict[str, Layout] = {
         Layout("spec15+int_err+prev_action", SPEC15 + ("int_err", "prev_action")),
         Layout("relative", RELATIVE),
         Layout("relative+int_err", RELATIVE + ("int_err",)),
+        Layout("relative+alt", RELATIVE + ("altitude",)),
+        Layout("relative+alt+int_err", RELATIVE + ("altitude", "int_err")),
     )
 }
 
@@ -123,6 +130,7 @@ def observe(spec: Layout, position, velocity, euler, rates, target, *,
     position = np.atleast_2d(np.asarray(position, dtype=float))
     values = {
         "position": position,
+        "altitude": position[:, 2:3],
         "velocity": velocity,
         "euler": euler,
         "rates": rates,
