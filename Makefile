@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 # The main job on a bundled default: the flight runtime flies square_z against the simulator
 # process (software in the loop, lockstep), and the report is printed.
 demo: $(STAMP)
-	$(BIN)/quad sitl --scenario square_z --policy pid --lockstep --out demo/sitl
+	$(BIN)/quad sitl --scenario square_z --lockstep --out demo/sitl
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

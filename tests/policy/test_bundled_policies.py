@@ -50,20 +50,21 @@ def test_the_interim_position_policy_is_for_the_bundled_vehicle_and_sees_what_it
     meta = load_policy(MODELS / "position.onnx").metadata
     assert meta["task"] == "position" and meta["reward"] == "type2"
     assert meta["vehicle_sha256"] == THESIS_SHA and meta["control_period_s"] == pytest.approx(0.02)
-    assert meta["obs_layout"][-3:] == ("ix", "iy", "iz")
+    assert meta["obs_layout"][-3:] == ("ix", "iy", "iz") and "x" not in meta["obs_layout"]   # relative
     task = meta["task_config"]
     task = json.loads(task) if isinstance(task, str) else task
     assert task["delta_limit_m"] == 0.5 and task["estimated_velocities"]
+    assert task["integral_radius_m"] == 0.5 and task["integral_limit_m_s"] == 0.3
 
 
 def test_the_interim_position_policy_flies_every_trajectory_to_its_measured_level():
     """Issue 3's targets (≤ 0.02 m, steady motors) are NOT met yet: this guards the level
-    measured when it was bundled (max 0.173 m, motor std ≤ 49 rad/s, docs/results.md) so a
+    measured when it was bundled (max 0.128 m, motor std ≤ 81 rad/s, docs/results.md) so a
     change that makes it worse fails here."""
     setup = open_setup("position", MODELS / "position.onnx")
     flights = run_position_policy(setup, select_trajectories("all"))
     report = position_report(flights, "position.onnx")
     assert report["all_completed"]
-    assert report["max_steady_state_error_m"] <= 0.2
+    assert report["max_steady_state_error_m"] <= 0.15
     stds = [s for t in report["trajectories"].values() for s in t["motor_std_rad_s"] if s is not None]
-    assert max(stds) <= 60.0                                    # min–max chatter is 160–290
+    assert max(stds) <= 100.0                                   # min–max chatter is 160–290
