@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
     parser.add_argument("--latency-ticks", type=int, default=0, metavar="N",
                         help="observe the measurement of N control periods ago (default: 0)")
+    parser.add_argument("--updates-per-step", type=float, metavar="U",
+                        help="gradient updates per environment step (default: the preset's, 0.25 for "
+                             "fast, 1 for thesis)")
     parser.add_argument("--control-period", type=float, metavar="S",
                         help="the policy's control period in seconds (default 0.02, SPEC's 50 Hz); the "
                              "episode, the target period, the discount's horizon and the updates per "
@@ -120,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, validate=args.validate,
         runtime_estimator=args.runtime_estimator,
-        control_period_s=args.control_period,
+        control_period_s=args.control_period, updates_per_step=args.updates_per_step,
         shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
         integral_limit_m_s=args.integral_limit, integral_radius_m=args.integral_radius,

@@ -106,6 +106,9 @@ class RunOptions:
     """vehicles collected from at once (default: the preset's num_envs)"""
     learning_starts: int | None = None
     """steps of uniformly random actions before the first update (default: the preset's)"""
+    updates_per_step: float | None = None
+    """gradient updates per environment step (default: the preset's; at another control
+    period scaled with it)"""
     checkpoint_every: int = 100_000
     """environment steps between checkpoints/step_N.pt; 0: only final.pt"""
     layout: str = "spec15"
@@ -163,6 +166,8 @@ class RunOptions:
             (self.seed >= 0, f"seed must be >= 0, got {self.seed}"),
             (self.learning_starts is None or self.learning_starts >= 0,
              f"learning_starts must be >= 0, got {self.learning_starts}"),
+            (self.updates_per_step is None or self.updates_per_step > 0,
+             f"updates_per_step must be > 0, got {self.updates_per_step}"),
             (self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}"),
             (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
             (self.shaping_m >= 0, f"shaping must be >= 0, got {self.shaping_m}"),
@@ -248,6 +253,8 @@ def train_config(options: RunOptions) -> td3.TD3Config:
     base = PRESETS[options.preset]
     if options.algo == "ddpg":
         base = td3.ddpg_config(base)
+    if options.updates_per_step is not None:
+        base = replace(base, updates_per_step=options.updates_per_step)
     overrides: dict[str, Any] = {"seed": options.seed}
     scale = time_scale(options)
     if scale != 1.0:        # the same horizon in seconds and the same updates per simulated second
@@ -307,8 +314,9 @@ def command_line(options: RunOptions, out: str | Path) -> str:
     if options.reward is not None:
         parts += ["--reward", options.reward]
     parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
-    for name in ("vehicle", "steps", "envs", "learning_starts", "caps_temporal", "caps_spatial",
-                 "integral_limit_m_s", "integral_radius_m", "delta_limit_m", "control_period_s"):
+    for name in ("vehicle", "steps", "envs", "learning_starts", "updates_per_step", "caps_temporal",
+                 "caps_spatial", "integral_limit_m_s", "integral_radius_m", "delta_limit_m",
+                 "control_period_s"):
         if getattr(options, name) is not None:
             flag = UNITLESS_FLAGS.get(name, name).replace('_', '-')
             parts += [f"--{flag}", str(getattr(options, name))]

@@ -208,14 +208,16 @@ def test_running_mean_averages_the_last_window_values():
 
 
 def test_a_control_period_keeps_the_run_the_same_in_seconds(tmp_path):
-    assert quad("hover", *TINY, "--checkpoint-every", 0, "--control-period", 0.004, "--out", tmp_path) == 0
+    assert quad("hover", *TINY, "--checkpoint-every", 0, "--control-period", 0.004, "--updates-per-step", 0.5,
+                "--out", tmp_path) == 0
     meta = load_policy(tmp_path / "actor.onnx").metadata
     task = json.loads(meta["task_config"])
     assert float(meta["control_period_s"]) == 0.004
     assert task["control_period_s"] == 0.004 and task["episode_steps"] == 2500      # 10 s, as SPEC's 500
     ckpt = load_checkpoint(tmp_path / "final.pt")
     assert ckpt.config.gamma == pytest.approx(0.99 ** 0.2)                          # a 2 s horizon still
-    assert ckpt.config.updates_per_step == pytest.approx(0.05)
+    assert ckpt.config.updates_per_step == pytest.approx(0.1)                      # 0.5 per 50 Hz step
     command = json.loads((tmp_path / "config.json").read_text())["command"]
-    assert "--control-period 0.004 " in command
+    assert "--updates-per-step 0.5 " in command and "--control-period 0.004 " in command
     assert quad("hover", *TINY, "--control-period", 0.5, "--out", tmp_path / "x") == 2
+    assert quad("hover", *TINY, "--updates-per-step", 0, "--out", tmp_path / "y") == 2
