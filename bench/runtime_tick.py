@@ -1,5 +1,6 @@
 """The flight runtime's tick in real time: the real `flight-runtime` process flies the SITL
-simulator process (tools.sitl_cmd, real Zenoh on loopback, 100 Hz poses, 50 Hz control) and
+simulator process (tools.sitl_cmd, real Zenoh on loopback, 100 Hz poses, control at the
+policy's period: 50 Hz for the thesis policies, 250 Hz for hover_250hz.onnx) and
 its flight log gives, per run:
 
 - `compute_p50_ms`, `compute_p99_ms`: one tick's work, pose in → driver write (take the pose,
@@ -74,7 +75,8 @@ def sitl_run(policy: str, duration: float, out: Path) -> dict:
     add_arguments(parser)
     args = parser.parse_args(["--scenario", "hover", "--policy", policy, "--duration", str(duration),
                               "--out", str(out), "--no-plots"])
-    return fly(args)["tick"]
+    report = fly(args)
+    return {**report["tick"], "control_period_s": report["control_period_s"]}
 
 
 def scheduler_jitter(spin_s: float, ticks: int = 2000, period_s: float = 0.005) -> float:
@@ -102,8 +104,9 @@ def main() -> int:
     figures = {key: statistics.median(r[key] for r in runs) for key in TARGETS}
     figures["spin_jitter_p99_ms"] = scheduler_jitter(0.0002)
     figures["sleep_jitter_p99_ms"] = scheduler_jitter(0.0)
-    print(f"runtime tick, {Path(policy).name}, {args.runs} × {args.duration:g} s real-time SITL at 50 Hz "
-          f"on {cpu_name()}")
+    rate = 1.0 / runs[0]["control_period_s"]
+    print(f"runtime tick, {Path(policy).name}, {args.runs} × {args.duration:g} s real-time SITL at "
+          f"{rate:g} Hz (the policy's period) on {cpu_name()}")
     print(f"{'figure':<22}{'median':>10}{'target':>10}   runs")
     for key, value in figures.items():
         target = TARGETS.get(key)
