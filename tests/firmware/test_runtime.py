@@ -211,8 +211,8 @@ def test_a_policy_trained_on_another_estimator_tuning_is_named_key_by_key():
 
     trained = asdict(EstimatorConfig())
     assert estimator_tuning_differences({"estimator_config": json.dumps(trained)}, EstimatorConfig()) == []
-    tuned = replace(EstimatorConfig(), attitude_jerk_psd=100.0)
+    tuned = replace(EstimatorConfig(), attitude_jerk_psd=1000.0)
     assert estimator_tuning_differences({"estimator_config": json.dumps(trained)}, tuned) == [
-        f"attitude_jerk_psd: {trained['attitude_jerk_psd']!r} → 100.0"]
+        f"attitude_jerk_psd: {trained['attitude_jerk_psd']!r} → 1000.0"]
     assert estimator_tuning_differences({"estimator_config": "not json"}, tuned) == []
     assert estimator_tuning_differences(None, tuned) == []
