@@ -83,18 +83,18 @@ class RuntimeEstimation:
 
     def __init__(self, n: int, dt: float):
         from firmware_py.estimator import PoseEstimator
+        from firmware_py.pose import PoseSample
 
         self.dt = dt
         self.estimators = [PoseEstimator() for _ in range(n)]
         self.t = np.zeros(n)
         self.out = np.zeros((4, n, 3))          # position, body velocity, euler, body rates
+        self._sample = PoseSample
 
     def feed(self, i: int, pose: np.ndarray) -> None:
         """Vehicle i's measured pose (x y z qw qx qy qz) of its current tick."""
-        from firmware_py.pose import PoseSample
-
         t = float(self.t[i])
-        sample = PoseSample(0, 0, pose[:3], pose[3:7], t)
+        sample = self._sample(0, 0, pose[:3], pose[3:7], t)
         estimate = self.estimators[i].update(sample, t)
         out = self.out
         out[0, i], out[1, i] = estimate.position, estimate.velocity_body
