@@ -48,6 +48,7 @@ from training.randomisation import Randomisation
 from training.symmetry import mirror_group
 from training.task_config import FloorContact, Task, TaskConfig
 from training.tasks import QuadEnv
+from training.validation import Validations
 from training.vector import QuadVectorEnv
 
 ALGOS = ("td3", "ddpg")
@@ -127,7 +128,7 @@ class RunOptions:
     control_period_s: float | None = None
     """the policy's control period [s] (default SPEC's 0.02); the run is kept the same in
     seconds: episode length, target period, the discount's horizon and the updates per
-    simulated second are scaled by 0.02 / period (`time_scaled`)"""
+    simulated second are scaled by 0.02 / period (`time_scale`)"""
     validate: bool = False
     """fly every checkpoint on validation flights (other than the evaluation's), keep the best
     (training.validation)"""
@@ -364,7 +365,7 @@ class Monitor:
         self.out, self.metadata, self.every = out, metadata, every
         self.next_checkpoint = every if every else math.inf
         self.checkpoints: list[Path] = []
-        self.validation = Validations(out) if validate else None
+        self.validation = Validations(out) if validate else None       # training.validation
         self.stop = False
         self.last_postfix, self.shown = 0.0, 0
         self.bar = tqdm(total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True,
@@ -393,37 +394,6 @@ class Monitor:
 
     def close(self) -> None:
         self.bar.close()
-
-
-class Validations:
-    """The validation score of each checkpoint (validation.csv); the best one as best.pt."""
-
-    def __init__(self, out: Path):
-        self.out, self.rows = out, []
-        self.best: tuple[float, Path] | None = None
-
-    def add(self, checkpoint: Path, env_steps: int) -> str:
-        import shutil
-
-        from training.validation import validate_checkpoint
-
-        result = validate_checkpoint(checkpoint)
-        score = result["score"]
-        self.rows.append({"env_steps": env_steps, "checkpoint": checkpoint.name, **result})
-        better = self.best is None or score < self.best[0]
-        if better:
-            self.best = (score, checkpoint)
-            shutil.copyfile(checkpoint, self.out / "best.pt")
-        self.write()
-        return f"validation at {env_steps} steps: score {score:.3f}{', best so far' if better else ''}"
-
-    def write(self) -> Path:
-        path = self.out / "validation.csv"
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(self.rows[0]), lineterminator="\n")
-            writer.writeheader()
-            writer.writerows(self.rows)
-        return path
 
 
 class stop_on_interrupt:

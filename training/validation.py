@@ -21,6 +21,8 @@ Lower scores are better.
 
 from __future__ import annotations
 
+import csv
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,3 +126,30 @@ def validate_checkpoint(checkpoint: str | Path) -> dict[str, Any]:
     with torch.random.fork_rng(devices=[]), tempfile.TemporaryDirectory() as tmp:
         path = export_policy(checkpoint, Path(tmp) / "actor.onnx", {})
         return validate_policy(path)
+
+
+class Validations:
+    """The validation score of each checkpoint (validation.csv); the best one as best.pt."""
+
+    def __init__(self, out: Path):
+        self.out, self.rows = out, []
+        self.best: tuple[float, Path] | None = None
+
+    def add(self, checkpoint: Path, env_steps: int) -> str:
+        result = validate_checkpoint(checkpoint)
+        score = result["score"]
+        self.rows.append({"env_steps": env_steps, "checkpoint": checkpoint.name, **result})
+        better = self.best is None or score < self.best[0]
+        if better:
+            self.best = (score, checkpoint)
+            shutil.copyfile(checkpoint, self.out / "best.pt")
+        self.write()
+        return f"validation at {env_steps} steps: score {score:.3f}{', best so far' if better else ''}"
+
+    def write(self) -> Path:
+        path = self.out / "validation.csv"
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(self.rows[0]), lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(self.rows)
+        return path
