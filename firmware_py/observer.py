@@ -12,10 +12,13 @@ builder repeats:
   with an `integral_radius_m`, only while ‖Δ‖ ≤ that radius (else the integral holds);
 - the observed Δ shortened to the policy's `delta_limit_m` when it has one (the integral
   takes the true Δ);
+- a `target_trim` (metadata; training.observation.TargetTrim): before the integral, the trim
+  offset ← clip(offset + k_i · Δ_i · dt, ±limit) per axis, only while ‖Δ‖ ≤ its radius (if
+  it has one), then the policy's Δ and integral see the target moved by the offset;
 - `prev_action`: the action applied at the previous tick, zero after a reset;
 - the hover task (a gyro rig): position held at the rig's point, velocities zero, Δ zero.
 
-`reset()` belongs to arming: the integral and the previous action start from zero as
+`reset()` belongs to arming: the integral, the trim and the previous action start from zero as
 they did at the start of every training episode.
 """
 
@@ -29,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.estimator import StateEstimate
-from training.observation import Layout, layout, layout_from_names
+from training.observation import Layout, TargetTrim, layout, layout_from_names
 
 DEFAULT_INTEGRAL_LIMIT_M_S = 2.0
 """`training.task_config.TaskConfig.integral_limit_m_s`'s default (a test keeps them equal)."""
@@ -72,7 +75,7 @@ class ObservationBuilder:
     def __init__(self, spec: str | Sequence[str] | Layout, control_period_s: float,
                  integral_limit_m_s: float = DEFAULT_INTEGRAL_LIMIT_M_S,
                  rig_position: Sequence[float] | None = None, delta_limit_m: float = 0.0,
-                 integral_radius_m: float = 0.0):
+                 integral_radius_m: float = 0.0, target_trim: TargetTrim | None = None):
         if not control_period_s > 0:
             raise ValueError(f"control_period_s = {control_period_s!r}: must be positive")
         if not integral_limit_m_s > 0:
@@ -90,6 +93,10 @@ class ObservationBuilder:
         """The observed Δ's length limit, as in training (TaskConfig.delta_limit_m; 0: off)."""
         self.rig_position = None if rig_position is None else np.array(rig_position, dtype=float)
         """The hover task: the rig's point, observed instead of the position (velocities zero)."""
+        self.target_trim = target_trim or TargetTrim()
+        self._trim_gains = [float(k) for k in self.target_trim.gains]
+        self.trim_offset = [0.0, 0.0, 0.0]
+        """How far the target the policy was last shown lies from the commanded one [m]."""
         self.int_err = np.zeros(3)
         """The position-error integral of the last observation [m s]."""
         self.prev_action = np.zeros(4)
@@ -112,14 +119,27 @@ class ObservationBuilder:
         if str(metadata.get("task", "")) == "hover":
             rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
         return cls(metadata["obs_layout"], period, limit, rig, float(task_config.get("delta_limit_m", 0.0)),
-                   float(task_config.get("integral_radius_m", 0.0)))
+                   float(task_config.get("integral_radius_m", 0.0)),
+                   TargetTrim.from_value(metadata.get("target_trim")))
 
     def reset(self) -> None:
         """Start as a training episode starts: no integral, no previous action."""
         self.int_err[:] = 0.0
         self.prev_action[:] = 0.0
         self._integral = [0.0, 0.0, 0.0]
+        self.trim_offset = [0.0, 0.0, 0.0]
         self._fresh = True
+
+    def _trim(self, delta: list[float], target: list[float], position: list[float]) -> list[float]:
+        """Δ to the trimmed target; advances the trim offset (TargetTrim) first. The sums run
+        as in training.fleet ((target + offset) − position), so both give the same bits."""
+        trim, offset = self.target_trim, self.trim_offset
+        norm = math.sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2])
+        if not (trim.radius_m > 0 and norm > trim.radius_m):
+            gains, limit, dt = self._trim_gains, trim.limit_m, self.control_period_s
+            for i in range(3):
+                offset[i] = min(max(offset[i] + gains[i] * delta[i] * dt, -limit), limit)
+        return [(target[i] + offset[i]) - position[i] for i in range(3)]
 
     def update(self, estimate: StateEstimate, target_ned, last_action=None) -> np.ndarray:
         """The observation for this tick. last_action: the action applied at the previous
@@ -128,6 +148,8 @@ class ObservationBuilder:
             position, velocity = estimate.position.tolist(), estimate.velocity_body.tolist()
             delta = [float(target_ned[0]) - position[0], float(target_ned[1]) - position[1],
                      float(target_ned[2]) - position[2]]
+            if self.target_trim.enabled and not self._fresh:
+                delta = self._trim(delta, [float(v) for v in target_ned[:3]], position)
         else:
             position, velocity, delta = self._rig, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         integral = self._integral

@@ -25,10 +25,13 @@ import argparse
 import json
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from sim.trajectories import TRAJECTORIES
+from tools.trim_args import add_trim_arguments
 from training import evaluate
+from training.observation import TargetTrim
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,6 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sensing", choices=evaluate.SENSING, default="ideal",
                         help="ideal: the policy sees the true state (default); trained: the measurement "
                              "chain it was trained with (noise, latency, estimated velocities)")
+    add_trim_arguments(parser, "overrides the policy's own (metadata target_trim; 0 0: none)")
     parser.add_argument("--json", required=True, metavar="OUT.json", help="report to write (SPEC §14)")
     parser.add_argument("--plots", metavar="DIR",
                         help="also write figures (thesis 7.3; 7.9-7.12, appendix A)")
@@ -86,6 +90,13 @@ def run(args: argparse.Namespace) -> int:
     if not pid and not args.policy:
         raise ValueError("--policy P.onnx is required (or --controller pid for the baseline, position only)")
     setup = evaluate.open_setup(args.task, None if pid else args.policy, args.vehicle)
+    if args.trim is None and (args.trim_radius is not None or args.trim_limit is not None):
+        raise ValueError("--trim-radius and --trim-limit need --trim KXY KZ")
+    if args.trim is not None:
+        if pid or args.task != "position":
+            raise ValueError("--trim trims a position policy's target")
+        limit = {} if args.trim_limit is None else {"limit_m": args.trim_limit}
+        setup = replace(setup, target_trim=TargetTrim(*args.trim, args.trim_radius or 0.0, **limit))
     for warning in setup.warnings:
         print(f"warning: {warning}")
     clock = time.perf_counter()
@@ -108,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
                    "vehicle_matches_policy": None if pid else setup.vehicle_matches,
                    "warnings": list(setup.warnings), "seed": args.seed,
                    "sensing": "ideal" if pid else args.sensing, "evaluate_wall_s": wall})
+    if setup.target_trim.enabled:
+        report["target_trim"] = setup.target_trim.to_dict()
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")

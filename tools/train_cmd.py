@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 
+from tools.trim_args import add_trim_arguments
 from training.observation import LAYOUTS
 from training.presets import PRESETS
 from training.run import ALGOS, FLOORS, RANDOMISE, RANDOMISED, REWARDS, RunOptions, run_training
@@ -100,6 +101,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the policy sees Δ = target − position shortened to at most M metres "
                              "(direction kept; the reward sees the true distance), so a far waypoint "
                              "asks for no more than a near one (default: off)")
+    add_trim_arguments(parser, "recorded in the policy's metadata (target_trim) and applied by --validate, "
+                               "quad evaluate and the runtime; the learner trains without it")
+    parser.add_argument("--trim-in-training", action="store_true",
+                        help="with --trim: the learner's episodes are trimmed too")
     parser.add_argument("--target-z", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         help="position task: training targets' z uniform in [LOW, HIGH] m, NED "
                              "(default: SPEC's -2 -1, i.e. 1–2 m up; the evaluation trajectories "
@@ -128,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
         integral_limit_m_s=args.integral_limit, integral_radius_m=args.integral_radius,
         delta_limit_m=args.delta_limit,
+        trim=args.trim, trim_radius_m=args.trim_radius, trim_limit_m=args.trim_limit,
+        trim_in_training=args.trim_in_training,
         target_z_m=args.target_z, floor=args.floor,
         progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)

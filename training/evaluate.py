@@ -42,7 +42,7 @@ from sim.state import QUAT
 from sim.trajectories import START_POSITION, TRAJECTORIES, Trajectory
 from sim.vehicle import Vehicle, bundled_vehicle, load_vehicle
 from training.fleet import Fleet, vehicle_rngs
-from training.observation import action_to_command, layout_from_names
+from training.observation import TargetTrim, action_to_command, layout_from_names
 from training.task_config import TaskConfig
 
 EPISODE_STEPS = 1200
@@ -67,6 +67,8 @@ class Setup:
     """The task configuration the policy was trained with (metadata task_config), {} if none."""
     vehicle_matches: bool | None = None
     """Whether the policy was trained on this vehicle (vehicle_sha256); None for the PID."""
+    target_trim: TargetTrim = TargetTrim()
+    """The set-point trim the policy is flown with: its metadata's unless overridden."""
 
 
 def open_setup(task: str, policy_path: str | Path | None, vehicle_path: str | Path | None = None) -> Setup:
@@ -100,8 +102,12 @@ def open_setup(task: str, policy_path: str | Path | None, vehicle_path: str | Pa
         trained = json.loads(meta.get("task_config", "{}"))
     except json.JSONDecodeError:
         trained = {}
+    try:
+        trim = TargetTrim.from_value(meta.get("target_trim"))
+    except ValueError as error:
+        raise ValueError(f"{policy_path}: metadata {error}") from None
     return Setup(policy, vehicle, vehicle_path, tuple(warnings), trained if isinstance(trained, dict) else {},
-                 meta["vehicle_sha256"] == vehicle.sha256())
+                 meta["vehicle_sha256"] == vehicle.sha256(), trim)
 
 
 def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: Any) -> TaskConfig:
@@ -117,6 +123,7 @@ def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: An
     for key in ("integral_limit_m_s", "integral_radius_m", "delta_limit_m", "substeps"):
         if key in env:
             kw[key] = env[key]
+    kw["target_trim"] = setup.target_trim
     if sensing == "trained":
         for key in ("noise", "estimated_velocities", "velocity_filter_tau_s", "runtime_estimator"):
             if key in env:

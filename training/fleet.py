@@ -68,6 +68,9 @@ class Fleet:
         self.tick = np.zeros(n, dtype=int)
         self.prev_action = np.zeros((n, 4))
         self.int_err = np.zeros((n, 3))
+        self.trim = config.target_trim
+        self.trim_offset = np.zeros((n, 3))
+        """How far the target the policy is shown lies from `target` (TaskConfig.target_trim) [m]."""
         self.episode_return = np.zeros(n)
         self.rngs: list[Rngs | None] = [None] * n
         self.sensing = Sensing(n, config.noise, config.estimated_velocities, config.velocity_filter_tau_s,
@@ -113,6 +116,7 @@ class Fleet:
         self.tick[index] = 0
         self.prev_action[index] = 0.0
         self.int_err[index] = 0.0
+        self.trim_offset[index] = 0.0
         self.episode_return[index] = 0.0
         self.sensing.reset(index, self.state[index], [self.rngs[i][1] for i in index])
         self._kinematics = self.sensing.kinematics()
@@ -165,15 +169,23 @@ class Fleet:
                 self.target[i] = self._draw_target(self.rngs[i][0])
         self.sensing.update(state, euler)
         self._kinematics = self.sensing.kinematics()
+        position = self._kinematics[0]
+        if self.trim.enabled:
+            self.trim_offset = integrate_error(self.trim_offset, self.target - position, self.dt,
+                                               self.trim.limit_m, self.trim.radius_m, self.trim.gains)
         if self.spec.has("int_err"):
-            self.int_err = integrate_error(self.int_err, self.target - self._kinematics[0], self.dt,
+            self.int_err = integrate_error(self.int_err, self.policy_target() - position, self.dt,
                                            c.integral_limit_m_s, c.integral_radius_m)
         return r, terminated, truncated
+
+    def policy_target(self) -> np.ndarray:
+        """The target the policy is shown [N, 3]: `target`, moved by the trim offset if trimmed."""
+        return self.target + self.trim_offset if self.trim.enabled else self.target
 
     def observe(self) -> np.ndarray:
         """Observations [N, D] in the configured layout (float32)."""
         pos, vel, euler, rates = self._kinematics
-        return observe(self.spec, pos, vel, euler, rates, self.target,
+        return observe(self.spec, pos, vel, euler, rates, self.policy_target(),
                        int_err=self.int_err, prev_action=self.prev_action,
                        delta_limit=self.config.delta_limit_m)
 

@@ -25,7 +25,10 @@ from `layout.slice("delta")`, never from literal indices.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+import math
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -147,17 +150,80 @@ def observe(spec: Layout, position, velocity, euler, rates, target, *,
 
 
 def integrate_error(int_err: np.ndarray, delta: np.ndarray, dt: float, limit: float,
-                    radius: float = 0.0) -> np.ndarray:
-    """One tick of the position-error integral: clip(∫ + Δ dt, ±limit) per axis [m s].
+                    radius: float = 0.0, gain=1.0) -> np.ndarray:
+    """One tick of the position-error integral: clip(∫ + gain Δ dt, ±limit) per axis [m s].
 
     radius > 0: conditional integration (an anti-windup scheme) — a vehicle whose ‖Δ‖ is
     above `radius` keeps its integral, so the transit to a far target does not wind it up
-    and, near the target, the integral holds the steady-state error alone."""
-    out = np.clip(int_err + delta * dt, -limit, limit)
+    and, near the target, the integral holds the steady-state error alone. gain: a number
+    or one per axis (the target trim's gains; 1 leaves the bits of Δ dt as they are)."""
+    out = np.clip(int_err + gain * delta * dt, -limit, limit)
     if radius > 0:
         far = np.linalg.norm(delta, axis=-1) > radius
         out[far] = int_err[far]
     return out
+
+
+@dataclass(frozen=True)
+class TargetTrim:
+    """A slow set-point integrator around the policy (off unless a gain is set).
+
+    The policy is shown the target moved by a trim offset, which integrates what the policy
+    leaves of the error: offset ← clip(offset + k ⊙ (target − position) dt, ±limit_m), with
+    k = (gain_xy, gain_xy, gain_z) and, with a radius, only while ‖target − position‖ ≤ it
+    (the transit to a new waypoint leaves it alone). A learned policy holds a steady offset
+    of a few centimetres from the target that its reward hardly sees (session 4: 12.8 cm,
+    constant over every waypoint); a trim slower than the policy's own dynamics takes it to
+    zero, as the integrator of a PI loop does, without the policy knowing. The learner
+    trains without it; it travels with the policy as metadata `target_trim` and the
+    evaluation, the validation and the runtime apply it alike."""
+
+    gain_xy_per_s: float = 0.0
+    gain_z_per_s: float = 0.0
+    radius_m: float = 0.0
+    """Integrate only while ‖Δ‖ ≤ this [m] (0: always)."""
+    limit_m: float = 0.3
+    """The largest offset per axis [m]."""
+
+    def __post_init__(self):
+        for name in ("gain_xy_per_s", "gain_z_per_s", "radius_m", "limit_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"target_trim {name} = {value!r}: must be a number >= 0")
+        if not self.limit_m > 0:
+            raise ValueError(f"target_trim limit_m = {self.limit_m!r}: must be positive")
+
+    @property
+    def enabled(self) -> bool:
+        return self.gain_xy_per_s > 0 or self.gain_z_per_s > 0
+
+    @property
+    def gains(self) -> np.ndarray:
+        return np.array([self.gain_xy_per_s, self.gain_xy_per_s, self.gain_z_per_s])
+
+    def to_dict(self) -> dict[str, float]:
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_value(cls, value: Any) -> TargetTrim:
+        """From itself, a mapping or its JSON text (a policy's metadata); None or "" is off.
+        ValueError names what is wrong."""
+        if isinstance(value, cls):
+            return value
+        if value is None or value == "":
+            return cls()
+        if isinstance(value, str):
+            try:
+                value = json.loads(value)
+            except ValueError:
+                raise ValueError(f"target_trim = {value!r} is not JSON") from None
+        if not isinstance(value, dict):
+            raise ValueError(f"target_trim = {value!r}: must be a mapping of "
+                             f"{', '.join(f.name for f in fields(cls))}")
+        unknown = set(value) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"target_trim has unknown key(s) {', '.join(sorted(unknown))}")
+        return cls(**value)
 
 
 def action_to_command(action, low: float, high: float) -> np.ndarray:

@@ -43,6 +43,7 @@ import numpy as np
 
 from training import td3
 from training.measurement import ObservationNoise
+from training.observation import TargetTrim
 from training.presets import PRESETS
 from training.randomisation import Randomisation
 from training.symmetry import mirror_group
@@ -146,6 +147,17 @@ class RunOptions:
     """conditional integration: ‖Δ‖ above which the integral holds (TaskConfig.integral_radius_m)"""
     delta_limit_m: float | None = None
     """length limit of the observed Δ (TaskConfig.delta_limit_m; default off)"""
+    trim: tuple[float, float] | None = None
+    """position task: the set-point trim's gains (xy, z) [1/s] the policy is flown with
+    (training.observation.TargetTrim): recorded as metadata target_trim, applied by the
+    validation, the evaluation and the runtime; the learner trains without it unless
+    trim_in_training"""
+    trim_radius_m: float | None = None
+    """the trim integrates only within this distance of the target (default: always)"""
+    trim_limit_m: float | None = None
+    """the trim's largest offset per axis [m] (default: TargetTrim's 0.3)"""
+    trim_in_training: bool = False
+    """the learner's episodes are trimmed too"""
     target_z_m: tuple[float, float] | None = None
     """position task: target z range [m, NED] (TaskConfig.target_z_m; default SPEC's −2 to −1)"""
     floor: str | None = None
@@ -193,6 +205,11 @@ class RunOptions:
              "shaping is for the position task (the hover reward has no target distance)"),
             (self.control_period_s is None or 0.0005 <= self.control_period_s <= 0.1,
              f"control_period_s must be within 0.0005–0.1 s, got {self.control_period_s}"),
+            (self.trim is None or self.task == Task.POSITION.value,
+             "trim is for the position task (the hover rig has no target to trim)"),
+            ((self.trim is not None) or (self.trim_radius_m is None and self.trim_limit_m is None
+                                         and not self.trim_in_training),
+             "trim_radius_m, trim_limit_m and trim_in_training need trim (its gains)"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -203,6 +220,16 @@ class RunOptions:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+        self.target_trim()      # a ValueError names a bad gain, radius or limit
+
+    def target_trim(self) -> TargetTrim:
+        """The set-point trim of these options (off without trim)."""
+        if self.trim is None:
+            return TargetTrim()
+        if len(self.trim) != 2:
+            raise ValueError(f"trim must be two gains (xy, z) [1/s], got {self.trim!r}")
+        limit = {} if self.trim_limit_m is None else {"limit_m": self.trim_limit_m}
+        return TargetTrim(float(self.trim[0]), float(self.trim[1]), self.trim_radius_m or 0.0, **limit)
 
 
 SPEC_PERIOD_S = 0.02
@@ -240,6 +267,8 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["integral_limit_m_s"] = options.integral_limit_m_s
     if options.integral_radius_m is not None:
         overrides["integral_radius_m"] = options.integral_radius_m
+    if options.trim_in_training:
+        overrides["target_trim"] = options.target_trim()
     if options.shaping_m:
         overrides["shaping_m"] = options.shaping_m
         overrides["shaping_gamma"] = train_config(options).gamma
@@ -294,7 +323,10 @@ def build(options: RunOptions) -> tuple[Any, td3.TD3Config, dict[str, Any]]:
     tconfig = task_config(options)
     config = train_config(options)
     env = make_env(tconfig, config.num_envs)
-    return env, config, task_metadata(tconfig, env)
+    metadata = task_metadata(tconfig, env)
+    if options.trim is not None:
+        metadata["target_trim"] = options.target_trim().to_dict()
+    return env, config, metadata
 
 
 def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
@@ -305,7 +337,8 @@ def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.nda
 
 
 UNITLESS_FLAGS = {"integral_limit_m_s": "integral_limit", "integral_radius_m": "integral_radius",
-                  "delta_limit_m": "delta_limit", "control_period_s": "control_period"}
+                  "delta_limit_m": "delta_limit", "control_period_s": "control_period",
+                  "trim_radius_m": "trim_radius", "trim_limit_m": "trim_limit"}
 """RunOptions fields whose `quad train` flag drops the unit."""
 
 
@@ -321,6 +354,11 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         if getattr(options, name) is not None:
             flag = UNITLESS_FLAGS.get(name, name).replace('_', '-')
             parts += [f"--{flag}", str(getattr(options, name))]
+    if options.trim is not None:
+        parts += ["--trim", *(str(k) for k in options.trim)]
+        for name in ("trim_radius_m", "trim_limit_m"):
+            if getattr(options, name) is not None:
+                parts += [f"--{UNITLESS_FLAGS[name].replace('_', '-')}", str(getattr(options, name))]
     if options.target_z_m is not None:
         parts += ["--target-z", *(str(z) for z in options.target_z_m)]
     if options.floor is not None:
@@ -338,7 +376,7 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts.append("--randomise")
         if options.randomise not in (True, "all"):
             parts.append(str(options.randomise))
-    for name in ("mocap_noise", "estimated_velocities", "runtime_estimator", "validate"):
+    for name in ("mocap_noise", "estimated_velocities", "runtime_estimator", "trim_in_training", "validate"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")
     return shlex.join([*parts, "--out", str(out)])

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from training.measurement import ObservationNoise
-from training.observation import layout
+from training.observation import TargetTrim, layout
 from training.randomisation import Randomisation
 from training.rewards import Reward
 
@@ -92,6 +92,10 @@ class TaskConfig:
     """The observed Δ is shortened to at most this length, its direction kept [m]: a far
     target looks like one this far away, so a waypoint step never asks for more than a
     step of this size does. The reward sees the true distance. 0: off (SPEC §6)."""
+    target_trim: TargetTrim = field(default_factory=TargetTrim)
+    """The set-point trim the policy is flown with (training.observation.TargetTrim; off).
+    `quad train --trim` keeps it out of the learner's episodes and records it for the
+    validation, the evaluation and the runtime."""
     shaping_m: float = 0.0
     """Potential-based shaping for training (Ng, Harada & Russell 1999): the learner gets
     r + γ Φ(s') − Φ(s) with Φ = −shaping_m · ‖target − position‖ [1/m]. It leaves the
@@ -119,6 +123,7 @@ class TaskConfig:
             value = getattr(self, name)
             if isinstance(value, dict):
                 object.__setattr__(self, name, kind(**value))
+        object.__setattr__(self, "target_trim", TargetTrim.from_value(self.target_trim))
         layout(self.layout)
         for name in ("control_period_s", "episode_steps", "target_period_steps", "substeps",
                      "integral_limit_m_s"):

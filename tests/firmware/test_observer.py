@@ -16,7 +16,7 @@ from firmware_py.observer import (
     resolve_layout,
 )
 from sim import rotations
-from training.observation import LAYOUTS, integrate_error, layout, observe
+from training.observation import LAYOUTS, TargetTrim, integrate_error, layout, observe
 from training.task_config import TaskConfig
 from training.tasks import QuadEnv
 
@@ -35,19 +35,25 @@ def test_the_defaults_are_training_s():
     assert DEFAULT_RIG_POSITION == tuple(config.hover_position_m)
 
 
-@pytest.mark.parametrize(("delta_limit", "radius"), [(0.0, 0.0), (0.4, 0.0), (0.4, 2.0)],
-                         ids=["true delta", "delta limited", "conditional integral"])
+TRIM = TargetTrim(gain_xy_per_s=2.0, gain_z_per_s=3.0, radius_m=2.2, limit_m=0.05)
+
+
+@pytest.mark.parametrize(("delta_limit", "radius", "trim"),
+                         [(0.0, 0.0, None), (0.4, 0.0, None), (0.4, 2.0, None), (0.4, 2.0, TRIM)],
+                         ids=["true delta", "delta limited", "conditional integral", "trimmed target"])
 @pytest.mark.parametrize("name", list(LAYOUTS))
-def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta_limit, radius):
+def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta_limit, radius, trim):
     """A real training Fleet (true velocities) with targets changing every 7 steps; the builder sees
     the Fleet's kinematics, its targets and the actions it applied."""
     env = QuadEnv("position", layout=name, target_period_steps=7, delta_limit_m=delta_limit,
-                  integral_radius_m=radius)
+                  integral_radius_m=radius, target_trim=trim or TargetTrim())
     obs, _ = env.reset(seed=3)
     fleet = env.fleet
-    builder = ObservationBuilder.from_metadata(
-        {"obs_layout": layout(name).obs_layout(), "control_period_s": env.config.control_period_s,
-         "task": "position", "task_config": env.config.to_dict()})
+    metadata = {"obs_layout": layout(name).obs_layout(), "control_period_s": env.config.control_period_s,
+                "task": "position", "task_config": env.config.to_dict()}
+    if trim:
+        metadata["target_trim"] = json.dumps(trim.to_dict())      # as the artifact carries it
+    builder = ObservationBuilder.from_metadata(metadata)
     if delta_limit:
         assert np.linalg.norm(obs[layout(name).slice("delta")]) == pytest.approx(delta_limit)
     builder.reset()
@@ -66,6 +72,10 @@ def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta
         assert np.abs(builder.int_err).max() > 0.1
     if radius:
         assert 0 < held < 39          # both branches of the conditional integral were taken
+    if trim:                          # the trim moved and reached its limit, as the Fleet's did
+        builder.update(as_estimate(*(a[0] for a in fleet._kinematics)), fleet.target[0], action)
+        np.testing.assert_array_equal(builder.trim_offset, fleet.trim_offset[0])
+        assert np.abs(builder.trim_offset).max() == pytest.approx(trim.limit_m)
 
 
 def test_the_hover_rig_observes_the_rig_point_and_no_velocity_as_training_does():
