@@ -11,7 +11,7 @@ import math
 import re
 from typing import Any
 
-from training.observation import GROUPS
+from training.observation import GROUPS, TargetTrim
 
 REQUIRED_KEYS = ("obs_layout", "action_low_rad_s", "action_high_rad_s", "control_period_s", "task",
                  "reward", "vehicle_sha256", "train_steps", "seed", "producer_version")
@@ -76,6 +76,11 @@ def parse_metadata(meta: dict[str, str]) -> dict[str, Any]:
     out["train_steps"], out["seed"] = _int(meta, "train_steps"), _int(meta, "seed")
     if out["train_steps"] < 0:
         raise PolicyMetadataError(f"metadata train_steps = {out['train_steps']} is negative")
+    if "target_trim" in meta:
+        try:
+            TargetTrim.from_value(meta["target_trim"])
+        except (TypeError, ValueError) as error:
+            raise PolicyMetadataError(f"metadata target_trim: {error}") from None
     if not re.fullmatch(r"[0-9a-f]{64}", meta["vehicle_sha256"]):
         raise PolicyMetadataError(f"metadata vehicle_sha256 = {meta['vehicle_sha256']!r} is not a "
                                   f"lower-case hex SHA-256")

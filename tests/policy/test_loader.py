@@ -64,6 +64,9 @@ def test_the_loader_rejects_a_model_missing_a_required_key_and_names_it(tmp_path
     ("train_steps", "1.5e5", "train_steps = '1.5e5' is not an integer"),
     ("vehicle_sha256", "abc", "vehicle_sha256 = 'abc' is not a lower-case hex SHA-256"),
     ("task", "  ", "task is empty"),
+    ("target_trim", '{"gain_xy_per_s": -1}', "target_trim: target_trim gain_xy_per_s = -1: must be a number"),
+    ("target_trim", '{"gain": 1}', "target_trim: target_trim has unknown key\\(s\\) gain"),
+    ("target_trim", "fast", "target_trim: target_trim = 'fast' is not JSON"),
 ])
 def test_the_loader_rejects_inconsistent_metadata_and_names_the_key(tmp_path, key, value, message):
     path = write_model(tmp_path / "m.onnx", VALID | {key: value})

@@ -1,8 +1,11 @@
+import json
+
 import numpy as np
 import pytest
 
 from training.observation import (
     LAYOUTS,
+    TargetTrim,
     action_to_command,
     command_to_action,
     integrate_error,
@@ -10,6 +13,7 @@ from training.observation import (
     layout_from_names,
     observe,
 )
+from training.tasks import QuadEnv
 
 
 def test_that_spec15_is_the_thesis_order():
@@ -83,3 +87,48 @@ def test_that_a_conditional_integral_holds_while_the_target_is_far():
     np.testing.assert_array_equal(out[0], before[0])
     np.testing.assert_allclose(out[1], [0.1006, 0.1, 0.1008])
     np.testing.assert_allclose(integrate_error(before, delta, 0.02, 2.0)[0], [0.106, 0.1, 0.108])
+
+
+def test_a_trim_offset_integrates_each_axis_at_its_gain_within_its_radius_and_limit():
+    trim = TargetTrim(gain_xy_per_s=0.5, gain_z_per_s=2.0, radius_m=0.2, limit_m=0.01)
+    before = np.zeros((2, 3))
+    delta = np.array([[0.1, -0.1, 0.1], [0.3, 0.0, 0.0]])          # 0.17 m (inside), 0.3 m (outside)
+    out = integrate_error(before, delta, 0.02, trim.limit_m, trim.radius_m, trim.gains)
+    np.testing.assert_allclose(out[0], [0.001, -0.001, 0.004])
+    np.testing.assert_array_equal(out[1], [0.0, 0.0, 0.0])
+    for _ in range(10):
+        out = integrate_error(out, delta, 0.02, trim.limit_m, trim.radius_m, trim.gains)
+    np.testing.assert_allclose(out[0], [0.01, -0.01, 0.01])        # at the limit
+
+
+def test_a_fleet_with_a_trim_shows_the_policy_the_moved_target_and_resets_it():
+    env = QuadEnv("position", layout="relative", target_trim={"gain_xy_per_s": 1.0, "gain_z_per_s": 1.0,
+                                                              "limit_m": 0.5})
+    env.reset(seed=1)
+    fleet = env.fleet
+    for _ in range(5):
+        obs, *_ = env.step(np.full(4, 0.1))
+    assert np.abs(fleet.trim_offset).min() > 0
+    expected = (fleet.target + fleet.trim_offset) - fleet._kinematics[0]
+    np.testing.assert_allclose(obs[layout("relative").slice("delta")], expected[0], rtol=1e-6)
+    env.reset(seed=2)
+    np.testing.assert_array_equal(fleet.trim_offset, 0.0)
+
+
+@pytest.mark.parametrize("value, message", [
+    ({"gain_xy_per_s": float("nan")}, "gain_xy_per_s = nan"),
+    ({"limit_m": 0.0}, "limit_m = 0.0: must be positive"),
+    ({"radius": 1.0}, "unknown key\\(s\\) radius"),
+    ("[1, 2]", "must be a mapping"),
+    ("{", "is not JSON"),
+])
+def test_a_bad_trim_is_refused_naming_what_is_wrong(value, message):
+    with pytest.raises(ValueError, match=message):
+        TargetTrim.from_value(value)
+
+
+def test_a_trim_round_trips_through_its_metadata_text_and_none_is_off():
+    trim = TargetTrim(0.12, 2.0, 0.5)
+    assert TargetTrim.from_value(json.dumps(trim.to_dict())) == trim
+    assert not TargetTrim.from_value(None).enabled and not TargetTrim.from_value("").enabled
+    assert trim.enabled and TargetTrim(0.0, 0.1).enabled

@@ -165,6 +165,33 @@ def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_c
     assert "--randomise mass,thrust_gain --out" in command
 
 
+def test_a_trim_is_recorded_for_deployment_and_leaves_the_learner_as_it_was(tmp_path):
+    """--trim goes into every artifact's metadata and the command; without --trim-in-training
+    the learner's episodes, hence its weights, are those of the run without it."""
+    assert quad("position", *TINY, "--checkpoint-every", 0, "--out", tmp_path / "plain") == 0
+    assert quad("position", *TINY, "--checkpoint-every", 0, "--trim", 0.12, 2.0, "--trim-radius", 0.5,
+                "--out", tmp_path / "trimmed") == 0
+    plain, trimmed = (load_checkpoint(tmp_path / d / "final.pt") for d in ("plain", "trimmed"))
+    a, b = plain.actor.state_dict(), trimmed.actor.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    meta = load_policy(tmp_path / "trimmed" / "actor.onnx").metadata
+    assert json.loads(meta["target_trim"]) == {"gain_xy_per_s": 0.12, "gain_z_per_s": 2.0,
+                                               "radius_m": 0.5, "limit_m": 0.3}
+    assert "target_trim" not in load_policy(tmp_path / "plain" / "actor.onnx").metadata
+    assert json.loads(meta["task_config"])["target_trim"]["gain_xy_per_s"] == 0.0    # the learner's
+    command = json.loads((tmp_path / "trimmed" / "config.json").read_text())["command"]
+    assert "--trim 0.12 2.0 --trim-radius 0.5 " in command
+
+
+def test_trim_in_training_trims_the_learner_s_episodes(tmp_path):
+    assert quad("position", *TINY, "--checkpoint-every", 0, "--trim", 0.5, 1.0, "--trim-in-training",
+                "--out", tmp_path) == 0
+    task = json.loads(load_policy(tmp_path / "actor.onnx").metadata["task_config"])
+    assert task["target_trim"]["gain_z_per_s"] == 1.0
+    assert "--trim 0.5 1.0 --" in json.loads((tmp_path / "config.json").read_text())["command"]
+    assert "--trim-in-training" in json.loads((tmp_path / "config.json").read_text())["command"]
+
+
 def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path, monkeypatch):
     class StopAt500(train_run.Monitor):
         def __call__(self, progress):
@@ -188,8 +215,11 @@ def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path
     (["position", "--target-z", "-1", "-2"], "target_z_m must be LOW <= HIGH"),
     (["position", "--randomise", "mass,wind"], "randomise 'mass,wind': name one or more of mass"),
     (["hover", "--vehicle", "no/such/vehicle.yaml"], "no/such/vehicle.yaml"),
+    (["hover", "--trim", "0.1", "1"], "trim is for the position task"),
+    (["position", "--trim-radius", "0.5"], "need trim (its gains)"),
+    (["position", "--trim", "0.1", "-1"], "target_trim gain_z_per_s = -1.0: must be a number >= 0"),
 ], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "negative caps",
-        "zero integral limit", "target z reversed",
+        "zero integral limit", "target z reversed", "trim for hover", "trim radius alone", "negative trim",
                     "unknown randomised parameter",
                     "missing vehicle"])
 def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, message):
