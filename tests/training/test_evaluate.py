@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from sim.vehicle import bundled_vehicle, load_vehicle
 from tools.cli import main
 from training import evaluate
 from training.export import export_policy
-from training.observation import LAYOUTS
+from training.observation import LAYOUTS, TargetTrim
 from training.td3 import TD3Config, make_state, save_checkpoint
 
 THESIS = load_vehicle(bundled_vehicle("thesis"))
@@ -209,6 +210,39 @@ def test_the_policy_observes_delta_target_minus_position_the_error_integral_and_
     assert seen[0, spec.slice("prev_action")] == pytest.approx([0, 0, 0, 0])
     assert seen[1, spec.slice("prev_action")] == pytest.approx([-1, -1, -1, -1])
     assert seen[1000, spec.slice("int_err")][2] == pytest.approx(0.0, abs=1e-3)    # on the floor: Δz ≈ 0
+
+
+def test_a_trimmed_policy_is_shown_the_target_moved_by_the_integral_of_the_error_it_leaves():
+    """The same idle flight with and without a trim: the trimmed Δ is the plain one plus the
+    offset, which integrates the plain Δ at the per-axis gains up to its limit."""
+    layout = "relative"
+    delta = LAYOUTS[layout].slice("delta")
+    plain, trimmed = Recorder(layout, [-1.0] * 4, climb=30), Recorder(layout, [-1.0] * 4, climb=30)
+    trim = TargetTrim(gain_xy_per_s=0.0, gain_z_per_s=2.0, limit_m=0.3)
+    evaluate.run_position_policy(recorder_setup(plain), [TRAJECTORIES["liftoff"]])
+    trimmed_setup = replace(recorder_setup(trimmed), target_trim=trim)
+    evaluate.run_position_policy(trimmed_setup, [TRAJECTORIES["liftoff"]])
+    d_plain = np.concatenate(plain.seen)[:, delta].astype(float)
+    d_trim = np.concatenate(trimmed.seen)[:, delta].astype(float)
+    offset, expected = np.zeros(3), [np.zeros(3)]
+    for k in range(1, len(d_plain)):
+        offset = np.clip(offset + trim.gains * d_plain[k] * 0.02, -trim.limit_m, trim.limit_m)
+        expected.append(offset.copy())
+    np.testing.assert_allclose(d_trim - d_plain, expected, atol=2e-6)
+    assert expected[-1][2] == pytest.approx(-0.3) and not np.any(np.array(expected)[:, :2])
+
+
+def test_quad_evaluate_trim_overrides_the_policy_s_and_records_it(policies, tmp_path):
+    code, _ = quad("evaluate", "position", "--policy", policies["position"], "--trajectory", "liftoff",
+                   "--trim", 0.1, 1.0, "--trim-radius", 0.5, "--json", tmp_path / "t.json")
+    assert code == 0
+    assert json.loads((tmp_path / "t.json").read_text())["target_trim"] == {
+        "gain_xy_per_s": 0.1, "gain_z_per_s": 1.0, "radius_m": 0.5, "limit_m": 0.3}
+    code, _ = quad("evaluate", "position", "--policy", policies["position"], "--trajectory", "liftoff",
+                   "--json", tmp_path / "u.json")
+    assert code == 0 and "target_trim" not in json.loads((tmp_path / "u.json").read_text())
+    assert quad("evaluate", "position", "--policy", policies["position"], "--trim-limit", 0.1,
+                "--json", tmp_path / "v.json")[0] == 2
 
 
 def test_the_attitude_limit_ends_a_flight_early_as_a_failure_but_the_floor_does_not():
