@@ -83,6 +83,12 @@ class PolicyController:
         self.action[:] = self.policy.act(self._obs)[0]
         return self.policy.rotor_speeds(self.action)
 
+    @property
+    def trim_offset(self) -> list[float] | None:
+        """How far the policy's set-point trim has moved the target [m] (None: not trimmed):
+        the steady error the policy alone would leave, a sim-to-real figure worth watching."""
+        return list(self.observer.trim_offset) if self.observer.target_trim.enabled else None
+
 
 class PidController:
     """The PID cascade of `sim.controllers.pid` fed with the estimate (a baseline, and a way to
@@ -217,6 +223,7 @@ class Runtime:
             "ready": ready, "ready_reason": reason,
             "position": row[1:4].tolist(), "target": loop.target.tolist(),
             "motors_rad_s": row[8:12].tolist(), "controller": loop.controller.name,
+            "target_trim_m": getattr(loop.controller, "trim_offset", None),
             "lockstep": self.config.lockstep, "log": str(self.log.path),
             "log_dropped_rows": self.log.dropped_rows,
             "last_transition": None if not self.events else _plain_transition(self.events[-1]),
@@ -283,6 +290,7 @@ class Runtime:
             "startup_s": self.built_s, "arm_refusal": self.arm_refusal,
             "lockstep_waits_timed_out": loop.lockstep_waits_timed_out,
             "lockstep_triggers_overwritten": getattr(loop.scheduler, "overwritten", 0),
+            "target_trim_m": getattr(loop.controller, "trim_offset", None),
         }
 
     def close(self) -> None:

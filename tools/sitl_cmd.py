@@ -236,6 +236,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
                  "ticks": int(summary.get("ticks", len(flight)))},
         "events": events,
         "arm_refusal": summary.get("arm_refusal"),
+        "target_trim_m": summary.get("target_trim_m"),
         "rejected_poses": summary.get("pose", {}).get("rejected_total"),
         "dropped_frames": summary.get("pose", {}).get("dropped_frames"),
         "frames": side.get("frames"), "poses_sent": side.get("poses_sent"),
