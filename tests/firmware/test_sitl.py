@@ -146,13 +146,15 @@ def test_pid_takes_off_and_flies_a_short_square_on_the_estimate_within_a_decimet
     assert json.loads((tmp_path / "report.json").read_text())["trajectory"] == "square"
 
 
-def test_the_bundled_position_policy_flies_square_z_on_the_runtime_s_estimate(tmp_path):
-    """The interim policy's measured level here is 5.5–8.6 cm (8.1–9.1 cm with 20 s
-    waypoints, README); issue 4's target, square_z within 5 cm, is not met yet."""
-    report = sitl(tmp_path, "--scenario", "square_z", "--segment-s", "10")   # default: the bundled one
+def test_the_bundled_position_policy_flies_square_z_on_the_runtime_s_estimate_within_5_cm(tmp_path):
+    """Issue 4's target: every square_z waypoint within 5 cm with the estimator in the loop
+    (measured 0.9 cm, 1.1–1.5 cm over noise seeds and with 10 % of the frames lost, README);
+    the policy's set-point trim, from its metadata, is at work."""
+    report = sitl(tmp_path, "--scenario", "square_z")                      # default: the bundled one
     assert report["controller"].endswith("position.onnx")
     assert report["completed"] and modes(report) == [("DISARMED", "ARMED"), ("ARMED", "FLYING")]
-    assert report["max_steady_state_error_m"] < 0.12
+    assert report["max_steady_state_error_m"] <= 0.05
+    assert report["target_trim_m"] is not None and max(map(abs, report["target_trim_m"])) > 0.01
     assert report["tick"]["deadline_misses"] == 0 and report["answer_timeouts"] == 0
 
 
