@@ -123,7 +123,7 @@ class ObservationBuilder:
                    TargetTrim.from_value(metadata.get("target_trim")))
 
     def reset(self) -> None:
-        """Start as a training episode starts: no integral, no previous action."""
+        """Start as a training episode starts: no integral, no trim, no previous action."""
         self.int_err[:] = 0.0
         self.prev_action[:] = 0.0
         self._integral = [0.0, 0.0, 0.0]
