@@ -429,6 +429,9 @@ def run_config(path: str | Path) -> int:
              " (lockstep)" if runtime.config.lockstep else "")
     if runtime.arm_refusal:
         log.warning("arming will be refused: %s", runtime.arm_refusal)
+    observer = getattr(runtime.loop.controller, "observer", None)
+    if observer is not None and observer.target_trim.enabled:
+        log.info("the policy flies with a set-point trim: %s", observer.target_trim.to_dict())
     differs = estimator_tuning_differences(runtime.policy_metadata, runtime.config.estimator)
     if differs:
         log.warning("the policy was trained on this runtime's estimator with another tuning: %s",
