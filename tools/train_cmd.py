@@ -105,6 +105,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                "quad evaluate and the runtime; the learner trains without it")
     parser.add_argument("--trim-in-training", action="store_true",
                         help="with --trim: the learner's episodes are trimmed too")
+    parser.add_argument("--start-z", type=float, metavar="Z",
+                        help="position task: training episodes start at altitude Z m, NED (e.g. -1.0: "
+                             "in the air, level within ±8°, at rest; default SPEC's -0.02, on the "
+                             "floor); the evaluation still starts on the floor")
     parser.add_argument("--target-z", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         help="position task: training targets' z uniform in [LOW, HIGH] m, NED "
                              "(default: SPEC's -2 -1, i.e. 1–2 m up; the evaluation trajectories "
@@ -135,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         delta_limit_m=args.delta_limit,
         trim=args.trim, trim_radius_m=args.trim_radius, trim_limit_m=args.trim_limit,
         trim_in_training=args.trim_in_training,
-        target_z_m=args.target_z, floor=args.floor,
+        start_z_m=args.start_z, target_z_m=args.target_z, floor=args.floor,
         progress=args.progress)
     done = run_training(options, args.out, overwrite=args.overwrite)
     s = done.summary

@@ -158,6 +158,9 @@ class RunOptions:
     """the trim's largest offset per axis [m] (default: TargetTrim's 0.3)"""
     trim_in_training: bool = False
     """the learner's episodes are trimmed too"""
+    start_z_m: float | None = None
+    """position task: where training episodes start [m, NED] (TaskConfig.start_z_m; default
+    SPEC's −0.02, on the floor); the evaluation always starts on the floor"""
     target_z_m: tuple[float, float] | None = None
     """position task: target z range [m, NED] (TaskConfig.target_z_m; default SPEC's −2 to −1)"""
     floor: str | None = None
@@ -193,6 +196,9 @@ class RunOptions:
                                          and -TaskConfig.altitude_limit_m < self.target_z_m[0]
                                          <= self.target_z_m[1] <= 0),
              f"target_z_m must be LOW <= HIGH within [-3, 0] m (NED), got {self.target_z_m}"),
+            (self.start_z_m is None or (self.task == Task.POSITION.value
+                                        and -TaskConfig.altitude_limit_m < self.start_z_m < 0),
+             f"start_z_m must be within (-3, 0) m (NED), position task only, got {self.start_z_m}"),
             (self.floor is None or self.floor in FLOORS,
              f"floor {self.floor!r}: must be one of {', '.join(FLOORS)}"),
             (self.delta_limit_m is None or self.delta_limit_m > 0,
@@ -261,6 +267,8 @@ def task_config(options: RunOptions) -> TaskConfig:
         overrides["target_z_m"] = tuple(float(z) for z in options.target_z_m)
     if options.floor is not None:
         overrides["floor"] = options.floor
+    if options.start_z_m is not None:
+        overrides["start_z_m"] = options.start_z_m
     if options.delta_limit_m is not None:
         overrides["delta_limit_m"] = options.delta_limit_m
     if options.integral_limit_m_s is not None:
@@ -338,7 +346,7 @@ def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.nda
 
 UNITLESS_FLAGS = {"integral_limit_m_s": "integral_limit", "integral_radius_m": "integral_radius",
                   "delta_limit_m": "delta_limit", "control_period_s": "control_period",
-                  "trim_radius_m": "trim_radius", "trim_limit_m": "trim_limit"}
+                  "trim_radius_m": "trim_radius", "trim_limit_m": "trim_limit", "start_z_m": "start_z"}
 """RunOptions fields whose `quad train` flag drops the unit."""
 
 
@@ -359,6 +367,8 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         for name in ("trim_radius_m", "trim_limit_m"):
             if getattr(options, name) is not None:
                 parts += [f"--{UNITLESS_FLAGS[name].replace('_', '-')}", str(getattr(options, name))]
+    if options.start_z_m is not None:
+        parts += ["--start-z", str(options.start_z_m)]
     if options.target_z_m is not None:
         parts += ["--target-z", *(str(z) for z in options.target_z_m)]
     if options.floor is not None:
