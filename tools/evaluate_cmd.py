@@ -95,8 +95,8 @@ def run(args: argparse.Namespace) -> int:
     if args.trim is not None:
         if pid or args.task != "position":
             raise ValueError("--trim trims a position policy's target")
-        limit = {} if args.trim_limit is None else {"limit_m": args.trim_limit}
-        setup = replace(setup, target_trim=TargetTrim(*args.trim, args.trim_radius or 0.0, **limit))
+        trim = TargetTrim.from_gains(args.trim, args.trim_radius, args.trim_limit)
+        setup = replace(setup, target_trim=trim)
     for warning in setup.warnings:
         print(f"warning: {warning}")
     clock = time.perf_counter()

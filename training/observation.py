@@ -205,6 +205,14 @@ class TargetTrim:
         return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
     @classmethod
+    def from_gains(cls, gains, radius_m: float | None = None, limit_m: float | None = None) -> TargetTrim:
+        """From the (xy, z) gains of `--trim` and its optional radius and limit (None: default)."""
+        if len(gains) != 2:
+            raise ValueError(f"trim must be two gains (xy, z) [1/s], got {gains!r}")
+        limit = {} if limit_m is None else {"limit_m": float(limit_m)}
+        return cls(float(gains[0]), float(gains[1]), float(radius_m or 0.0), **limit)
+
+    @classmethod
     def from_value(cls, value: Any) -> TargetTrim:
         """From itself, a mapping or its JSON text (a policy's metadata); None or "" is off.
         ValueError names what is wrong."""

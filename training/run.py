@@ -232,10 +232,7 @@ class RunOptions:
         """The set-point trim of these options (off without trim)."""
         if self.trim is None:
             return TargetTrim()
-        if len(self.trim) != 2:
-            raise ValueError(f"trim must be two gains (xy, z) [1/s], got {self.trim!r}")
-        limit = {} if self.trim_limit_m is None else {"limit_m": self.trim_limit_m}
-        return TargetTrim(float(self.trim[0]), float(self.trim[1]), self.trim_radius_m or 0.0, **limit)
+        return TargetTrim.from_gains(self.trim, self.trim_radius_m, self.trim_limit_m)
 
 
 SPEC_PERIOD_S = 0.02
