@@ -102,10 +102,7 @@ def open_setup(task: str, policy_path: str | Path | None, vehicle_path: str | Pa
         trained = json.loads(meta.get("task_config", "{}"))
     except json.JSONDecodeError:
         trained = {}
-    try:
-        trim = TargetTrim.from_value(meta.get("target_trim"))
-    except ValueError as error:
-        raise ValueError(f"{policy_path}: metadata {error}") from None
+    trim = TargetTrim.from_value(meta.get("target_trim"))     # load_policy has checked it
     return Setup(policy, vehicle, vehicle_path, tuple(warnings), trained if isinstance(trained, dict) else {},
                  meta["vehicle_sha256"] == vehicle.sha256(), trim)
 
