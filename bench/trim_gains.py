@@ -10,7 +10,7 @@ that ends early counts 1 m). docs/results.md's gain table is this command on the
 policy:
 
   python bench/trim_gains.py --policy policy/models/position.onnx \\
-      --gains 0.1,1 0.12,1 0.15,1 0.1,2 0.12,2 0.15,2 0.12,3
+      --gains 0.1,1 0.12,1 0.15,1 0.1,2 0.12,2 0.15,2 0.12,3 0.15,3
 
 `--radius` and `--limit` are the trim's (defaults: the policy's own, else 0.5 m and 0.3 m);
 `--json OUT` also writes the figures as one flat JSON object.
