@@ -60,19 +60,12 @@ from training.export import export_policy
 from training.presets import PRESETS
 from training.run import RunOptions, build, mirror_maps, task_config, task_metadata
 from training.tasks import QuadEnv
+from training.validation import HOVER_TARGET_RISE_S, HOVER_TARGET_SUCCESS, hover_target_met
 from training.vector import QuadVectorEnv
 
 IMPLS = ("ours", "ours-as-sb3", "sb3-ours", "sb3-thesis")
 DEFAULT_IMPLS = ("ours", "sb3-ours", "sb3-thesis")
-TARGET_SUCCESS = 0.99
-TARGET_RISE_S = 1.0
 EVAL_SEED = 0
-
-
-def reached(report: dict[str, Any]) -> bool:
-    """The hover target of issue 3: success ≥ 99 % and mean rise time ≤ 1.0 s."""
-    rise = report["rise_time_s"]
-    return report["success_rate"] >= TARGET_SUCCESS and rise is not None and rise <= TARGET_RISE_S
 
 
 @dataclass
@@ -123,7 +116,7 @@ class Race:
         self.eval_cpu += time.process_time() - cpu_clock
         row = {"steps": steps, "seconds": wall, "cpu_seconds": cpu, "success_rate": report["success_rate"],
                "rise_time_s": report["rise_time_s"], "never_settled": report["never_settled"],
-               "reached": reached(report)}
+               "reached": hover_target_met(report)}
         self.history.append(row)
         rise = "-" if row["rise_time_s"] is None else f"{row['rise_time_s']:.2f} s"
         self.log(f"    {steps:>8,} steps {wall:>7.1f} s: success {row['success_rate']:.0%}, rise {rise}, "
@@ -145,8 +138,10 @@ class Race:
                 "stop": self.stop_reason or "cap_steps", "evaluations": len(self.history)}
 
 
-def run_ours(preset: str, seed: int, cap_steps: int, race: Race, as_sb3: bool = False) -> dict[str, Any]:
-    env, config, metadata = build(RunOptions(task="hover", preset=preset, seed=seed, steps=cap_steps))
+def run_ours(preset: str, seed: int, cap_steps: int, race: Race, as_sb3: bool = False,
+             updates_per_step: float | None = None) -> dict[str, Any]:
+    env, config, metadata = build(RunOptions(task="hover", preset=preset, seed=seed, steps=cap_steps,
+                                             updates_per_step=updates_per_step))
     if as_sb3:
         from training.sb3_adapter import sb3_compatible
 
@@ -267,10 +262,10 @@ def main() -> None:
     for name in ("cap_steps", "eval_every", "episodes"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
-    print(f"sb3_hover: QuadHover-v0 to success ≥ {TARGET_SUCCESS:.0%} and rise ≤ {TARGET_RISE_S:g} s "
-          f"({args.episodes} episodes), evaluated every {args.eval_every:,} steps; caps {args.cap_steps:,} "
-          f"steps, {args.cap_seconds:g} s; {cpu_name()}, {os.cpu_count()} cores, "
-          f"torch {torch.__version__.split('+')[0]}, one thread")
+    print(f"sb3_hover: QuadHover-v0 to success ≥ {HOVER_TARGET_SUCCESS:.0%} and rise ≤ "
+          f"{HOVER_TARGET_RISE_S:g} s ({args.episodes} episodes), evaluated every {args.eval_every:,} "
+          f"steps; caps {args.cap_steps:,} steps, {args.cap_seconds:g} s; {cpu_name()}, "
+          f"{os.cpu_count()} cores, torch {torch.__version__.split('+')[0]}, one thread")
     warm_up()
     rows = []
     for impl in args.impls:

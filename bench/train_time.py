@@ -1,13 +1,14 @@
 """Training speed: wall-clock of `quad train hover --preset fast` to the hover target, and of
 the position task for a fixed budget.
 
-Hover: the environment and configuration of `quad train hover --preset fast --seed S`
-(training.run.build), trained by `training.td3.train` and evaluated every `--eval-every`
-environment steps through the artifact path (checkpoint → ONNX → onnxruntime) with the
-hover protocol of training/evaluate.py (100 episodes of 1200 steps from ±80°); the clock
-stops at the target of issue 3 (success ≥ 99 %, mean rise time ≤ 1.0 s). Seconds are
-training only, evaluations excluded (the race harness of bench/sb3_hover.py). Several
-seeds, one after the other; the median is the figure.
+Hover: the environment and configuration of the bundled hover command, `quad train hover
+--preset fast --seed S --updates-per-step 0.5` (training.run.build), trained by
+`training.td3.train` and evaluated every `--eval-every` environment steps through the
+artifact path (checkpoint → ONNX → onnxruntime) with the hover protocol of
+training/evaluate.py (100 episodes of 1200 steps from ±80°); the clock stops at the target
+of issue 3 (success ≥ 99 %, mean rise time ≤ 1.0 s). Seconds are training only, evaluations
+excluded (the race harness of bench/sb3_hover.py). Several seeds, one after the other; the
+median is the figure.
 
 Position: the fast preset for `--position-steps` (default 60,000) environment steps, speed
 only — the bundled position target is not reached by this recipe (docs/results.md).
@@ -33,11 +34,15 @@ from sb3_hover import Race, run_ours, warm_up
 from training.run import RunOptions, build, mirror_maps
 from training.td3 import train
 
+HOVER_UPDATES_PER_STEP = 0.5
+"""The bundled hover command's `--updates-per-step` (README): the recipe whose 5 of 5 seeds
+reach the target; the preset's own 0.25 reaches it on fewer."""
 
-def hover_to_target(seed: int, cap_steps: int, every: int, episodes: int) -> dict:
+
+def hover_to_target(seed: int, cap_steps: int, every: int, episodes: int, updates_per_step: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="train_time_") as workdir:
         race = Race(every, episodes, float("inf"), Path(workdir), {}, log=lambda line: None)
-        return run_ours("fast", seed, cap_steps, race)
+        return run_ours("fast", seed, cap_steps, race, updates_per_step=updates_per_step)
 
 
 def position_budget(steps: int, seed: int) -> dict:
@@ -56,17 +61,20 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=12_500,
                         help="hover: environment steps between evaluations (default: 12500)")
     parser.add_argument("--episodes", type=int, default=100, help="hover: evaluation episodes (default: 100)")
+    parser.add_argument("--updates-per-step", type=float, default=HOVER_UPDATES_PER_STEP,
+                        help="hover: gradient steps per environment step (default: "
+                             f"{HOVER_UPDATES_PER_STEP}, the bundled hover command's)")
     parser.add_argument("--position-steps", type=int, default=60_000,
                         help="position: environment steps of the speed run (default: 60000)")
     args = parser.parse_args()
-    print(f"train_time: preset fast; {cpu_name()}, {os.cpu_count()} cores, "
-          f"torch {torch.__version__.split('+')[0]}, one thread")
+    print(f"train_time: preset fast, hover at {args.updates_per_step} updates per step; {cpu_name()}, "
+          f"{os.cpu_count()} cores, torch {torch.__version__.split('+')[0]}, one thread")
     warm_up()
     figures: dict[str, float | None] = {}
     print(f"{'hover seed':<12}{'steps to target':>16}{'seconds':>9}{'final success':>15}{'rise [s]':>10}")
     rows = []
     for seed in args.seeds:
-        row = hover_to_target(seed, args.cap_steps, args.eval_every, args.episodes)
+        row = hover_to_target(seed, args.cap_steps, args.eval_every, args.episodes, args.updates_per_step)
         rows.append(row)
         steps, secs = row["steps_to_target"], row["seconds_to_target"]
         print(f"{seed:<12}{'not reached' if steps is None else f'{steps:,}':>16}"

@@ -74,6 +74,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(position: six random waypoint sequences, not SPEC's four; hover: 100 "
                              "episodes from seeds the evaluation does not use) and keep the best as "
                              "best.pt / best.onnx, with the scores in validation.csv")
+    parser.add_argument("--until-target", action="store_true",
+                        help="stop at the first checkpoint whose validation meets issue 3's target "
+                             "(hover: success >= 99 %% and mean rise <= 1.0 s; position: every "
+                             "validation waypoint within 2 cm with both sensings); implies --validate, "
+                             "so use a short --checkpoint-every (e.g. 12500) to stop close to it")
     parser.add_argument("--estimated-velocities", action="store_true",
                         help="observe velocities and rates differenced from the poses, as the runtime does")
     parser.add_argument("--shaping", type=float, default=0.0, metavar="K",
@@ -130,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, steps=args.steps, envs=args.envs, learning_starts=args.learning_starts,
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
-        estimated_velocities=args.estimated_velocities, validate=args.validate,
+        estimated_velocities=args.estimated_velocities, validate=args.validate or args.until_target,
+        until_target=args.until_target,
         runtime_estimator=args.runtime_estimator,
         control_period_s=args.control_period, updates_per_step=args.updates_per_step,
         shaping_m=args.shaping, smoothness=args.smoothness,

@@ -133,6 +133,9 @@ class RunOptions:
     validate: bool = False
     """fly every checkpoint on validation flights (other than the evaluation's), keep the best
     (training.validation)"""
+    until_target: bool = False
+    """with validate: stop at the first checkpoint whose validation meets issue 3's target
+    (training.validation.target_met)"""
     shaping_m: float = 0.0
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
     smoothness: float = 0.0
@@ -216,6 +219,8 @@ class RunOptions:
             ((self.trim is not None) or (self.trim_radius_m is None and self.trim_limit_m is None
                                          and not self.trim_in_training),
              "trim_radius_m, trim_limit_m and trim_in_training need trim (its gains)"),
+            (self.validate or not self.until_target,
+             "until_target needs validate (the target is judged on the validation flights)"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -383,7 +388,8 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts.append("--randomise")
         if options.randomise not in (True, "all"):
             parts.append(str(options.randomise))
-    for name in ("mocap_noise", "estimated_velocities", "runtime_estimator", "trim_in_training", "validate"):
+    for name in ("mocap_noise", "estimated_velocities", "runtime_estimator", "trim_in_training", "validate",
+                 "until_target"):
         if getattr(options, name):
             parts.append(f"--{name.replace('_', '-')}")
     return shlex.join([*parts, "--out", str(out)])
@@ -401,16 +407,18 @@ def versions() -> dict[str, str]:
 
 class Monitor:
     """The train() callback: progress bar (steps/s, the live mean return), periodic
-    checkpoints, and a stop request (Ctrl-C) honoured at the next step."""
+    checkpoints, and a stop request (Ctrl-C, or a validation that meets the target when
+    `until_target`) honoured at the next step."""
 
     def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
-                 show: bool | None, validate: bool = False):
+                 show: bool | None, validate: bool = False, until_target: bool = False):
         from tqdm import tqdm
 
         self.out, self.metadata, self.every = out, metadata, every
         self.next_checkpoint = every if every else math.inf
         self.checkpoints: list[Path] = []
         self.validation = Validations(out) if validate else None       # training.validation
+        self.until_target = until_target
         self.stop = False
         self.last_postfix, self.shown = 0.0, 0
         self.bar = tqdm(total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True,
@@ -433,6 +441,9 @@ class Monitor:
             self.checkpoints.append(path)
             if self.validation is not None:
                 self.bar.write(self.validation.add(path, progress.env_steps))
+                if self.until_target and self.validation.rows[-1]["target_met"]:
+                    self.bar.write(f"target met at {progress.env_steps} steps: stopping (--until-target)")
+                    self.stop = True
             while self.next_checkpoint <= progress.env_steps:
                 self.next_checkpoint += self.every
         return self.stop
@@ -555,7 +566,8 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
               "metadata": {k: v for k, v in metadata.items() if k != "task_config"}, "versions": versions()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
 
-    monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress, options.validate)
+    monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress, options.validate,
+                      options.until_target)
     try:
         with stop_on_interrupt(monitor):
             result = td3.train(config, env, monitor, mirror_maps(config, metadata))
@@ -588,6 +600,8 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
                "updates": result.state.n_updates, "stopped_early": result.env_steps < config.total_steps}
     if monitor.validation is not None:
         score, chosen = monitor.validation.best
-        summary["validation"] = {"best": chosen.name, "score": score}
+        met = [row["env_steps"] for row in monitor.validation.rows if row["target_met"]]
+        summary["validation"] = {"best": chosen.name, "score": score,
+                                 "target_met_at_steps": met[0] if met else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return RunResult(out, result, monitor.checkpoints, final, actor, summary, best)

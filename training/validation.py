@@ -16,6 +16,10 @@ protocol is the test, so choosing on it would fit the test: validation flies its
   evaluation uses. Score [s]: the mean rise time, an episode that tips over or never
   settles counting as the whole episode.
 
+Each validation also says whether it meets issue 3's target (`target_met`: hover success
+≥ 99 % and mean rise ≤ 1.0 s; position every validation flight's every waypoint within
+2 cm, with both sensings), which `quad train --until-target` stops at.
+
 Lower scores are better.
 """
 
@@ -34,6 +38,11 @@ from sim.trajectories import Trajectory
 
 CRASH_PENALTY_M = 1.0
 """What a validation flight that ended early scores (worse than any completed one here)."""
+HOVER_TARGET_SUCCESS = 0.99
+HOVER_TARGET_RISE_S = 1.0
+POSITION_TARGET_M = 0.02
+"""Issue 3's targets (beating SPEC §7's thesis figures): hover success ≥ 99 % with a mean
+rise time ≤ 1.0 s; position steady-state error ≤ 2 cm on every waypoint."""
 SENSINGS = ("ideal", "trained")
 
 
@@ -61,6 +70,12 @@ def validation_trajectories(v: Validation = Validation()) -> list[Trajectory]:
         waypoints = tuple((float(a), float(b), float(c)) for (a, b), c in zip(xy, z))
         out.append(Trajectory(f"validation_{i}", waypoints, v.segment_s))
     return out
+
+
+def hover_target_met(report: dict[str, Any]) -> bool:
+    """A hover report (training.evaluate.hover_report's keys) meets the hover target."""
+    rise = report["rise_time_s"]
+    return report["success_rate"] >= HOVER_TARGET_SUCCESS and rise is not None and rise <= HOVER_TARGET_RISE_S
 
 
 def flight_score(report: dict[str, Any]) -> float:
@@ -92,6 +107,7 @@ def validate_position(policy_path: str | Path, v: Validation = Validation()) -> 
                    f"{sensing}_completed": sum(r["completed"] for r in reports),
                    f"{sensing}_motor_std_max_rad_s": float(max(stds)) if stds else None}
     result["score"] = max(result[f"{s}_score_m"] for s in SENSINGS)
+    result["target_met"] = all(result[f"{s}_worst_m"] <= POSITION_TARGET_M for s in SENSINGS)
     return result
 
 
@@ -105,7 +121,8 @@ def validate_hover(policy_path: str | Path, v: HoverValidation = HoverValidation
     whole = float(run.t[-1])
     score = float(np.mean([whole if r is None else r for r in rise]))
     return {"score": score, "success_rate": report["success_rate"], "settled": report["settled"],
-            "rise_time_s": report["rise_time_s"], "rise_time_max_s": report["rise_time_max_s"]}
+            "rise_time_s": report["rise_time_s"], "rise_time_max_s": report["rise_time_max_s"],
+            "target_met": hover_target_met(report)}
 
 
 def validate_policy(policy_path: str | Path) -> dict[str, Any]:

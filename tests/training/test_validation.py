@@ -10,11 +10,13 @@ import torch
 from sim.trajectories import TRAJECTORIES
 from training.run import RunOptions, run_training
 from training.td3 import load_checkpoint
+from training import validation
 from training.validation import (
     CRASH_PENALTY_M,
     HoverValidation,
     Validation,
     flight_score,
+    hover_target_met,
     validate_hover,
     validate_position,
     validation_trajectories,
@@ -56,6 +58,39 @@ def test_the_bundled_hover_policy_s_validation_score_is_its_rise_time():
     result = validate_hover("policy/models/hover.onnx", HoverValidation(episodes=20))
     assert result["success_rate"] == 1.0 and result["settled"] == 20
     assert result["score"] == pytest.approx(result["rise_time_s"]) and 0.3 < result["score"] < 1.2
+    assert result["target_met"] == (result["rise_time_s"] <= 1.0)
+
+
+def test_the_hover_target_needs_both_success_and_rise_time():
+    assert hover_target_met({"success_rate": 0.99, "rise_time_s": 1.0})
+    assert not hover_target_met({"success_rate": 0.98, "rise_time_s": 0.5})
+    assert not hover_target_met({"success_rate": 1.0, "rise_time_s": 1.01})
+    assert not hover_target_met({"success_rate": 1.0, "rise_time_s": None})     # none settled
+
+
+def test_until_target_stops_at_the_first_validation_that_meets_it(tmp_path, monkeypatch):
+    """The training is real; the validation is told to pass from the second checkpoint on."""
+    calls = []
+
+    def fake_validation(checkpoint):
+        calls.append(checkpoint)
+        return {"score": 1.0 / len(calls), "target_met": len(calls) >= 2}
+
+    monkeypatch.setattr(validation, "validate_checkpoint", fake_validation)
+    options = RunOptions(task="hover", preset="fast", steps=4000, learning_starts=500, checkpoint_every=1000,
+                         progress=False, validate=True, until_target=True)
+    run = run_training(options, tmp_path / "run")
+    assert len(calls) == 2 and [p.name for p in run.checkpoints] == ["step_1008.pt", "step_2000.pt"]
+    assert run.summary["stopped_early"] and run.summary["env_steps"] == 2000
+    assert run.summary["validation"]["target_met_at_steps"] == 2000
+    assert run.summary["validation"]["best"] == "step_2000.pt"
+    command = json.loads((tmp_path / "run" / "config.json").read_text())["command"]
+    assert command.endswith(f"--validate --until-target --out {tmp_path / 'run'}")
+
+
+def test_until_target_needs_validation():
+    with pytest.raises(ValueError, match="until_target needs validate"):
+        RunOptions(task="hover", until_target=True)
 
 
 def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp_path):
@@ -73,7 +108,8 @@ def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp
     assert int(rows[-1]["env_steps"]) == chosen.summary["env_steps"]
     scores = [float(r["score"]) for r in rows]
     best = rows[int(np.argmin(scores))]["checkpoint"]
-    assert chosen.summary["validation"] == {"best": best, "score": pytest.approx(min(scores))}
+    assert chosen.summary["validation"] == {"best": best, "score": pytest.approx(min(scores)),
+                                            "target_met_at_steps": None}
     kept = tmp_path / "validated" / "checkpoints" / best
     assert (tmp_path / "validated" / "best.pt").read_bytes() == kept.read_bytes()
     assert chosen.best is not None and chosen.best.exists()
