@@ -171,7 +171,7 @@ def run_sb3(impl: str, preset: str, seed: int, cap_steps: int, race: Race) -> di
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from training.sb3_adapter import SB3VecEnv, exploration_noise, sb3_kwargs, sb3_state
+    from training.sb3_adapter import SB3VecEnv, exploration_noise, sb3_kwargs, sb3_state, silent_logger
 
     config, dropped = sb3_config(impl, preset, seed, cap_steps)
     for line in dropped:
@@ -192,6 +192,7 @@ def run_sb3(impl: str, preset: str, seed: int, cap_steps: int, race: Race) -> di
         def _on_step(self) -> bool:
             return not race.step(self.model.num_timesteps, write)
 
+    model.set_logger(silent_logger())
     race.start()
     model.learn(total_timesteps=cap_steps, callback=Evaluate())
     return race.finish(model.num_timesteps, write)

@@ -93,6 +93,14 @@ def sb3_kwargs(config: TD3Config, num_envs: int = 1) -> dict[str, Any]:
     }
 
 
+def silent_logger():
+    """An SB3 logger that writes nowhere: with verbose 0 and no log folder, `learn()` would
+    create a new /tmp/SB3-<date> folder on every call and leave it behind."""
+    from stable_baselines3.common.logger import Logger
+
+    return Logger(folder=None, output_formats=[])
+
+
 def exploration_noise(config: TD3Config, act_dim: int):
     """SB3's Gaussian action noise of `config` (SB3 adds it in [-1, 1] units, as ours)."""
     return NormalActionNoise(np.zeros(act_dim), np.full(act_dim, config.exploration_noise))

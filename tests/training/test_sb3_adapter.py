@@ -23,6 +23,7 @@ from training.sb3_adapter import (  # noqa: E402  (after the importorskip)
     sb3_compatible,
     sb3_kwargs,
     sb3_state,
+    silent_logger,
     update_schedule,
 )
 
@@ -86,6 +87,7 @@ def trained_sb3():
     tconfig = task_config(RunOptions(task="hover"))
     env = QuadEnv("hover", config=tconfig)
     model = sb3.TD3("MlpPolicy", env, action_noise=exploration_noise(SMALL, 4), **sb3_kwargs(SMALL))
+    model.set_logger(silent_logger())
     model.learn(total_timesteps=400)
     return model, task_metadata(tconfig, env)
 
@@ -171,14 +173,20 @@ def test_that_the_batched_env_in_sb3s_api_steps_as_sb3s_own_dummy_vec_env():
         ours.set_attr("x", 1, indices=[0])
 
 
-def test_that_sb3_trains_on_the_batched_env():
+def test_that_sb3_trains_on_the_batched_env(tmp_path, monkeypatch):
+    """… and, with our silent logger, leaves no SB3-<date> folder in the temp directory."""
+    import tempfile
+
     from training.sb3_adapter import SB3VecEnv
     from training.vector import QuadVectorEnv
 
     config = replace(SMALL, num_envs=4, updates_per_step=0.5)
     env = SB3VecEnv(QuadVectorEnv(4, "hover", config=task_config(RunOptions(task="hover"))))
     model = sb3.TD3("MlpPolicy", env, action_noise=exploration_noise(config, 4), **sb3_kwargs(config, 4))
+    model.set_logger(silent_logger())
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     model.learn(total_timesteps=200)
     assert model.num_timesteps == 200
+    assert list(tmp_path.iterdir()) == []
     assert model._n_updates == (200 - 48) // 4 * 2      # 2 gradient steps per vector step once learning
     assert model.replay_buffer.size() == 200 // 4

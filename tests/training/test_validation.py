@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from sim.trajectories import TRAJECTORIES
+from training import validation
 from training.run import RunOptions, run_training
 from training.td3 import load_checkpoint
-from training import validation
 from training.validation import (
     CRASH_PENALTY_M,
     HoverValidation,
