@@ -135,7 +135,7 @@ class RunOptions:
     (training.validation)"""
     until_target: bool = False
     """with validate: stop at the first checkpoint whose validation meets issue 3's target
-    (training.validation.target_met)"""
+    (the `target_met` of training.validation's results)"""
     shaping_m: float = 0.0
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
     smoothness: float = 0.0

@@ -52,6 +52,7 @@ def test_the_bundled_policy_s_validation_score_is_its_evaluation_level():
         assert result[f"{sensing}_completed"] == 2
         assert 0.0 < result[f"{sensing}_score_m"] < 0.04
     assert result["score"] == max(result["ideal_score_m"], result["trained_score_m"])
+    assert result["target_met"] == (max(result["ideal_worst_m"], result["trained_worst_m"]) <= 0.02)
 
 
 def test_the_bundled_hover_policy_s_validation_score_is_its_rise_time():
