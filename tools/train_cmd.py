@@ -121,6 +121,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--floor", choices=list(FLOORS),
                         help="what touching the floor does in training: terminate (SPEC §6, the "
                              "default) or carry (the vehicle rests on it, as in evaluation)")
+    parser.add_argument("--init-from", metavar="CKPT",
+                        help="fine-tune: start from this checkpoint's actor, critics and targets "
+                             "(same task, layout and network sizes; fresh optimisers and replay; the "
+                             "first --learning-starts steps are flown by its actor, not at random)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the run into")
     parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
     bar = parser.add_mutually_exclusive_group()
@@ -136,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every, layout=args.layout, randomise=args.randomise,
         mocap_noise=args.mocap_noise, latency_ticks=args.latency_ticks,
         estimated_velocities=args.estimated_velocities, validate=args.validate or args.until_target,
-        until_target=args.until_target,
+        until_target=args.until_target, init_from=args.init_from,
         runtime_estimator=args.runtime_estimator,
         control_period_s=args.control_period, updates_per_step=args.updates_per_step,
         shaping_m=args.shaping, smoothness=args.smoothness,

@@ -136,6 +136,9 @@ class RunOptions:
     until_target: bool = False
     """with validate: stop at the first checkpoint whose validation meets issue 3's target
     (the `target_met` of training.validation's results)"""
+    init_from: str | None = None
+    """fine-tune: start from this checkpoint's networks (training.td3.warm_start; same task,
+    layout and network sizes), recorded in the metadata as init_from and init_env_steps"""
     shaping_m: float = 0.0
     """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
     smoothness: float = 0.0
@@ -221,6 +224,8 @@ class RunOptions:
              "trim_radius_m, trim_limit_m and trim_in_training need trim (its gains)"),
             (self.validate or not self.until_target,
              "until_target needs validate (the target is judged on the validation flights)"),
+            (self.init_from is None or Path(self.init_from).is_file(),
+             f"init_from {self.init_from!r}: no such checkpoint file"),
         ]
         if self.task == Task.HOVER.value and self.reward is not None:
             checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
@@ -336,7 +341,20 @@ def build(options: RunOptions) -> tuple[Any, td3.TD3Config, dict[str, Any]]:
     metadata = task_metadata(tconfig, env)
     if options.trim is not None:
         metadata["target_trim"] = options.target_trim().to_dict()
+    if options.init_from is not None:
+        metadata.update(initial_metadata(options.init_from, metadata))
     return env, config, metadata
+
+
+def initial_metadata(path: str | Path, metadata: dict[str, Any]) -> dict[str, Any]:
+    """init_from and init_env_steps of a fine-tuning run; ValueError if the checkpoint was
+    trained on another task or observation layout (its networks would not mean the same)."""
+    saved = td3.load_checkpoint(path)
+    for key in ("task", "obs_layout"):
+        if saved.metadata.get(key) != metadata.get(key):
+            raise ValueError(f"init_from {path}: its {key} is {saved.metadata.get(key)!r}, this run's is "
+                             f"{metadata.get(key)!r}")
+    return {"init_from": str(path), "init_env_steps": saved.env_steps}
 
 
 def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
@@ -375,6 +393,8 @@ def command_line(options: RunOptions, out: str | Path) -> str:
         parts += ["--target-z", *(str(z) for z in options.target_z_m)]
     if options.floor is not None:
         parts += ["--floor", options.floor]
+    if options.init_from is not None:
+        parts += ["--init-from", options.init_from]
     parts += ["--checkpoint-every", str(options.checkpoint_every)]
     if options.layout != "spec15":
         parts += ["--layout", options.layout]
@@ -570,7 +590,7 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
                       options.until_target)
     try:
         with stop_on_interrupt(monitor):
-            result = td3.train(config, env, monitor, mirror_maps(config, metadata))
+            result = td3.train(config, env, monitor, mirror_maps(config, metadata), options.init_from)
     finally:
         monitor.close()
     final = td3.save_checkpoint(out / "final.pt", result.state, obs_stats=result.obs_stats,

@@ -422,11 +422,15 @@ class TrainResult:
 
 
 def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | None = None,
-          mirror: tuple[np.ndarray, np.ndarray] | None = None) -> TrainResult:
-    """Train from scratch; reproducible from config.seed. A callback returning True stops early.
+          mirror: tuple[np.ndarray, np.ndarray] | None = None,
+          initial: str | Path | None = None) -> TrainResult:
+    """Train from scratch, or from the checkpoint `initial` (fine-tuning: `warm_start`);
+    reproducible from config.seed. A callback returning True stops early.
 
     `env` is a Gymnasium env or a batched one (attribute `num_envs`, arrays [N, ...], finished
-    episodes reset by the env itself, Gymnasium's SAME_STEP or NEXT_STEP convention)."""
+    episodes reset by the env itself, Gymnasium's SAME_STEP or NEXT_STEP convention). From a
+    checkpoint, the first `learning_starts` steps are collected by its actor with exploration
+    noise rather than by uniform random actions, which would only crash a flying policy."""
     torch.manual_seed(config.seed)
     torch.set_num_threads(config.torch_threads)
     rng = np.random.default_rng(config.seed)
@@ -443,13 +447,16 @@ def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | 
     state = make_state(config, obs.shape[1], low, high, mirror)
     buffer = ReplayBuffer(min(config.buffer_size, config.total_steps), obs.shape[1], len(low))
     stats = RunningMeanStd(obs.shape[1]) if config.normalize_observations else None
+    if initial is not None:
+        saved_stats = warm_start(state, initial)
+        stats = saved_stats if stats is not None and saved_stats is not None else stats
 
     ep_return, ep_length = np.zeros(n), np.zeros(n, np.int64)
     returns, lengths, end_steps, step_rewards = [], [], [], []
     valid = np.ones(n, bool)   # NEXT_STEP: the step after an episode's end is a reset, not a transition
     steps, owed, metrics, start = 0, 0.0, {}, time.perf_counter()
     while steps < config.total_steps:
-        if steps < config.learning_starts:
+        if steps < config.learning_starts and initial is None:
             actions = rng.uniform(low, high, (n, len(low))).astype(np.float32)
         else:
             with torch.no_grad():
@@ -531,6 +538,21 @@ def save_checkpoint(path: str | Path, state: TD3State, *, obs_stats: RunningMean
                 "mirror": None if (maps := state.actor.mirror_maps()) is None else [m.tolist() for m in maps],
                 "metadata": dict(metadata or {})}, path)
     return path
+
+
+def warm_start(state: TD3State, path: str | Path) -> RunningMeanStd | None:
+    """Copy a checkpoint's actor, critics and both targets into `state` (its optimisers stay
+    fresh); returns its observation statistics. ValueError names a network that does not fit."""
+    data = torch.load(Path(path), weights_only=True)
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+    for name in ("actor", "actor_target", "critic", "critic_target"):
+        try:
+            getattr(state, name).load_state_dict(data[name])
+        except RuntimeError as error:
+            first = str(error).strip().splitlines()[-1].strip()
+            raise ValueError(f"{path}: its {name} does not fit this run's network ({first})") from None
+    return load_checkpoint(path).obs_stats
 
 
 def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:

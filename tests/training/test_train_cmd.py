@@ -220,12 +220,17 @@ def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path
     (["position", "--trim-radius", "0.5"], "need trim (its gains)"),
     (["position", "--trim", "0.1", "-1"], "target_trim gain_z_per_s = -1.0: must be a number >= 0"),
     (["hover", "--start-z", "-1"], "start_z_m must be within (-3, 0) m (NED), position task only"),
+    (["hover", "--until-target"], None),
+    (["hover", "--init-from", "no/such.pt"], "init_from 'no/such.pt': no such checkpoint file"),
 ], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "negative caps",
-        "zero integral limit", "target z reversed", "trim for hover", "trim radius alone", "negative trim",
-        "start z for hover",
-                    "unknown randomised parameter",
-                    "missing vehicle"])
+        "zero integral limit", "target z reversed", "unknown randomised parameter", "missing vehicle",
+        "trim for hover", "trim radius alone", "negative trim", "start z for hover", "until target alone",
+        "missing init checkpoint"])
 def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, message):
+    if message is None:       # not bad: --until-target implies --validate
+        with pytest.raises(ValueError, match="until_target needs validate"):
+            RunOptions(task="hover", until_target=True)
+        return
     assert quad(*argv, "--out", tmp_path / "run") == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
@@ -234,6 +239,42 @@ def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, mess
 def test_a_folder_with_a_previous_run_is_refused_without_overwrite(hover_run, capsys):
     assert quad("hover", *TINY, "--out", hover_run) == 2
     assert "is not empty" in capsys.readouterr().err
+
+
+def test_fine_tuning_starts_from_the_checkpoint_and_says_so(hover_run, tmp_path):
+    """No update within the run (learning_starts ≥ steps): its networks are the checkpoint's."""
+    start = hover_run / "final.pt"
+    out = tmp_path / "tuned"
+    assert quad("hover", "--preset", "fast", "--steps", 320, "--learning-starts", 1000, "--no-progress",
+                "--checkpoint-every", 0, "--init-from", start, "--out", out) == 0
+    before, after = torch.load(start, weights_only=True), torch.load(out / "final.pt", weights_only=True)
+    for name in ("actor", "actor_target", "critic", "critic_target"):
+        assert all(torch.equal(before[name][k], after[name][k]) for k in before[name]), name
+    assert after["metadata"]["init_from"] == str(start)
+    assert after["metadata"]["init_env_steps"] == before["env_steps"]
+    assert load_policy(out / "actor.onnx").metadata["init_from"] == str(start)
+    command = json.loads((out / "config.json").read_text())["command"]
+    assert f"--init-from {start}" in command
+
+
+def test_fine_tuning_trains_on_from_the_checkpoint(hover_run, tmp_path):
+    start = hover_run / "final.pt"
+    tuned = run_training(RunOptions(task="hover", steps=640, learning_starts=320, checkpoint_every=0,
+                                    progress=False, init_from=str(start)), tmp_path / "tuned")
+    assert tuned.result.state.n_updates > 0
+    before = torch.load(start, weights_only=True)["actor"]
+    after = tuned.result.state.actor.state_dict()
+    moved = [k for k in before if not torch.equal(before[k], after[k])]
+    assert moved and all(k.startswith("net.") for k in moved)      # weights moved, buffers not
+
+
+def test_fine_tuning_refuses_a_checkpoint_of_another_task_or_network(hover_run, tmp_path):
+    start = str(hover_run / "final.pt")
+    with pytest.raises(ValueError, match="its task is 'hover', this run's is 'position'"):
+        run_training(RunOptions(task="position", steps=320, init_from=start, progress=False), tmp_path / "a")
+    with pytest.raises(ValueError, match="its actor does not fit this run's network"):
+        run_training(RunOptions(task="hover", preset="thesis", steps=320, init_from=start, progress=False),
+                     tmp_path / "b")
 
 
 def test_running_mean_averages_the_last_window_values():
