@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--updates-per-step", type=float, metavar="U",
                         help="gradient updates per environment step (default: the preset's, 0.25 for "
                              "fast, 1 for thesis)")
+    parser.add_argument("--learning-rate", type=float, metavar="LR",
+                        help="Adam learning rate of the actor and the critics (default: the preset's, "
+                             "1e-3 for fast, 7e-4 for thesis; lower to fine-tune with --init-from)")
     parser.add_argument("--control-period", type=float, metavar="S",
                         help="the policy's control period in seconds (default 0.02, SPEC's 50 Hz); the "
                              "episode, the target period, the discount's horizon and the updates per "
@@ -143,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         until_target=args.until_target, init_from=args.init_from,
         runtime_estimator=args.runtime_estimator,
         control_period_s=args.control_period, updates_per_step=args.updates_per_step,
+        learning_rate=args.learning_rate,
         shaping_m=args.shaping, smoothness=args.smoothness,
         caps_temporal=args.caps_temporal, caps_spatial=args.caps_spatial,
         integral_limit_m_s=args.integral_limit, integral_radius_m=args.integral_radius,

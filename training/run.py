@@ -111,6 +111,8 @@ class RunOptions:
     updates_per_step: float | None = None
     """gradient updates per environment step (default: the preset's; at another control
     period scaled with it)"""
+    learning_rate: float | None = None
+    """Adam learning rate of the actor and the critics (default: the preset's)"""
     checkpoint_every: int = 100_000
     """environment steps between checkpoints/step_N.pt; 0: only final.pt"""
     layout: str = "spec15"
@@ -190,6 +192,8 @@ class RunOptions:
              f"learning_starts must be >= 0, got {self.learning_starts}"),
             (self.updates_per_step is None or self.updates_per_step > 0,
              f"updates_per_step must be > 0, got {self.updates_per_step}"),
+            (self.learning_rate is None or self.learning_rate > 0,
+             f"learning_rate must be > 0, got {self.learning_rate}"),
             (self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}"),
             (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
             (self.shaping_m >= 0, f"shaping must be >= 0, got {self.shaping_m}"),
@@ -301,6 +305,8 @@ def train_config(options: RunOptions) -> td3.TD3Config:
     if options.updates_per_step is not None:
         base = replace(base, updates_per_step=options.updates_per_step)
     overrides: dict[str, Any] = {"seed": options.seed}
+    if options.learning_rate is not None:
+        overrides.update(actor_lr=options.learning_rate, critic_lr=options.learning_rate)
     scale = time_scale(options)
     if scale != 1.0:        # the same horizon in seconds and the same updates per simulated second
         overrides.update(gamma=base.gamma ** (1.0 / scale), updates_per_step=base.updates_per_step / scale)
@@ -376,8 +382,8 @@ def command_line(options: RunOptions, out: str | Path) -> str:
     if options.reward is not None:
         parts += ["--reward", options.reward]
     parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
-    for name in ("vehicle", "steps", "envs", "learning_starts", "updates_per_step", "caps_temporal",
-                 "caps_spatial", "integral_limit_m_s", "integral_radius_m", "delta_limit_m",
+    for name in ("vehicle", "steps", "envs", "learning_starts", "updates_per_step", "learning_rate",
+                 "caps_temporal", "caps_spatial", "integral_limit_m_s", "integral_radius_m", "delta_limit_m",
                  "control_period_s"):
         if getattr(options, name) is not None:
             flag = UNITLESS_FLAGS.get(name, name).replace('_', '-')

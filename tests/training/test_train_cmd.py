@@ -148,10 +148,11 @@ def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_c
     assert quad("position", *TINY, "--checkpoint-every", 0, "--layout", "spec15+int_err",
                 "--caps-temporal", 0.1, "--caps-spatial", 0.02, "--integral-limit", 0.3,
                 "--target-z", -2.7, -0.3, "--floor", "carry", "--randomise", "mass,thrust_gain",
-                "--delta-limit", 0.5, "--integral-radius", 0.2, "--start-z", -1.0,
+                "--delta-limit", 0.5, "--integral-radius", 0.2, "--start-z", -1.0, "--learning-rate", 3e-4,
                 "--out", tmp_path) == 0
     ckpt = load_checkpoint(tmp_path / "final.pt")
     assert ckpt.config.smooth_temporal == 0.1 and ckpt.config.smooth_spatial == 0.02
+    assert ckpt.config.actor_lr == ckpt.config.critic_lr == 3e-4
     task = json.loads(load_policy(tmp_path / "actor.onnx").metadata["task_config"])
     assert task["integral_limit_m_s"] == 0.3 and task["target_z_m"] == [-2.7, -0.3]
     assert task["floor"] == "carry" and task["delta_limit_m"] == 0.5 and task["integral_radius_m"] == 0.2
@@ -159,7 +160,7 @@ def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_c
     assert task["randomisation"] == {"mass_rel": 0.1, "thrust_gain_rel": 0.1, "inertia_rel": 0.0,
                                      "motor_lag_tau_s": None}
     command = json.loads((tmp_path / "config.json").read_text())["command"]
-    assert ("--caps-temporal 0.1 --caps-spatial 0.02 --integral-limit 0.3 --integral-radius 0.2 "
+    assert ("--learning-rate 0.0003 --caps-temporal 0.1 --caps-spatial 0.02 --integral-limit 0.3 --integral-radius 0.2 "
             "--delta-limit 0.5 "
             "--start-z -1.0 --target-z -2.7 -0.3 "
             "--floor carry") in command
@@ -220,12 +221,13 @@ def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path
     (["position", "--trim-radius", "0.5"], "need trim (its gains)"),
     (["position", "--trim", "0.1", "-1"], "target_trim gain_z_per_s = -1.0: must be a number >= 0"),
     (["hover", "--start-z", "-1"], "start_z_m must be within (-3, 0) m (NED), position task only"),
+    (["hover", "--learning-rate", "0"], "learning_rate must be > 0, got 0.0"),
     (["hover", "--until-target"], None),
     (["hover", "--init-from", "no/such.pt"], "init_from 'no/such.pt': no such checkpoint file"),
 ], ids=["unknown preset", "reward for hover", "negative steps", "no envs", "negative caps",
         "zero integral limit", "target z reversed", "unknown randomised parameter", "missing vehicle",
-        "trim for hover", "trim radius alone", "negative trim", "start z for hover", "until target alone",
-        "missing init checkpoint"])
+        "trim for hover", "trim radius alone", "negative trim", "start z for hover", "zero learning rate",
+        "until target alone", "missing init checkpoint"])
 def test_bad_arguments_exit_with_code_2_and_say_why(tmp_path, capsys, argv, message):
     if message is None:       # not bad: --until-target implies --validate
         with pytest.raises(ValueError, match="until_target needs validate"):
