@@ -160,20 +160,31 @@ def run_ours(preset: str, seed: int, cap_steps: int, race: Race, as_sb3: bool = 
         path, result.state, obs_stats=result.obs_stats, env_steps=result.env_steps, metadata=metadata))
 
 
-def sb3_config(impl: str, preset: str, seed: int, cap_steps: int) -> tuple[td3.TD3Config, list[str]]:
+def base_config(impl: str, preset: str, updates_per_step: float | None = None) -> td3.TD3Config:
+    """The recipe an implementation runs: the thesis preset for sb3-thesis, else `preset`
+    with `updates_per_step` over it (None: the preset's)."""
+    if impl == "sb3-thesis":
+        return PRESETS["thesis"]
+    base = PRESETS[preset]
+    return base if updates_per_step is None else replace(base, updates_per_step=updates_per_step)
+
+
+def sb3_config(impl: str, preset: str, seed: int, cap_steps: int,
+               updates_per_step: float | None = None) -> tuple[td3.TD3Config, list[str]]:
     from training.sb3_adapter import sb3_compatible
 
-    base = PRESETS["thesis"] if impl == "sb3-thesis" else PRESETS[preset]
+    base = base_config(impl, preset, updates_per_step)
     return sb3_compatible(replace(base, seed=seed, total_steps=cap_steps))
 
 
-def run_sb3(impl: str, preset: str, seed: int, cap_steps: int, race: Race) -> dict[str, Any]:
+def run_sb3(impl: str, preset: str, seed: int, cap_steps: int, race: Race,
+            updates_per_step: float | None = None) -> dict[str, Any]:
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
 
     from training.sb3_adapter import SB3VecEnv, exploration_noise, sb3_kwargs, sb3_state, silent_logger
 
-    config, dropped = sb3_config(impl, preset, seed, cap_steps)
+    config, dropped = sb3_config(impl, preset, seed, cap_steps, updates_per_step)
     for line in dropped:
         race.log(f"    SB3 cannot: {line}")
     tconfig = task_config(RunOptions(task="hover", preset=preset, seed=seed))
@@ -207,12 +218,13 @@ def run_one(impl: str, preset: str, seed: int, args) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix=f"sb3_hover_{impl}_") as workdir:
         race = Race(args.eval_every, args.episodes, args.cap_seconds, Path(workdir), {})
         if impl.startswith("ours"):
-            return run_ours(preset, seed, args.cap_steps, race, as_sb3=impl == "ours-as-sb3")
-        return run_sb3(impl, preset, seed, args.cap_steps, race)
+            return run_ours(preset, seed, args.cap_steps, race, as_sb3=impl == "ours-as-sb3",
+                            updates_per_step=args.updates_per_step)
+        return run_sb3(impl, preset, seed, args.cap_steps, race, args.updates_per_step)
 
 
-def describe(impl: str, preset: str) -> str:
-    config = PRESETS["thesis"] if impl == "sb3-thesis" else PRESETS[preset]
+def describe(impl: str, preset: str, updates_per_step: float | None = None) -> str:
+    config = base_config(impl, preset, updates_per_step)
     name = "thesis" if impl == "sb3-thesis" else preset
     return (f"{impl}: {name} ({'-'.join(map(str, config.actor_hidden))}, lr {config.actor_lr:g}, "
             f"batch {config.batch_size}, {config.num_envs} env{'s' if config.num_envs > 1 else ''}, "
@@ -259,6 +271,9 @@ def main() -> None:
                         help="environment steps between evaluations (default: 10000)")
     parser.add_argument("--episodes", type=int, default=100,
                         help="hover evaluation episodes (default: 100, the protocol's)")
+    parser.add_argument("--updates-per-step", type=float, metavar="U",
+                        help="gradient steps per environment step for ours, ours-as-sb3 and sb3-ours "
+                             "(default: the preset's; the bundled hover command uses 0.5)")
     args = parser.parse_args()
     for name in ("cap_steps", "eval_every", "episodes"):
         if getattr(args, name) < 1:
@@ -270,7 +285,7 @@ def main() -> None:
     warm_up()
     rows = []
     for impl in args.impls:
-        print(describe(impl, args.preset), flush=True)
+        print(describe(impl, args.preset, args.updates_per_step), flush=True)
         for seed in args.seeds:
             print(f"  seed {seed}", flush=True)
             rows.append({"impl": impl, "seed": seed, **run_one(impl, args.preset, seed, args)})

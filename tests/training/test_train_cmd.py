@@ -160,8 +160,8 @@ def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_c
     assert task["randomisation"] == {"mass_rel": 0.1, "thrust_gain_rel": 0.1, "inertia_rel": 0.0,
                                      "motor_lag_tau_s": None}
     command = json.loads((tmp_path / "config.json").read_text())["command"]
-    assert ("--learning-rate 0.0003 --caps-temporal 0.1 --caps-spatial 0.02 --integral-limit 0.3 --integral-radius 0.2 "
-            "--delta-limit 0.5 "
+    assert ("--learning-rate 0.0003 --caps-temporal 0.1 --caps-spatial 0.02 --integral-limit 0.3 "
+            "--integral-radius 0.2 --delta-limit 0.5 "
             "--start-z -1.0 --target-z -2.7 -0.3 "
             "--floor carry") in command
     assert "--randomise mass,thrust_gain --out" in command
