@@ -552,7 +552,17 @@ def warm_start(state: TD3State, path: str | Path) -> RunningMeanStd | None:
         except RuntimeError as error:
             first = str(error).strip().splitlines()[-1].strip()
             raise ValueError(f"{path}: its {name} does not fit this run's network ({first})") from None
-    return load_checkpoint(path).obs_stats
+    return saved_obs_stats(data)
+
+
+def saved_obs_stats(data: dict[str, Any]) -> RunningMeanStd | None:
+    """The observation statistics of a loaded checkpoint file, if it has them."""
+    if data["obs_stats"] is None:
+        return None
+    stats = RunningMeanStd(data["obs_dim"])
+    stats.mean, stats.var = np.array(data["obs_stats"]["mean"]), np.array(data["obs_stats"]["var"])
+    stats.count = data["obs_stats"]["count"]
+    return stats
 
 
 def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:
@@ -575,9 +585,5 @@ def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:
     critic = Critics(data["obs_dim"], len(low), config.critic_hidden, 2 if config.clipped_double_q else 1,
                      norm)
     critic.load_state_dict(data["critic"])
-    stats = None
-    if data["obs_stats"] is not None:
-        stats = RunningMeanStd(data["obs_dim"])
-        stats.mean, stats.var = np.array(data["obs_stats"]["mean"]), np.array(data["obs_stats"]["var"])
-        stats.count = data["obs_stats"]["count"]
-    return Checkpoint(config, actor.eval(), critic.eval(), stats, data["env_steps"], data["metadata"])
+    return Checkpoint(config, actor.eval(), critic.eval(), saved_obs_stats(data), data["env_steps"],
+                      data["metadata"])
