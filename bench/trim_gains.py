@@ -7,10 +7,10 @@ validation nor the evaluation uses) once per gain pair and sensing (ideal, and t
 policy was trained on), and prints per flight the worst waypoint's steady-state error:
 mean, 90th percentile, worst, and how many flights have a waypoint beyond 2 cm (a flight
 that ends early counts 1 m). docs/results.md's gain table is this command on the bundled
-policy:
+policy's network:
 
   python bench/trim_gains.py --policy policy/models/position.onnx \\
-      --gains 0.1,1 0.12,1 0.15,1 0.1,2 0.12,2 0.15,2 0.12,3 0.15,3
+      --gains 0.12,2 0.2,2 0.3,2 0.4,2 0.5,1 0.5,2 0.5,3 0.7,2 1.0,2
 
 `--radius` and `--limit` are the trim's (defaults: the policy's own, else 0.5 m and 0.3 m);
 `--json OUT` also writes the figures as one flat JSON object.
@@ -58,7 +58,7 @@ def summarise(scores: np.ndarray) -> dict[str, float]:
 def main() -> int:
     parser = bench_parser(__doc__)
     parser.add_argument("--policy", default="policy/models/position.onnx", metavar="P.onnx")
-    parser.add_argument("--gains", nargs="+", default=["0.12,2"], metavar="KXY,KZ")
+    parser.add_argument("--gains", nargs="+", default=["0.4,2"], metavar="KXY,KZ")
     parser.add_argument("--radius", type=float, metavar="M")
     parser.add_argument("--limit", type=float, metavar="M")
     parser.add_argument("--flights", type=int, default=24)

@@ -50,24 +50,24 @@ def test_the_position_policy_is_for_the_bundled_vehicle_sees_what_it_was_trained
     meta = load_policy(MODELS / "position.onnx").metadata
     assert meta["task"] == "position" and meta["reward"] == "type2"
     assert meta["vehicle_sha256"] == THESIS_SHA and meta["control_period_s"] == pytest.approx(0.02)
-    assert meta["obs_layout"][-3:] == ("ix", "iy", "iz") and "x" not in meta["obs_layout"]   # relative
+    assert meta["obs_layout"][-3:] == ("dx", "dy", "dz") and "x" not in meta["obs_layout"]   # relative
     task = meta["task_config"]
     task = json.loads(task) if isinstance(task, str) else task
     assert task["delta_limit_m"] == 0.5 and task["runtime_estimator"]
-    assert task["integral_radius_m"] == 0.5 and task["integral_limit_m_s"] == 0.3
-    assert json.loads(meta["target_trim"]) == {"gain_xy_per_s": 0.12, "gain_z_per_s": 2.0,
+    assert json.loads(meta["target_trim"]) == {"gain_xy_per_s": 0.4, "gain_z_per_s": 2.0,
                                                "radius_m": 0.5, "limit_m": 0.3}
 
 
-@pytest.mark.parametrize("sensing, level", [("ideal", 0.03), ("trained", 0.02)])
-def test_the_position_policy_flies_every_trajectory_to_its_measured_level(sensing, level):
-    """Measured when bundled (docs/results.md): ideal sensing 0.4–2.8 cm (z's 2.5 m waypoint is
-    the one above 2 cm), on the runtime's estimator it was trained on 0.5–1.2 cm; motors
-    steady (largest std over a waypoint's last second 25 rad/s; min–max chatter is 160–290)."""
+@pytest.mark.parametrize("sensing", ["ideal", "trained"])
+def test_the_position_policy_flies_every_trajectory_within_2_cm_with_steady_motors(sensing):
+    """Issue 3's target on every waypoint of SPEC §7's four trajectories. Measured when
+    bundled (docs/results.md): ideal sensing 0.00–0.17 cm, on the runtime's estimator it was
+    trained on 0.00–0.11 cm; the largest motor std over a waypoint's last second 2.7 rad/s
+    (min–max chatter is 160–290)."""
     setup = open_setup("position", MODELS / "position.onnx")
     flights = run_position_policy(setup, select_trajectories("all"), sensing=sensing)
     report = position_report(flights, "position.onnx")
     assert report["all_completed"]
-    assert report["max_steady_state_error_m"] <= level
+    assert report["max_steady_state_error_m"] <= 0.02
     stds = [s for t in report["trajectories"].values() for s in t["motor_std_rad_s"] if s is not None]
-    assert max(stds) <= 40.0
+    assert max(stds) <= 10.0

@@ -44,13 +44,13 @@ def test_a_flight_that_ends_early_scores_the_crash_penalty():
 
 
 def test_the_bundled_policy_s_validation_score_is_its_evaluation_level():
-    """The bundled policy flies SPEC's trajectories within 0.4–2.8 cm: its validation flights
-    (other waypoints, same envelope, its trim applied) land there too, and all complete."""
+    """The bundled policy flies SPEC's trajectories within 0.2 cm: its validation flights
+    (other waypoints, same envelope, its trim applied) land within 2 cm too, and all complete."""
     small = Validation(trajectories=2, waypoints=2)
     result = validate_position("policy/models/position.onnx", small)
     for sensing in ("ideal", "trained"):
         assert result[f"{sensing}_completed"] == 2
-        assert 0.0 < result[f"{sensing}_score_m"] < 0.04
+        assert 0.0 < result[f"{sensing}_score_m"] < 0.02
     assert result["score"] == max(result["ideal_score_m"], result["trained_score_m"])
     assert result["target_met"] == (max(result["ideal_worst_m"], result["trained_worst_m"]) <= 0.02)
 
