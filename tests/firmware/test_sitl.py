@@ -148,7 +148,7 @@ def test_pid_takes_off_and_flies_a_short_square_on_the_estimate_within_a_decimet
 
 def test_the_bundled_position_policy_flies_square_z_on_the_runtime_s_estimate_within_5_cm(tmp_path):
     """Issue 4's target: every square_z waypoint within 5 cm with the estimator in the loop
-    (measured 0.9 cm, 1.1–1.5 cm over noise seeds and with 10 % of the frames lost, README);
+    (measured 1.3 cm; 0.5–0.8 cm over noise seeds 1–3, 2.0 cm with 10 % of the frames lost, README);
     the policy's set-point trim, from its metadata, is at work."""
     report = sitl(tmp_path, "--scenario", "square_z")                      # default: the bundled one
     assert report["controller"].endswith("position.onnx")
