@@ -42,6 +42,12 @@ def start_child(log_dir):
     return child, Path(first.split(" ", 1)[1].strip())
 
 
+def last_count(lines):
+    """The K of the last complete `appended K` line."""
+    return max(int(line.split()[1]) for line in lines if line.startswith("appended ") and
+               line.split()[1].isdigit())
+
+
 def appended_until(child, rows):
     """Read the child's progress until it has appended `rows` rows; the last count seen."""
     count = 0
@@ -79,9 +85,12 @@ def test_sigterm_leaves_a_complete_file_with_every_row_appended_before_the_handl
 
 def test_sigkill_leaves_a_parseable_file_missing_at_most_the_last_second(tmp_path):
     child, path = start_child(tmp_path)
-    count = appended_until(child, 2 * int(RATE_HZ))            # two seconds of flight
+    seen = appended_until(child, 2 * int(RATE_HZ))             # two seconds of flight
     child.kill()
-    child.communicate(timeout=20)
+    out, _ = child.communicate(timeout=20)
+    # the child goes on appending while its progress lines wait in the pipe: the last count it
+    # printed before the kill, not the one read before it, is what it had appended
+    count = last_count([f"appended {seen}", *out.splitlines()])
     log = read_log(path)                                       # a cut last row is tolerated
     assert count - int(RATE_HZ) <= len(log) <= count
     assert_rows_are_the_first(log, len(log))
