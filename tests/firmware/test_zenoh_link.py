@@ -9,6 +9,7 @@ import struct
 import time
 
 import pytest
+import zenoh
 
 from firmware_py.config import ZenohConfig
 from firmware_py.zenoh_link import (
@@ -66,6 +67,12 @@ def routed(ground, link, key, payload, counter):
         time.sleep(0.02)
 
 
+def deliver(ground, key, payloads):
+    """Put each payload, blocking rather than dropping when the queue is full (the default drops)."""
+    for payload in payloads:
+        ground.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 def test_keys_follow_spec_section_9_with_the_prefix():
     assert spec_key("mocap", "drone1", "pose") == "mocap/drone1/pose"
     assert spec_key("quad", "d", "status", "lab") == "lab/quad/d/status"
@@ -88,7 +95,7 @@ def test_poses_published_fast_leave_only_the_newest_to_take(sessions, link):
     routed(ground, link, key, pose(0), "poses_received")
     assert link.take_pose() is not None
     start = link.counters.poses_received
-    publisher = ground.declare_publisher(key)
+    publisher = ground.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
     for frame in range(1, 51):
         publisher.put(pose(frame, x=frame * 0.01))
     wait_for(lambda: link.counters.poses_received - start == 50, "50 poses")
@@ -104,8 +111,9 @@ def test_poses_published_fast_leave_only_the_newest_to_take(sessions, link):
 def test_malformed_and_hostile_poses_are_counted_and_never_taken(sessions, link):
     _, ground = sessions
     key = link.keys["pose"]
-    for payload in (b"", pose(1)[:-1], pose(1) + b"\0", b"\xff" * (4 << 20)):
-        ground.put(key, payload)
+    routed(ground, link, key, pose(0), "poses_received")       # the route exists before the test
+    assert link.take_pose() is not None
+    deliver(ground, key, (b"", pose(1)[:-1], pose(1) + b"\0", b"\xff" * (4 << 20)))
     wait_for(lambda: link.counters.poses_rejected == 4, "4 rejected poses")
     assert link.take_pose() is None
     routed(ground, link, key, pose(7), "poses_received")       # and the link still works
@@ -118,8 +126,7 @@ def test_commands_arrive_in_order_and_anything_else_is_rejected(sessions, link):
     key = link.keys["command"]
     routed(ground, link, key, b"disarm", "commands_received")
     link.take_commands()
-    for payload in (b"arm", b" terminate\n", b"ARM", b"arm!", b"\xff\xfe", b"arm" * 1000, b"", b"fly"):
-        ground.put(key, payload)
+    deliver(ground, key, (b"arm", b" terminate\n", b"ARM", b"arm!", b"\xff\xfe", b"arm" * 1000, b"", b"fly"))
     wait_for(lambda: link.counters.commands_received == 3, "the valid commands")
     wait_for(lambda: link.counters.commands_rejected == 6, "the rejected commands")
     assert link.take_commands() == ["arm", "terminate"]
@@ -132,8 +139,7 @@ def test_a_command_flood_never_pushes_out_a_terminate(sessions, request):
     try:
         key = link.keys["command"]
         routed(ground, link, key, b"arm", "commands_received")
-        for payload in [b"arm"] * 10 + [b"terminate"] + [b"disarm"] * 10:
-            ground.put(key, payload)
+        deliver(ground, key, [b"arm"] * 10 + [b"terminate"] + [b"disarm"] * 10)
         wait_for(lambda: link.counters.commands_received == 22, "22 commands")
         taken = link.take_commands()
         assert len(taken) == 4 and "terminate" in taken
@@ -146,11 +152,10 @@ def test_the_newest_valid_setpoint_is_kept_and_malformed_ones_are_counted(sessio
     _, ground = sessions
     key = link.keys["setpoint"]
     routed(ground, link, key, encode_setpoint(1, (0.0, 0.0, -1.0)), "setpoints_received")
-    ground.put(key, encode_setpoint(2, (1.5, -0.5, -2.0)))
+    deliver(ground, key, [encode_setpoint(2, (1.5, -0.5, -2.0))])
     wait_for(lambda: link.counters.setpoints_received == 2, "the second setpoint")
-    for payload in (b"", encode_setpoint(3, (1, 2, 3))[:-1], struct.pack("<Q3d", 4, float("nan"), 0, 0),
-                    struct.pack("<Q3d", 5, 0, float("inf"), 0), b"\0" * 100_000):
-        ground.put(key, payload)
+    deliver(ground, key, (b"", encode_setpoint(3, (1, 2, 3))[:-1], struct.pack("<Q3d", 4, float("nan"), 0, 0),
+                          struct.pack("<Q3d", 5, 0, float("inf"), 0), b"\0" * 100_000))
     wait_for(lambda: link.counters.setpoints_rejected == 5, "5 rejected setpoints")
     setpoint = link.latest_setpoint()
     assert (setpoint.stamp_ns, setpoint.position_ned) == (2, (1.5, -0.5, -2.0))
