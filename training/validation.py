@@ -10,15 +10,20 @@ protocol is the test, so choosing on it would fit the test: validation flies its
   (x, y within ±1 m, altitude 0.3–2.5 m, 20 s per waypoint, start at rest on the floor),
   flown by `training.evaluate.run_position_policy`, the evaluation's own code. Score [m]:
   the mean over the flights of each one's worst steady-state error, a flight that ends early
-  counting as `CRASH_PENALTY_M`; flown with ideal sensing and with the training's
-  measurement chain, the worse of the two counts.
+  counting as `CRASH_PENALTY_M`, plus `UNSTEADY_PENALTY_M` where the motors are not steady
+  (below); flown with ideal sensing and with the training's measurement chain, the worse of
+  the two counts.
 - hover: `HoverValidation.episodes` episodes of the SPEC §7 hover protocol from seeds no
   evaluation uses. Score [s]: the mean rise time, an episode that tips over or never
   settles counting as the whole episode.
 
 Each validation also says whether it meets issue 3's target (`target_met`: hover success
 ≥ 99 % and mean rise ≤ 1.0 s; position every validation flight's every waypoint within
-2 cm, with both sensings), which `quad train --until-target` stops at.
+2 cm with steady motors, with both sensings), which `quad train --until-target` stops at.
+Steady: no motor's standard deviation over a waypoint's last second above
+`POSITION_MOTOR_STD_RAD_S`. Without it, checkpoints that hold every waypoint within 1 cm
+while their motors oscillate by 90–170 rad/s (seeds 0 and 1 of the bundled command,
+docs/results.md) scored best and met the target.
 
 Lower scores are better.
 """
@@ -43,6 +48,12 @@ HOVER_TARGET_RISE_S = 1.0
 POSITION_TARGET_M = 0.02
 """Issue 3's targets (beating SPEC §7's thesis figures): hover success ≥ 99 % with a mean
 rise time ≤ 1.0 s; position steady-state error ≤ 2 cm on every waypoint."""
+POSITION_MOTOR_STD_RAD_S = 10.0
+"""Steady motors: the largest std over a waypoint's last second. Min–max chatter is 160–290
+rad/s; the bundled position policy's is 0.5 (ideal sensing) and 2.7 (its estimator)."""
+UNSTEADY_PENALTY_M = 0.5
+"""Added to the score of unsteady flying: it ranks below every steady checkpoint whose
+flights mostly end (a crash counts CRASH_PENALTY_M)."""
 SENSINGS = ("ideal", "trained")
 
 
@@ -84,6 +95,23 @@ def flight_score(report: dict[str, Any]) -> float:
     return CRASH_PENALTY_M if worst is None or not report["completed"] else float(worst)
 
 
+def motors_steady(motor_std_max_rad_s: float | None) -> bool:
+    """The largest motor std over the waypoints' last seconds is within the steady limit
+    (None: no waypoint reached its last second, nothing to judge)."""
+    return motor_std_max_rad_s is None or motor_std_max_rad_s <= POSITION_MOTOR_STD_RAD_S
+
+
+def position_score(error_score_m: float, motor_std_max_rad_s: float | None) -> float:
+    """A sensing's score [m]: the mean worst error, plus the penalty for unsteady motors."""
+    return error_score_m + (0.0 if motors_steady(motor_std_max_rad_s) else UNSTEADY_PENALTY_M)
+
+
+def position_target_met(worst_m: float, motor_std_max_rad_s: float | None) -> bool:
+    """Issue 3's position target on a sensing's flights: every waypoint within
+    POSITION_TARGET_M, motors steady."""
+    return worst_m <= POSITION_TARGET_M and motors_steady(motor_std_max_rad_s)
+
+
 @dataclass(frozen=True)
 class HoverValidation:
     episodes: int = 100
@@ -103,11 +131,14 @@ def validate_position(policy_path: str | Path, v: Validation = Validation()) -> 
         reports = [trajectory_report(f) for f in run_position_policy(setup, trajectories, sensing=sensing)]
         scores = [flight_score(r) for r in reports]
         stds = [s for r in reports for s in r["motor_std_rad_s"] if s is not None]
-        result |= {f"{sensing}_score_m": float(np.mean(scores)), f"{sensing}_worst_m": float(max(scores)),
+        std_max = float(max(stds)) if stds else None
+        result |= {f"{sensing}_score_m": position_score(float(np.mean(scores)), std_max),
+                   f"{sensing}_worst_m": float(max(scores)),
                    f"{sensing}_completed": sum(r["completed"] for r in reports),
-                   f"{sensing}_motor_std_max_rad_s": float(max(stds)) if stds else None}
+                   f"{sensing}_motor_std_max_rad_s": std_max}
     result["score"] = max(result[f"{s}_score_m"] for s in SENSINGS)
-    result["target_met"] = all(result[f"{s}_worst_m"] <= POSITION_TARGET_M for s in SENSINGS)
+    result["target_met"] = all(position_target_met(result[f"{s}_worst_m"], result[f"{s}_motor_std_max_rad_s"])
+                               for s in SENSINGS)
     return result
 
 

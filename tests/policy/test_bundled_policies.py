@@ -16,6 +16,7 @@ from training.evaluate import (
     run_position_policy,
     select_trajectories,
 )
+from training.validation import POSITION_MOTOR_STD_RAD_S
 
 MODELS = Path(__file__).resolve().parents[2] / "policy" / "models"
 THESIS_SHA = load_vehicle(bundled_vehicle("thesis")).sha256()
@@ -70,4 +71,4 @@ def test_the_position_policy_flies_every_trajectory_within_2_cm_with_steady_moto
     assert report["all_completed"]
     assert report["max_steady_state_error_m"] <= 0.02
     stds = [s for t in report["trajectories"].values() for s in t["motor_std_rad_s"] if s is not None]
-    assert max(stds) <= 10.0
+    assert max(stds) <= POSITION_MOTOR_STD_RAD_S

@@ -13,10 +13,14 @@ from training.run import RunOptions, run_training
 from training.td3 import load_checkpoint
 from training.validation import (
     CRASH_PENALTY_M,
+    POSITION_MOTOR_STD_RAD_S,
+    UNSTEADY_PENALTY_M,
     HoverValidation,
     Validation,
     flight_score,
     hover_target_met,
+    position_score,
+    position_target_met,
     validate_hover,
     validate_position,
     validation_trajectories,
@@ -51,8 +55,20 @@ def test_the_bundled_policy_s_validation_score_is_its_evaluation_level():
     for sensing in ("ideal", "trained"):
         assert result[f"{sensing}_completed"] == 2
         assert 0.0 < result[f"{sensing}_score_m"] < 0.02
+        assert result[f"{sensing}_motor_std_max_rad_s"] <= POSITION_MOTOR_STD_RAD_S   # no penalty added
     assert result["score"] == max(result["ideal_score_m"], result["trained_score_m"])
-    assert result["target_met"] == (max(result["ideal_worst_m"], result["trained_worst_m"]) <= 0.02)
+    assert result["target_met"]
+
+
+def test_unsteady_motors_are_penalised_and_miss_the_target():
+    """Seed 1 of the bundled command at 3.5·10⁵ steps: 0.7 cm, motor std 97 rad/s."""
+    assert position_score(0.007, 2.7) == 0.007 and position_target_met(0.007, 2.7)
+    assert position_score(0.007, 97.0) == pytest.approx(0.007 + UNSTEADY_PENALTY_M)
+    assert not position_target_met(0.007, 97.0)
+    assert position_score(0.05, 97.0) > position_score(0.30, 2.0)   # steady and off beats unsteady
+    assert not position_target_met(0.021, 0.5)
+    assert position_target_met(0.02, POSITION_MOTOR_STD_RAD_S)     # both limits inclusive
+    assert position_score(1.0, None) == 1.0                        # nothing flew long enough to judge
 
 
 def test_the_bundled_hover_policy_s_validation_score_is_its_rise_time():
