@@ -80,8 +80,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--until-target", action="store_true",
                         help="stop at the first checkpoint whose validation meets issue 3's target "
                              "(hover: success >= 99 %% and mean rise <= 1.0 s; position: every "
-                             "validation waypoint within 2 cm, motors steady, with both sensings); implies --validate, "
-                             "so use a short --checkpoint-every (e.g. 12500) to stop close to it")
+                             "validation waypoint within 2 cm, motors steady, with both sensings); "
+                             "implies --validate, so use a short --checkpoint-every (e.g. 12500) to "
+                             "stop close to it")
     parser.add_argument("--estimated-velocities", action="store_true",
                         help="observe velocities and rates differenced from the poses, as the runtime does")
     parser.add_argument("--shaping", type=float, default=0.0, metavar="K",

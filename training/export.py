@@ -27,28 +27,36 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from policy.metadata import parse_metadata
+from training.observation import Layout, artifact_layout, layout_from_names
 from training.td3 import OBS_CLIP, Actor, load_checkpoint
 
 OPSET = 17          # onnxruntime ≥ 1.13 runs it (the Raspberry Pi's wheel included)
 IR_VERSION = 8
 
 
-def actor_to_onnx(actor: Actor) -> onnx.ModelProto:
-    """The actor as an ONNX graph; normalisation nodes only if the actor normalises."""
+def actor_to_onnx(actor: Actor, picks: tuple[int, ...] | None = None, input_dim: int | None = None
+                  ) -> onnx.ModelProto:
+    """The actor as an ONNX graph; normalisation nodes only if the actor normalises. With
+    `picks`, the graph takes `input_dim` values and hands the actor those columns, in order."""
     obs_dim = int(actor.obs_mean.shape[0])
     act_dim = int(actor.action_scale.shape[0])
     inits, nodes = [], []
 
+    def numpy_const(name: str, value: np.ndarray) -> str:
+        inits.append(numpy_helper.from_array(value, name))
+        return name
+
     def const(name: str, value) -> str:
         value = value.detach().numpy() if hasattr(value, "detach") else value
-        inits.append(numpy_helper.from_array(np.asarray(value, np.float32), name))
-        return name
+        return numpy_const(name, np.asarray(value, np.float32))
 
     def node(op: str, inputs: list[str], out: str, **attrs) -> str:
         nodes.append(helper.make_node(op, inputs, [out], **attrs))
         return out
 
     x = "obs"
+    if picks is not None:
+        x = node("Gather", [x, numpy_const("picks", np.asarray(picks, np.int64))], "obs_trained", axis=1)
     if actor.mirrored:   # every mirror image at once: [N, D] @ [G, D, D] → [G, N, D]
         x = node("MatMul", [x, const("mirror_obs", actor.mirror_obs)], "obs_images")
     if actor.normalize:
@@ -73,7 +81,7 @@ def actor_to_onnx(actor: Actor) -> onnx.ModelProto:
     node("Add", [x, const("action_bias", actor.action_bias)], "action")
     graph = helper.make_graph(
         nodes, "actor",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", obs_dim])],
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", input_dim if picks else obs_dim])],
         [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", act_dim])], inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
                               producer_name="quadrl", ir_version=IR_VERSION)
@@ -107,11 +115,22 @@ def producer_version() -> str:
     return f"quadrl {version} (torch {torch.__version__.split('+')[0]}, onnx {onnx.__version__})"
 
 
+def known_layout(obs_layout: str) -> Layout | None:
+    """The training layout with these names, or None (names set by hand: exported as they are)."""
+    try:
+        return layout_from_names(obs_layout)
+    except ValueError:
+        return None
+
+
 def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: dict[str, Any],
-                  averaged: bool = False) -> Path:
+                  averaged: bool = False, native_layout: bool = False) -> Path:
     """Write the checkpoint's actor (its Polyak-averaged target actor if `averaged`) to
     `out_path`. Metadata: the checkpoint's own, then `metadata` over it; train_steps, seed,
     producer_version, the training config and which actor (`exported_actor`) are added.
+    A policy trained on a layout without SPEC §6's absolute position (`relative…`) takes the
+    SPEC observation all the same (training.observation.artifact_layout; its own layout in
+    `trained_obs_layout`), unless `native_layout`.
     Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
     ckpt = load_checkpoint(checkpoint_path, averaged=averaged)
@@ -133,7 +152,14 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     if len(parsed["obs_layout"]) != obs_dim:
         raise ValueError(f"metadata obs_layout has {len(parsed['obs_layout'])} names but the actor "
                          f"takes {obs_dim} observations")
-    model = actor_to_onnx(ckpt.actor)
+    picks = None
+    trained = known_layout(strings["obs_layout"])
+    if trained is not None and not native_layout:
+        widened, columns = artifact_layout(trained)
+        if widened != trained:
+            picks = columns
+            strings |= {"obs_layout": widened.obs_layout(), "trained_obs_layout": trained.obs_layout()}
+    model = actor_to_onnx(ckpt.actor, picks, len(strings["obs_layout"].split(",")))
     set_metadata(model, strings)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -159,10 +185,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--averaged", action="store_true",
                         help="export the target actor (the Polyak average of the trained actor over "
                              "its last ≈1/τ updates: smoother motor commands) instead of the actor")
+    parser.add_argument("--native-layout", action="store_true",
+                        help="take the training layout's values as they are; by default a policy "
+                             "trained without the absolute position (layout relative...) takes SPEC "
+                             "§6's 15 values and picks its own inside the graph")
 
 
 def run(args: argparse.Namespace) -> int:
-    path = export_policy(args.checkpoint, args.out, parse_meta_args(args.meta), averaged=args.averaged)
+    path = export_policy(args.checkpoint, args.out, parse_meta_args(args.meta), averaged=args.averaged,
+                         native_layout=args.native_layout)
     from policy.loader import load_policy
     policy = load_policy(path)
     meta = policy.metadata

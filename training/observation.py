@@ -103,6 +103,19 @@ def layout(name: str) -> Layout:
         raise ValueError(f"unknown observation layout {name!r} (known: {', '.join(LAYOUTS)})") from None
 
 
+def artifact_layout(trained: Layout) -> tuple[Layout, tuple[int, ...]]:
+    """The SPEC-based layout a policy trained on `trained` is exported to take, and where each
+    trained value sits in it: the smallest `spec15…` layout holding every trained name.
+
+    A `relative` policy ignores x, y, z, but its artifact takes SPEC §6's 15 values and picks
+    its twelve inside the graph, so any consumer that builds the SPEC observation can fly it."""
+    for candidate in sorted((c for c in LAYOUTS.values() if c.groups[:len(SPEC15)] == SPEC15),
+                            key=lambda c: c.dim):
+        if set(trained.names) <= set(candidate.names):
+            return candidate, tuple(candidate.names.index(n) for n in trained.names)
+    raise ValueError(f"no spec15 layout holds every name of {trained.name!r}")
+
+
 def layout_from_names(obs_layout: str) -> Layout:
     """The layout whose SPEC §8 name string is `obs_layout` (what a policy's metadata carries)."""
     for candidate in LAYOUTS.values():

@@ -47,11 +47,15 @@ def test_the_250_hz_hover_policy_runs_at_4_ms_and_recovers_as_the_50_hz_one_does
     assert report["success_rate"] >= 0.95 and report["rise_time_s"] <= 1.0
 
 
+SPEC15_NAMES = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
+
+
 def test_the_position_policy_is_for_the_bundled_vehicle_sees_what_it_was_trained_on_and_is_trimmed():
     meta = load_policy(MODELS / "position.onnx").metadata
     assert meta["task"] == "position" and meta["reward"] == "type2"
     assert meta["vehicle_sha256"] == THESIS_SHA and meta["control_period_s"] == pytest.approx(0.02)
-    assert meta["obs_layout"][-3:] == ("dx", "dy", "dz") and "x" not in meta["obs_layout"]   # relative
+    assert ",".join(meta["obs_layout"]) == SPEC15_NAMES                  # it takes SPEC §6's 15 values
+    assert meta["trained_obs_layout"] == "u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"  # and picks these (relative)
     task = meta["task_config"]
     task = json.loads(task) if isinstance(task, str) else task
     assert task["delta_limit_m"] == 0.5 and task["runtime_estimator"]

@@ -28,11 +28,12 @@ CONFIG = TD3Config(actor_hidden=(32, 24), critic_hidden=(16, 16), seed=11)
 def checkpoint(tmp_path, normalize=True, low=-1.0, high=1.0, metadata=TASK_META):
     torch.manual_seed(0)
     config = replace(CONFIG, normalize_observations=normalize)
-    state = make_state(config, 15, np.full(4, low), np.full(4, high))
+    dim = len(metadata["obs_layout"].split(","))
+    state = make_state(config, dim, np.full(4, low), np.full(4, high))
     stats = None
     if normalize:
-        stats = RunningMeanStd(15)
-        stats.update(np.random.default_rng(1).normal(np.arange(15), np.linspace(0.1, 5, 15), (500, 15)))
+        stats = RunningMeanStd(dim)
+        stats.update(np.random.default_rng(1).normal(np.arange(dim), np.linspace(0.1, 5, dim), (500, dim)))
         set_obs_stats(state, stats)
     path = save_checkpoint(tmp_path / "ckpt.pt", state, obs_stats=stats, env_steps=1234, metadata=metadata)
     return path, state.actor
@@ -49,6 +50,30 @@ def test_torch_and_onnxruntime_agree_within_1e_5_on_random_observations(tmp_path
     assert got.shape == (1000, 4) and got.dtype == np.float32
     assert np.abs(got - expected).max() < 1e-5
     assert np.abs(got).max() <= 1.0
+
+
+@pytest.mark.parametrize("trained", ["u,v,w,phi,theta,psi,p,q,r,dx,dy,dz",
+                                     "u,v,w,phi,theta,psi,p,q,r,dx,dy,dz,z,ix,iy,iz"],
+                         ids=["relative", "relative+alt+int_err"])
+def test_a_relative_policy_takes_the_spec_observation_and_picks_its_own_values(tmp_path, trained):
+    """SPEC §6's 15 values (then ix iy iz), the trained layout's picked inside the graph."""
+    path, actor = checkpoint(tmp_path, metadata=TASK_META | {"obs_layout": trained})
+    policy = load_policy(export_policy(path, tmp_path / "actor.onnx", {}))
+    spec = LAYOUT + (",ix,iy,iz" if "ix" in trained else "")
+    assert policy.obs_layout == tuple(spec.split(",")) and policy.obs_dim == len(policy.obs_layout)
+    assert policy.metadata["trained_obs_layout"] == trained
+    obs = np.random.default_rng(2).normal(0.0, 3.0, (500, policy.obs_dim)).astype(np.float32)
+    columns = [spec.split(",").index(name) for name in trained.split(",")]
+    with torch.no_grad():
+        expected = actor(torch.from_numpy(obs[:, columns])).numpy()
+    assert np.abs(policy.act(obs) - expected).max() < 1e-5
+    ignored = np.setdiff1d(np.arange(policy.obs_dim), columns)
+    moved = obs.copy()
+    moved[:, ignored] += 100.0                                   # x, y (and z) do not matter
+    assert np.array_equal(policy.act(moved), policy.act(obs))
+    native = load_policy(export_policy(path, tmp_path / "native.onnx", {}, native_layout=True))
+    assert native.obs_layout == tuple(trained.split(",")) and "trained_obs_layout" not in native.metadata
+    assert np.abs(native.act(obs[:, columns]) - expected).max() < 1e-5
 
 
 def test_normalisation_is_in_the_graph_only_when_the_checkpoint_normalises(tmp_path):
