@@ -277,6 +277,10 @@ def run_position_policy(setup: Setup, trajectories: list[Trajectory], seed: int 
             completed[out] = False
             length[out] = k + 1
             fleet.step(action)
+            last = completed & (length == k + 1)
+            if last.any():      # the state a flight's last step leads to must be within limits too
+                after = fleet.state
+                completed[last & fleet.terminated(after, rotations.to_euler(after[:, QUAT]))] = False
     wall = time.perf_counter() - clock
     info = {"controller": "policy", "policy": str(setup.policy.path), "seed": seed, "sensing": sensing}
     return [Flight(tr, dt, t[:m], states[:m, i], meas[:m, i, :3], meas[:m, i, 3:7], commands[:m, i],

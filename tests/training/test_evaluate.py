@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from sim.trajectories import TRAJECTORIES, steady_state_errors
+from sim.trajectories import TRAJECTORIES, Trajectory, steady_state_errors
 from sim.vehicle import bundled_vehicle, load_vehicle
 from tools.cli import main
 from training import evaluate
@@ -256,6 +256,19 @@ def test_the_attitude_limit_ends_a_flight_early_as_a_failure_but_the_floor_does_
     assert entry["steady_state_error_m"] == [None]
     assert sits.completed and len(sits.t) == 1000
     assert evaluate.trajectory_report(sits)["max_steady_state_error_m"] == pytest.approx(1.0)  # on z = 0
+
+
+def test_a_limit_broken_by_a_flight_s_last_step_fails_it_too():
+    """The state after the last tick's step is checked as every earlier one is."""
+    def flight(ticks):
+        policy = Recorder("spec15", [1.0, -1.0, -1.0, 1.0], climb=25)
+        trajectory = Trajectory("short", ((0.0, 0.0, -1.0),), ticks * 0.02)
+        return evaluate.run_position_policy(recorder_setup(policy), [trajectory])[0]
+
+    breach = len(flight(1000).t) - 1            # the first tick whose state is out of bounds
+    assert 25 < breach < 1000
+    assert flight(breach - 1).completed         # its last step still leads to a state within limits
+    assert not flight(breach).completed         # its last step breaks the attitude limit
 
 
 def test_evaluation_is_deterministic_for_a_seed(policies):
