@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from policy.metadata import PolicyMetadataError, check_expected, parse_metadata
+from policy.metadata import PolicyFileError, PolicyMetadataError, check_expected, parse_metadata
 
 ACTION_DIM = 4
 
@@ -66,8 +66,14 @@ def load_policy(path: str | Path, expected: dict[str, Any] | None = None) -> Pol
     given the runtime's `expected` values (e.g. vehicle_sha256, control_period_s,
     obs_layout), refuse a mismatch (PolicyMismatchError names key, expected and actual)."""
     path = Path(path)
-    session = ort.InferenceSession(str(path), session_options(), providers=["CPUExecutionProvider"])
     source = str(path)
+    if not path.is_file():
+        raise PolicyFileError(f"{source}: no such policy file")
+    try:
+        session = ort.InferenceSession(source, session_options(), providers=["CPUExecutionProvider"])
+    except Exception as exc:     # onnxruntime's own classes (InvalidProtobuf, Fail, …), not RuntimeError
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PolicyFileError(f"{source}: not an ONNX model onnxruntime can load ({reason})") from None
     try:
         metadata = parse_metadata(dict(session.get_modelmeta().custom_metadata_map))
     except PolicyMetadataError as exc:

@@ -24,6 +24,10 @@ class PolicyMetadataError(ValueError):
     """The artifact's metadata is missing a key or holds an inconsistent value."""
 
 
+class PolicyFileError(PolicyMetadataError):
+    """The file is missing or not a model onnxruntime can open (so no metadata to check)."""
+
+
 class PolicyMismatchError(ValueError):
     """The artifact's metadata differs from what the runtime is configured for."""
 

@@ -203,6 +203,15 @@ def test_a_missing_policy_file_is_named_before_anything_opens(tmp_path, arena):
     assert not (tmp_path / "logs").exists()
 
 
+def test_a_policy_file_that_is_no_model_is_named_without_a_traceback(tmp_path, arena):
+    (tmp_path / "actor.onnx").write_bytes(b"\x00 not a model")
+    config = write_config(tmp_path, arena, policy=str(tmp_path / "actor.onnx"))
+    runtime = start_runtime(config)
+    out, _ = runtime.communicate(timeout=20)
+    assert runtime.returncode == 2 and "not an ONNX model" in out and "actor.onnx" in out
+    assert "Traceback" not in out and not (tmp_path / "logs").exists()
+
+
 def test_a_policy_trained_on_another_estimator_tuning_is_named_key_by_key():
     from dataclasses import asdict, replace
 

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from policy.loader import load_policy
-from policy.metadata import REQUIRED_KEYS, PolicyMetadataError, PolicyMismatchError
+from policy.metadata import REQUIRED_KEYS, PolicyFileError, PolicyMetadataError, PolicyMismatchError
 from training.export import actor_to_onnx, set_metadata
 from training.td3 import Actor
 
@@ -72,6 +72,18 @@ def test_the_loader_rejects_inconsistent_metadata_and_names_the_key(tmp_path, ke
     path = write_model(tmp_path / "m.onnx", VALID | {key: value})
     with pytest.raises(PolicyMetadataError, match=message):
         load_policy(path)
+
+
+@pytest.mark.parametrize("content, words", [(None, "no such policy file"),
+                                             (b"not a model", "not an ONNX model"),
+                                             (b"", "not an ONNX model")], ids=["missing", "garbage", "empty"])
+def test_a_file_that_is_no_model_is_refused_naming_the_file(tmp_path, content, words):
+    path = tmp_path / "actor.onnx"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(PolicyFileError, match=words) as raised:
+        load_policy(path)
+    assert str(path) in str(raised.value) and isinstance(raised.value, PolicyMetadataError)
 
 
 def test_the_loader_rejects_an_obs_layout_that_does_not_match_the_graph_input(tmp_path):
