@@ -10,6 +10,7 @@ observations [N, D] from what is known about the vehicles, in the layout's order
   spec15+int_err+prev_action
   relative            u v w, φ θ ψ, p q r, Δx Δy Δz: spec15 without the absolute position
   relative+int_err    … then ix iy iz
+  relative+prev_action  … then a1..a4
   relative+alt+int_err  relative, then z (the altitude alone), then ix iy iz
 
 The `relative` layouts see the target only through Δ: the nominal dynamics do not depend on
@@ -89,6 +90,7 @@ LAYOUTS: dict[str, Layout] = {
         Layout("spec15+int_err+prev_action", SPEC15 + ("int_err", "prev_action")),
         Layout("relative", RELATIVE),
         Layout("relative+int_err", RELATIVE + ("int_err",)),
+        Layout("relative+prev_action", RELATIVE + ("prev_action",)),
         Layout("relative+alt", RELATIVE + ("altitude",)),
         Layout("relative+alt+int_err", RELATIVE + ("altitude", "int_err")),
     )
