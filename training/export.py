@@ -133,6 +133,8 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     `trained_obs_layout`), unless `native_layout`.
     Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
+    if Path(out_path).resolve() == Path(checkpoint_path).resolve():
+        raise ValueError(f"--out {out_path}: is the checkpoint itself; the export would overwrite it")
     ckpt = load_checkpoint(checkpoint_path, averaged=averaged)
     low = (ckpt.actor.action_bias - ckpt.actor.action_scale).numpy()
     high = (ckpt.actor.action_bias + ckpt.actor.action_scale).numpy()

@@ -540,12 +540,38 @@ def save_checkpoint(path: str | Path, state: TD3State, *, obs_stats: RunningMean
     return path
 
 
+CHECKPOINT_KEYS = ("config", "obs_dim", "action_low", "action_high", "actor", "actor_target", "critic",
+                   "critic_target", "obs_stats", "env_steps", "metadata")
+
+
+def read_checkpoint_file(path: str | Path) -> dict[str, Any]:
+    """A checkpoint file's contents, checked for the keys this module writes. A file that is
+    not one (an ONNX model, a CSV, a truncated save) is a ValueError naming it, not
+    torch's unpickling error; a missing file stays FileNotFoundError."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a checkpoint file")
+    try:
+        data = torch.load(path, weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:    # pickle, zip and EOF errors of every kind: the file is not ours
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: not a checkpoint torch can read ({reason[:200]})") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+    missing = [key for key in CHECKPOINT_KEYS if key not in data]
+    if missing:
+        raise ValueError(f"{path}: the checkpoint lacks {', '.join(missing)}")
+    if not isinstance(data["metadata"], dict) or not isinstance(data["config"], dict):
+        raise ValueError(f"{path}: the checkpoint's metadata and config must be mappings")
+    return data
+
+
 def warm_start(state: TD3State, path: str | Path) -> RunningMeanStd | None:
     """Copy a checkpoint's actor, critics and both targets into `state` (its optimisers stay
     fresh); returns its observation statistics. ValueError names a network that does not fit."""
-    data = torch.load(Path(path), weights_only=True)
-    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+    data = read_checkpoint_file(path)
     for name in ("actor", "actor_target", "critic", "critic_target"):
         try:
             getattr(state, name).load_state_dict(data[name])
@@ -570,12 +596,13 @@ def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:
 
     `averaged`: the actor is the target actor, the Polyak average (τ) of the trained one over
     its last ≈1/τ updates — the same network, with the update-to-update noise averaged out."""
-    data = torch.load(Path(path), weights_only=True)
-    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+    data = read_checkpoint_file(path)
     raw = data["config"]
-    config = TD3Config(**{**raw, "actor_hidden": tuple(raw["actor_hidden"]),
-                          "critic_hidden": tuple(raw["critic_hidden"])})
+    try:
+        config = TD3Config(**{**raw, "actor_hidden": tuple(raw["actor_hidden"]),
+                              "critic_hidden": tuple(raw["critic_hidden"])})
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: the checkpoint's config is not a TD3Config ({exc})") from None
     low, high = np.array(data["action_low"]), np.array(data["action_high"])
     norm = config.normalize_observations
     mirror = data.get("mirror")

@@ -167,6 +167,35 @@ def test_the_export_policy_command_reports_a_bad_metadata_argument_in_one_line(t
     assert "control_period_s = 0.0 is not positive" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("kind", ["onnx", "csv", "empty", "truncated", "no_actor", "other_pickle"])
+def test_a_file_that_is_no_checkpoint_is_refused_in_one_line_naming_it(tmp_path, capsys, kind):
+    path, _ = checkpoint(tmp_path)
+    bad = tmp_path / f"{kind}.pt"
+    if kind == "onnx":
+        export_policy(path, bad, {})
+    elif kind == "truncated":
+        bad.write_bytes(path.read_bytes()[:500])
+    elif kind == "no_actor":
+        data = torch.load(path, weights_only=True)
+        del data["actor"]
+        torch.save(data, bad)
+    elif kind == "other_pickle":
+        torch.save({"weights": torch.zeros(3)}, bad)
+    else:
+        bad.write_text({"csv": "t,x\n0,1\n", "empty": ""}[kind])
+    assert main([str(bad), "--out", str(tmp_path / "a.onnx")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert ("lacks actor" in err) if kind == "no_actor" else ("not a" in err)
+
+
+def test_the_export_refuses_to_overwrite_its_own_checkpoint(tmp_path, capsys):
+    path, _ = checkpoint(tmp_path)
+    before = path.read_bytes()
+    assert main([str(path), "--out", str(tmp_path / "." / path.name)]) == 2
+    assert "overwrite" in capsys.readouterr().err and path.read_bytes() == before
+
+
 def test_the_quad_subcommand_module_has_the_cli_interface(tmp_path):
     import argparse
     parser = argparse.ArgumentParser()
