@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.registry import DRIVERS
+from firmware_py.zenoh_link import ENDPOINT, KEY_CHUNK, key_prefix_ok
 from sim.errors import ConfigError, check_keys, non_negative, positive, read_yaml, real
 from sim.vehicle import bundled_vehicle
 
@@ -26,8 +27,6 @@ DEFAULT_POLICY = REPO_ROOT / "policy" / "models" / "position.onnx"
 DEFAULT_SETPOINT_NED = (0.0, 0.0, -1.0)
 """SPEC §6/§7: the hover point (the liftoff waypoint, the rig's held position)."""
 MAVLINK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
-_KEY_CHUNK = re.compile(r"[A-Za-z0-9_.\-]+")
-_ENDPOINT = re.compile(r"[a-z][a-z0-9\-]*/\S+")
 
 
 class FailsafeAction(enum.Enum):
@@ -313,13 +312,13 @@ def _zenoh(data: Any, source: str) -> ZenohConfig:
     for key in ("connect", "listen"):
         endpoints[key] = r.strings(key)
         for endpoint in endpoints[key]:
-            if not _ENDPOINT.fullmatch(endpoint):
+            if not ENDPOINT.fullmatch(endpoint):
                 raise ConfigError(source, f"zenoh.{key}", endpoint,
                                   "an endpoint reads PROTOCOL/ADDRESS, e.g. tcp/192.168.1.10:7447")
     if mode == "client" and not endpoints["connect"]:
         r.fail("connect", "a client needs at least one endpoint to connect to")
     prefix = r.string("key_prefix", allow_empty=True)
-    if prefix and not all(_KEY_CHUNK.fullmatch(chunk) for chunk in prefix.split("/")):
+    if not key_prefix_ok(prefix):
         r.fail("key_prefix", "must be '' or key chunks of letters, digits, '_', '-', '.' joined by '/' "
                              "(no wildcards, no leading or trailing '/')")
     return ZenohConfig(mode, endpoints["connect"], endpoints["listen"], prefix,
@@ -414,7 +413,7 @@ def _cpu_affinity(r: _Reader) -> tuple[int, ...] | None:
 
 def _body(r: _Reader) -> str:
     body = r.string("body", required=True)
-    if not _KEY_CHUNK.fullmatch(body):
+    if not KEY_CHUNK.fullmatch(body):
         r.fail("body", "must be one key chunk: letters, digits, '_', '-', '.' (no '/', no wildcards)")
     return body
 

@@ -21,6 +21,7 @@ import dataclasses
 import enum
 import json
 import math
+import re
 import socket
 import struct
 import threading
@@ -37,13 +38,36 @@ MAX_COMMAND_BYTES = 64
 STATUS_KEYS = ("mode", "t", "pose_age_s", "tick_p99_ms", "rejected_messages")
 
 
+ENDPOINT = re.compile(r"[a-z][a-z0-9\-]*/\S+")
+"""A Zenoh endpoint: PROTOCOL/ADDRESS, e.g. tcp/192.168.1.10:7447."""
+KEY_CHUNK = re.compile(r"[A-Za-z0-9_.\-]+")
+"""One chunk of a key prefix: no wildcards, no '/'."""
+
+
+def check_endpoint(endpoint: Any) -> str:
+    """`endpoint` if it reads PROTOCOL/ADDRESS; else a ValueError naming it (zenoh's own
+    error for `192.168.1.20:7447` names neither the option nor the form)."""
+    if not isinstance(endpoint, str) or not ENDPOINT.fullmatch(endpoint):
+        raise ValueError(f"zenoh endpoint {endpoint!r}: an endpoint reads PROTOCOL/ADDRESS, "
+                         f"e.g. tcp/192.168.1.10:7447")
+    return endpoint
+
+
+def key_prefix_ok(prefix: str) -> bool:
+    """'' or key chunks joined by single '/' (no wildcards, no leading, trailing or doubled '/')."""
+    return not prefix or all(KEY_CHUNK.fullmatch(chunk) for chunk in prefix.split("/"))
+
+
 def spec_key(kind: str, body: str, leaf: str, key_prefix: str = "") -> str:
-    """`<prefix>/<kind>/<body>/<leaf>`, refusing body names that would change the key's shape."""
+    """`<prefix>/<kind>/<body>/<leaf>`, refusing body names and prefixes that would change the
+    key's shape (a trailing '/' on the prefix is allowed)."""
     if not body or "/" in body or any(c in body for c in "*$?#"):
         raise ValueError(f"a rigid-body name without '/' or wildcards is needed, got {body!r}")
-    if key_prefix and not key_prefix.endswith("/"):
-        key_prefix += "/"
-    return f"{key_prefix}{kind}/{body}/{leaf}"
+    key_prefix = key_prefix.removesuffix("/")
+    if not key_prefix_ok(key_prefix):
+        raise ValueError(f"key prefix {key_prefix!r}: must be '' or key chunks of letters, digits, '_', "
+                         f"'-', '.' joined by single '/' (no wildcards)")
+    return f"{key_prefix}/{kind}/{body}/{leaf}" if key_prefix else f"{kind}/{body}/{leaf}"
 
 
 def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = (),
@@ -59,9 +83,9 @@ def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequen
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
     if connect:
-        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
     if listen:
-        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
     return config
 
 

@@ -147,6 +147,13 @@ def test_bad_options_are_refused_naming_them(ground):
     for options, named in ((["--object", "a", "--world-axes", "x,y"], "--world-axes"),
                            (["--object", "a", "--object", "a"], "given twice"),
                            (["--object", "=b"], "--object '=b'"),
-                           (["--object", "a", "--port", "0"], "--port 0")):
+                           (["--object", "a", "--port", "0"], "--port 0"),
+                           (["--object", "a", "--zenoh-connect", "192.168.1.20:7447"],
+                            "endpoint '192.168.1.20:7447'"),
+                           (["--object", "a", "--zenoh-listen", "0.0.0.0:7447"], "endpoint '0.0.0.0:7447'"),
+                           (["--object", "a", "--zenoh-listen", f"tcp/127.0.0.1:{free_loopback_port()}",
+                             "--key-prefix", "/lab/"], "key prefix '/lab'"),
+                           (["--object", "a", "--zenoh-listen", f"tcp/127.0.0.1:{free_loopback_port()}",
+                             "--key-prefix", "a//b"], "key prefix 'a//b'")):
         with pytest.raises(ValueError, match=named):
             run(parser.parse_args(options))

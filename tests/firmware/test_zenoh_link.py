@@ -16,6 +16,7 @@ from firmware_py.zenoh_link import (
     POSE_SIZE,
     STATUS_KEYS,
     ZenohLink,
+    check_endpoint,
     encode_setpoint,
     free_loopback_endpoint,
     open_session,
@@ -78,6 +79,17 @@ def test_keys_follow_spec_section_9_with_the_prefix():
     assert spec_key("quad", "d", "status", "lab") == "lab/quad/d/status"
     with pytest.raises(ValueError, match="rigid-body name"):
         spec_key("quad", "a/*", "status")
+    assert spec_key("quad", "d", "status", "lab/") == "lab/quad/d/status"     # one trailing '/' is fine
+    for prefix in ("/lab", "a//b", "lab/*", "lab//"):
+        with pytest.raises(ValueError, match="key prefix"):
+            spec_key("quad", "d", "status", prefix)
+
+
+def test_an_endpoint_must_read_protocol_slash_address():
+    for endpoint in ("192.168.1.20:7447", "", "tcp/", "TCP/1.2.3.4:5", 7447):
+        with pytest.raises(ValueError, match="PROTOCOL/ADDRESS"):
+            zenoh_config("peer", connect=[endpoint])
+    assert check_endpoint("tcp/192.168.1.20:7447") == "tcp/192.168.1.20:7447"
 
 
 def test_the_config_is_explicit_and_refuses_bad_modes():
