@@ -36,7 +36,7 @@ from firmware_py.zenoh_link import free_loopback_endpoint
 from sim.errors import read_yaml
 from sim.flightlog import read_log
 from sim.trajectories import steady_state_errors
-from tools.sitl_sim import SCENARIOS, SimConfig, get_scenario
+from tools.sitl_sim import SCENARIOS, Scenario, SimConfig, get_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "firmware_py" / "configs" / "sitl.yaml"
@@ -48,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what to fly: hover, a SPEC §7 trajectory, or a fault (dropout, "
                              "dropout_short, latency_spike, weak_motor, gust); default square_z")
     parser.add_argument("--policy", default=str(DEFAULT_POLICY), metavar="P.onnx|pid",
-                        help="the actor to fly, or 'pid' for the PID baseline on the estimate "
+                        help="the actor to fly (a hover policy only through the hover scenarios), "
+                             "or 'pid' for the PID baseline on the estimate "
                              "(default: policy/models/position.onnx)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, logs and plots")
     parser.add_argument("--lockstep", action="store_true",
@@ -102,11 +103,38 @@ def _start(command: list[str], log_path: Path) -> subprocess.Popen:
         return subprocess.Popen(command, cwd=ROOT, env=env, stdout=log_file, stderr=subprocess.STDOUT)
 
 
+def check_inputs(args) -> Scenario:
+    """The scenario, once the options are known good: ValueError naming the bad one, before
+    anything is written or started (`quad sitl: error: …`, exit 2)."""
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ValueError(f"--timeout must be a finite positive number of seconds, got {args.timeout}")
+    for option, value in (("--duration", args.duration), ("--segment-s", args.segment_s),
+                          ("--pose-rate-hz", args.pose_rate_hz)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{option} must be a finite positive number, got {value}")
+    for option, value in (("--pos-sigma-m", args.pos_sigma_m), ("--att-sigma-deg", args.att_sigma_deg),
+                          ("--latency-s", args.latency_s)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{option} must be a finite number >= 0, got {value}")
+    if not 0 <= args.drop < 1:
+        raise ValueError(f"--drop is the fraction of frames lost, 0 <= FRACTION < 1; got {args.drop}")
+    scenario = get_scenario(args.scenario, args.segment_s)
+    if args.policy != "pid":
+        from policy.loader import load_policy
+        task = load_policy(args.policy).metadata["task"]     # PolicyFileError naming a bad file
+        if task not in scenario.policy_tasks:
+            raise ValueError(f"{args.policy}: the policy was trained for the {task!r} task, not the "
+                             f"{scenario.task!r} task of scenario {scenario.name!r} (fly it with a "
+                             f"{scenario.task} policy or --policy pid)")
+    return scenario
+
+
 def fly(args) -> dict:
     """Run both processes, then build the report; returns it (also written to DIR/report.json)."""
     from firmware_py.runtime import PID_PERIOD_S, is_pid, load_config
 
-    out = Path(args.out)
+    scenario = check_inputs(args)
+    out = Path(args.out).resolve()     # the children run from ROOT: every path they get is absolute
     out.mkdir(parents=True, exist_ok=True)
     endpoint = free_loopback_endpoint()
     config = load_config(_runtime_yaml(args, out, endpoint))         # fails here naming the key
@@ -117,9 +145,8 @@ def fly(args) -> dict:
         else:
             from policy.loader import load_policy
             period = load_policy(config.policy).control_period_s
-    scenario = get_scenario(args.scenario, args.segment_s)
     sim_config = SimConfig(
-        vehicle=str(Path(args.vehicle).resolve()), scenario=scenario.name, out_dir=str(out.resolve()),
+        vehicle=str(Path(args.vehicle).resolve()), scenario=scenario.name, out_dir=str(out),
         endpoint=endpoint, body=config.body, key_prefix=config.zenoh.key_prefix, lockstep=args.lockstep,
         control_period_s=period, pose_rate_hz=args.pose_rate_hz, segment_s=args.segment_s,
         duration_s=args.duration, position_sigma_m=args.pos_sigma_m,

@@ -83,10 +83,20 @@ class Scenario:
     trajectory: Trajectory
     faults: tuple[Fault, ...] = ()
     description: str = ""
+    task: str = "position"
+    """The training task it belongs to (a policy's metadata `task`): "hover" for holding
+    HOVER_POINT (with or without a fault), "position" for a SPEC §7 trajectory."""
+
+    @property
+    def policy_tasks(self) -> tuple[str, ...]:
+        """The policy tasks that may fly it: its own, and on a hover scenario also a position
+        policy (holding one set point is a position flight; the bundled examples and tests fly
+        them so). A hover policy never flies a trajectory (it was trained with Δ = 0 on a rig)."""
+        return ("hover", "position") if self.task == "hover" else (self.task,)
 
 
 def _hover(name: str, faults: tuple[Fault, ...], description: str) -> Scenario:
-    return Scenario(name, Trajectory(name, (HOVER_POINT,)), faults, description)
+    return Scenario(name, Trajectory(name, (HOVER_POINT,)), faults, description, task="hover")
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
