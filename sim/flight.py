@@ -7,6 +7,7 @@ velocities and rates, as an ideal state estimator would give them.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Protocol
@@ -87,6 +88,9 @@ def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_
     """
     if not 0.0 <= drop_frames < 1.0:
         raise ValueError(f"the fraction of dropped frames must be in [0, 1), got {drop_frames}")
+    if not (math.isfinite(period_s) and 0.0 < period_s <= trajectory.duration_s):
+        raise ValueError(f"period_s = {period_s!r}: must be positive and at most the "
+                         f"{trajectory.duration_s:g} s of trajectory {trajectory.name!r}")
     rng = np.random.default_rng(seed)
     ticks = int(round(trajectory.duration_s / period_s))
     hover = model.vehicle.hover_command()

@@ -140,3 +140,10 @@ def test_steady_state_error_is_nan_for_a_waypoint_whose_last_second_was_not_reac
     errors = steady_state_errors(TRACK_T[ended_early], TRACK_POS[ended_early], TRACK)
     assert errors[0] == pytest.approx(0.35)
     assert np.isnan(errors[1])
+
+
+@pytest.mark.parametrize("period", [0.0, -0.02, float("inf"), float("nan"), 100.0])
+def test_a_control_period_that_cannot_fly_the_trajectory_is_refused(thesis, period):
+    model = Model.from_vehicle(thesis)
+    with pytest.raises(ValueError, match="period_s"):
+        fly(model, PIDController(thesis), TRAJECTORIES["liftoff"], period_s=period)

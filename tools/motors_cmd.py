@@ -2,7 +2,9 @@
 
 Like PX4's actuator test or Betaflight's motor tab. REMOVE THE PROPELLERS FIRST: every
 action asks you to confirm that they are off (`--yes` skips the question, for scripts).
-The motors stay at the disarm value on Ctrl-C, on SIGTERM and on any error.
+The motors stay at the disarm value on Ctrl-C, on SIGTERM and on any error. Every number is
+checked before anything is armed: --seconds 0-60, --ramp 0-10, --rate 10-1000 (so a ramp is
+at most 10 000 writes), --step-seconds 0-60, --speed finite and within the calibration.
 
   test       one motor, ramped up to --speed, held --seconds, ramped down
   order      motors 1-4 in turn, so that you can check SPEC §2's order and spin
@@ -29,6 +31,20 @@ from drivers.output import MOTOR_NAMES, MOTOR_SPIN, MotorOutput
 
 NAN = math.nan
 
+# The bounds of the numeric options, checked before a motor is armed (`check_arguments`): a
+# bench test is short, and the write rate keeps DShot's failsafe (100 ms by default) fed
+# without flooding a back-end.
+MAX_SECONDS = 60.0
+"""--seconds: the longest time at speed per motor [s]."""
+MAX_RAMP_S = 10.0
+"""--ramp: the longest ramp up or down [s]."""
+MIN_RATE_HZ, MAX_RATE_HZ = 10.0, 1000.0
+"""--rate: writes per second."""
+MAX_RAMP_STEPS = round(MAX_RAMP_S * MAX_RATE_HZ)
+"""The most writes of one ramp (--ramp × --rate at their bounds)."""
+MAX_STEP_SECONDS = 60.0
+"""--step-seconds: the longest calibration wait [s] (the first one is at full throttle)."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", choices=("test", "order", "calibrate"), metavar="ACTION",
@@ -44,14 +60,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rotor speed to spin at [rad/s] (test: required; order: default "
                              "the calibration's minimum + 10 %% of its range)")
     parser.add_argument("--seconds", type=float, default=2.0, metavar="S",
-                        help="time at speed per motor (default: 2)")
+                        help=f"time at speed per motor, 0 to {MAX_SECONDS:g} (default: 2)")
     parser.add_argument("--ramp", type=float, default=1.0, metavar="S",
-                        help="ramp time up and down (default: 1)")
+                        help=f"ramp time up and down, 0 to {MAX_RAMP_S:g} (default: 1)")
     parser.add_argument("--rate", type=float, default=50.0, metavar="HZ",
-                        help="writes per second (default: 50)")
+                        help=f"writes per second, {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} (default: 50)")
     parser.add_argument("--step-seconds", type=float, default=None, metavar="S",
-                        help="calibrate: with --yes, wait this long instead of asking for Enter "
-                             "(default: ask)")
+                        help="calibrate: with --yes, wait this long instead of asking for Enter, "
+                             f"0 to {MAX_STEP_SECONDS:g} (default: ask)")
     parser.add_argument("--yes", action="store_true",
                         help="do not ask for confirmation (propellers are off)")
 
@@ -81,21 +97,27 @@ class _Ticker:
     """Writes at a fixed rate."""
 
     def __init__(self, motors: MotorOutput, rate_hz: float):
+        _check_range("--rate", rate_hz, MIN_RATE_HZ, MAX_RATE_HZ, "Hz")
         self.motors, self.period = motors, 1.0 / rate_hz
         self.next = time.monotonic()
 
     def hold(self, speeds: list[float], seconds: float) -> None:
+        """Write `speeds` every period for `seconds`: one deadline, on the monotonic clock."""
+        if not 0.0 <= seconds <= MAX_SECONDS:          # also refuses NaN
+            raise ValueError(f"cannot hold the motors for {seconds:g} s (0 to {MAX_SECONDS:g})")
         end = time.monotonic() + seconds
         while True:
             self.motors.write(speeds)
             self.next += self.period
             now = time.monotonic()
-            if now >= end:
+            if not now < end:
                 return
             time.sleep(max(0.0, min(self.next, end) - now))
 
     def ramp(self, motor: int, start: float, stop: float, seconds: float) -> None:
         steps = max(1, round(seconds / self.period))
+        if steps > MAX_RAMP_STEPS:
+            raise ValueError(f"a ramp of {steps} writes is more than {MAX_RAMP_STEPS}")
         for k in range(1, steps + 1):
             speeds = [NAN] * 4
             speeds[motor - 1] = start + (stop - start) * k / steps
@@ -128,6 +150,22 @@ def _check_speed(motors: MotorOutput, speed: float) -> float:
     return speed
 
 
+def _check_range(option: str, value: float, low: float, high: float, unit: str) -> None:
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ValueError(f"{option} {value:g}: must be a finite number from {low:g} to {high:g} {unit}")
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Every numeric option finite and within its bounds, before a driver is opened."""
+    _check_range("--seconds", args.seconds, 0.0, MAX_SECONDS, "s")
+    _check_range("--ramp", args.ramp, 0.0, MAX_RAMP_S, "s")
+    _check_range("--rate", args.rate, MIN_RATE_HZ, MAX_RATE_HZ, "Hz")
+    if args.step_seconds is not None:
+        _check_range("--step-seconds", args.step_seconds, 0.0, MAX_STEP_SECONDS, "s")
+    if args.speed is not None and not math.isfinite(args.speed):
+        raise ValueError(f"--speed {args.speed:g}: must be a finite rotor speed [rad/s]")
+
+
 def _calibrate(motors: MotorOutput, args: argparse.Namespace) -> None:
     if motors.unit is not Unit.PWM_US:
         raise ValueError(f"{motors.uri}: throttle-range calibration is for PWM ESCs; DShot ESCs "
@@ -146,8 +184,7 @@ def _calibrate(motors: MotorOutput, args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.rate <= 0 or args.seconds < 0 or args.ramp < 0:
-        raise ValueError("--rate must be positive, --seconds and --ramp not negative")
+    check_arguments(args)
     if args.action == "test" and (args.motor is None or args.speed is None):
         raise ValueError("test needs --motor and --speed")
     extra = {"calibration": args.calibration} if args.calibration else {}

@@ -21,6 +21,12 @@ from sim.flight import MocapNoise, fly, save_flight
 from sim.trajectories import TRAJECTORIES, get_trajectory
 from sim.vehicle import load_vehicle
 
+MAX_TICKS = 1_000_000
+"""The most control periods of one flight (about 5 minutes of simulation, 250 MB of arrays)."""
+MAX_SUBSTEPS = 1000
+MAX_RK4_STEPS = 10_000_000
+"""The most RK4 steps of one flight: control periods × --substeps."""
+
 CONTROLLERS = {"pid": "cascaded PD position/attitude controller (thesis §3.5), gains for the period"}
 
 
@@ -42,9 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "holds its command over a lost frame, which has no row in the log "
                              "(default: 0)")
     parser.add_argument("--period", type=float, default=0.02, metavar="S",
-                        help="control period in seconds, commands held over it (default: 0.02)")
+                        help="control period in seconds, commands held over it: at most the "
+                             f"trajectory's duration and at least 1/{MAX_TICKS:,} of it "
+                             "(default: 0.02)")
     parser.add_argument("--substeps", type=int, default=1, metavar="N",
-                        help="RK4 sub-steps per control period (default: 1)")
+                        help=f"RK4 sub-steps per control period, 1 to {MAX_SUBSTEPS}, and at most "
+                             f"{MAX_RK4_STEPS:,} in the flight (default: 1)")
     parser.add_argument("--plot", metavar="PNG", help="also write a plot of the flight")
 
 
@@ -60,14 +69,36 @@ def print_errors(flight) -> None:
           f"{len(flight.t)} ticks simulated in {flight.wall_s:.2f} s")
 
 
+def check_arguments(args: argparse.Namespace, duration_s: float) -> None:
+    """Every numeric option finite and within bounds that let a flight of `duration_s` run."""
+    period = args.period
+    if not (math.isfinite(period) and period > 0):
+        raise ValueError(f"--period {period:g}: must be a finite, positive number of seconds")
+    if period > duration_s:
+        raise ValueError(f"--period {period:g}: longer than the {duration_s:g} s flight of "
+                         f"--trajectory {args.trajectory} (not one control period)")
+    ticks = round(duration_s / period)
+    if ticks > MAX_TICKS:
+        raise ValueError(f"--period {period:g}: {ticks:,} control periods in the {duration_s:g} s "
+                         f"flight, more than {MAX_TICKS:,} (at least {duration_s / MAX_TICKS:g} s)")
+    if not 1 <= args.substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"--substeps {args.substeps}: must be 1 to {MAX_SUBSTEPS}")
+    if ticks * args.substeps > MAX_RK4_STEPS:
+        raise ValueError(f"--substeps {args.substeps} with --period {period:g}: "
+                         f"{ticks * args.substeps:,} RK4 steps, more than {MAX_RK4_STEPS:,}")
+    if not 0.0 <= args.drop_frames < 1.0:             # also refuses NaN
+        raise ValueError(f"--drop-frames {args.drop_frames:g}: must be a fraction in [0, 1)")
+    if args.seed < 0:
+        raise ValueError(f"--seed {args.seed}: must not be negative")
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.period <= 0 or args.substeps < 1:
-        raise ValueError(f"--period must be positive and --substeps at least 1 "
-                         f"(got {args.period}, {args.substeps})")
+    trajectory = get_trajectory(args.trajectory)
+    check_arguments(args, trajectory.duration_s)
     vehicle = load_vehicle(args.vehicle)
     model = Model.from_vehicle(vehicle)
     controller = PIDController(vehicle, PIDConfig(period_s=args.period))
-    flight = fly(model, controller, get_trajectory(args.trajectory), period_s=args.period,
+    flight = fly(model, controller, trajectory, period_s=args.period,
                  substeps=args.substeps, seed=args.seed,
                  mocap_noise=MocapNoise() if args.mocap_noise else None, drop_frames=args.drop_frames)
     path = save_flight(flight, args.out, model, args.controller,
