@@ -12,6 +12,7 @@ import csv
 import io
 import json
 import math
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,9 @@ import numpy as np
 
 REQUIRED = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4")
 OPTIONAL = ("w1", "w2", "w3", "w4", "vbat", "gx", "gy", "gz", "ax", "ay", "az")
+QUATERNION_NORM_MIN = 0.5
+"""A row whose quaternion is shorter than this (a zero quaternion, written for a lost pose) has no
+attitude; writers log unit quaternions, and every reader normalises small deviations away."""
 POSITION = ("x", "y", "z")
 QUATERNION = ("qw", "qx", "qy", "qz")
 MOTORS = ("m1", "m2", "m3", "m4")
@@ -32,6 +36,47 @@ class FlightLogError(ValueError):
 
 def sidecar_path(log_path: str | Path) -> Path:
     return Path(log_path).with_suffix(".json")
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether two paths name one file: equal once resolved (links, `..`), or one file on disk."""
+    a, b = Path(a), Path(b)
+    try:
+        if a.resolve() == b.resolve():
+            return True
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except (OSError, RuntimeError):       # a symbolic-link loop, a path the OS refuses
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+SOURCE_KEYS = {"source_file": False, "source_log": True}
+"""Sidecar keys naming the file a log was made from → whether that file is a flight log (whose
+own sidecar is then an input too): an import's source, a replay's measured flight."""
+
+
+def check_output_paths(path: str | Path, sidecar: dict[str, Any]) -> None:
+    """Refuse a log `path` whose writing would overwrite its own sidecar or what it was made from.
+
+    The sidecar is `<log>.json`, so a log named `.json` would be replaced by it (or replace
+    it); the inputs are those the sidecar names under SOURCE_KEYS.
+    """
+    path = Path(path)
+    side = sidecar_path(path)
+    if same_file(path, side):
+        raise FlightLogError(f"{path}: a flight log cannot be named .json: its sidecar {side} "
+                             "would be the same file (name it .csv)")
+    for key, is_log in SOURCE_KEYS.items():
+        source = sidecar.get(key) if isinstance(sidecar, dict) else None
+        if not isinstance(source, (str, Path)):
+            continue
+        inputs = [Path(source)] + ([sidecar_path(source)] if is_log else [])
+        for output in (path, side):
+            for given in inputs:
+                if same_file(output, given):
+                    what = "input" if given == inputs[0] else "input's sidecar"
+                    written = "the log" if output == path else f"the sidecar of {path}"
+                    raise FlightLogError(f"{output}: the same file as the {what} {given}: {written} "
+                                         "would overwrite it (choose another output path)")
 
 
 def ordered_columns(names: Iterable[str]) -> list[str]:
@@ -49,8 +94,9 @@ class FlightLogWriter:
 
     def __init__(self, path: str | Path, columns: Sequence[str], sidecar: dict[str, Any]):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        check_output_paths(self.path, sidecar)
         self.columns = ordered_columns(columns)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         sidecar_path(self.path).write_text(json.dumps(sidecar, indent=2, default=_jsonable) + "\n")
         self._file = open(self.path, "w", newline="")
         self._file.write(",".join(self.columns) + "\n")
@@ -117,7 +163,8 @@ class FlightLog:
 
 
 def read_log(path: str | Path) -> FlightLog:
-    """Read and check a SPEC §10 log: required columns, numbers, strictly increasing t."""
+    """Read and check a SPEC §10 log: required columns, numbers, quaternions that are attitudes
+    (norm at least QUATERNION_NORM_MIN), strictly increasing t, a sidecar that is a JSON object."""
     path = Path(path)
     try:
         with open(path, newline="") as f:
@@ -150,14 +197,59 @@ def read_log(path: str | Path) -> FlightLog:
         bad = np.flatnonzero(~np.isfinite(columns[name]))
         if bad.size:
             raise FlightLogError(f"{path}: column {name} is not finite at row {bad[0] + 2}")
+    norm = np.linalg.norm(np.column_stack([columns[c] for c in QUATERNION]), axis=1)
+    short = np.flatnonzero(norm < QUATERNION_NORM_MIN)
+    if short.size:
+        raise FlightLogError(f"{path}: {short.size} of {len(t)} rows have no attitude (quaternion norm "
+                             f"under {QUATERNION_NORM_MIN}), the first row {short[0] + 2} "
+                             f"(norm {norm[short[0]]:.3g})")
     steps = np.diff(t)
     if (steps <= 0).any():
         k = int(np.flatnonzero(steps <= 0)[0])
         raise FlightLogError(f"{path}: time is not increasing at row {k + 3} "
                              f"(t = {float(t[k + 1])!r} after {float(t[k])!r})")
-    side = sidecar_path(path)
-    sidecar = json.loads(side.read_text()) if side.exists() else {}
-    return FlightLog(path, columns, sidecar, truncated_last_row=dropped_last)
+    return FlightLog(path, columns, read_sidecar(path), truncated_last_row=dropped_last)
+
+
+def read_sidecar(log_path: str | Path) -> dict[str, Any]:
+    """The sidecar of a log ({} if there is none), which must be a JSON object."""
+    side = sidecar_path(log_path)
+    if same_file(side, log_path) or not side.exists():    # a log named .json is its own "sidecar"
+        return {}
+    try:
+        sidecar = json.loads(side.read_text())
+    except OSError as exc:
+        raise FlightLogError(f"{side}: the log's sidecar cannot be read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise FlightLogError(f"{side}: the log's sidecar is not a text file ({exc.reason})") from exc
+    except json.JSONDecodeError as exc:
+        raise FlightLogError(f"{side}: the log's sidecar is not valid JSON ({exc})") from exc
+    check_sidecar(sidecar, side)
+    return sidecar
+
+
+def check_sidecar(sidecar: Any, side: str | Path, mappings: Sequence[str] = ()) -> None:
+    """Refuse a sidecar that is not a JSON object, or whose entries `mappings` are not objects.
+
+    `mappings` are the dotted keys a reader looks into ("vehicle.actuator"); an absent or
+    null one passes. Each reader names its own: a sidecar holds what its writer chose.
+    """
+    if not isinstance(sidecar, dict):
+        raise FlightLogError(f"{side}: the log's sidecar must be a JSON object, "
+                             f"not {_json_type(sidecar)}")
+    for key in mappings:
+        entry: Any = sidecar
+        for part in key.split("."):
+            entry = entry.get(part) if isinstance(entry, dict) else None
+        if entry is not None and not isinstance(entry, dict):
+            raise FlightLogError(f"{side}: the sidecar's '{key}' must be a JSON object, "
+                                 f"not {_json_type(entry)}")
+
+
+def _json_type(value: Any) -> str:
+    names = {dict: "an object", list: "a list", str: "a string", bool: "a boolean", int: "a number",
+             float: "a number"}
+    return "null" if value is None else names.get(type(value), type(value).__name__)
 
 
 def _jsonable(value: Any) -> Any:

@@ -14,7 +14,7 @@ import numpy as np
 
 from sim import rotations
 from sim.dynamics import Model, step
-from sim.flightlog import FlightLog
+from sim.flightlog import FlightLog, check_sidecar, sidecar_path
 from sim.state import MOTOR, POS, QUAT, RATE, VEL
 
 
@@ -122,7 +122,8 @@ def check_actuator_units(model: Model, log: FlightLog) -> None:
     cmd = log.motors
     where = (f"{log.path}: the vehicle '{vehicle.name}' ({vehicle.source}) takes {act.kind} commands "
              f"in {model.cmd_min:.4g}..{model.cmd_max:.4g}")
-    logged_kind = log.sidecar.get("vehicle", {}).get("actuator", {}).get("kind")
+    check_sidecar(log.sidecar, sidecar_path(log.path), ("vehicle", "vehicle.actuator"))
+    logged_kind = ((log.sidecar.get("vehicle") or {}).get("actuator") or {}).get("kind")
     if logged_kind is not None and logged_kind != act.kind:
         raise ValueError(f"{where}, but the log's sidecar says {logged_kind}: the units do not match")
     span = model.cmd_max - model.cmd_min

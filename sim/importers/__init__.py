@@ -24,6 +24,8 @@ from sim.flightlog import REQUIRED, FlightLogError, write_log
 
 STANDARD_GRAVITY_MPS2 = 9.80665
 """The 'g' accelerometers report in (ISO 80000-3), not the simulator's 9.81."""
+QUATERNION_NORM_TOLERANCE = 0.1
+"""A logged quaternion whose norm is further than this from 1 is a corrupt row, not noise."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,7 @@ class ImportedFlight:
         return len(self.columns["t"])
 
     def write(self, path: str | Path) -> Path:
+        """Write the log and its sidecar; refused (FlightLogError) where either is the source file."""
         return write_log(path, self.columns, self.sidecar)
 
 
@@ -68,7 +71,8 @@ def drop_repeated_times(t: np.ndarray, source: str) -> tuple[np.ndarray, int]:
         k = int(back[0])
         raise FlightLogError(f"{source}: time goes backwards at data row {k + 2} "
                              f"(t = {t[k + 1]!r} after {t[k]!r})")
-    keep = np.concatenate([[True], steps > 0])
+    keep = np.ones(len(t), dtype=bool)     # also for no rows at all
+    keep[1:] = steps > 0
     return keep, int((~keep).sum())
 
 
@@ -88,12 +92,27 @@ def import_sidecar(fmt: str, path: str | Path, t0: float, read: int, columns: di
             "dropped_rows": dict(dropped), "gaps": count_gaps(columns["t"]), **extra}
 
 
-def check_enough_rows(columns: dict[str, np.ndarray], read: int, dropped: Counter, source: str) -> None:
-    """Refuse an import that kept too little: fewer than 2 rows, or under half the rows read."""
-    kept = len(columns["t"])
+def unit_quaternions(q: np.ndarray) -> np.ndarray:
+    """Mask of the rows of q [K, 4] that are unit quaternions (within QUATERNION_NORM_TOLERANCE)."""
+    return np.abs(np.linalg.norm(np.nan_to_num(q), axis=1) - 1.0) <= QUATERNION_NORM_TOLERANCE
+
+
+def check_rows_left(kept: int, read: int, dropped: Counter, source: str) -> None:
+    """Refuse an import that kept too little: fewer than 2 rows, or under half the rows read.
+
+    Called as soon as the bad rows are dropped (nothing after may assume a row is left) and
+    again on the finished columns.
+    """
+    if read == 0:
+        raise FlightLogError(f"{source}: no data rows, only a header")
     if kept < 2 or kept < 0.5 * read:
         reasons = ", ".join(f"{n} {why}" for why, n in dropped.most_common()) or "none"
         raise FlightLogError(f"{source}: only {kept} of {read} rows are usable (dropped: {reasons})")
+
+
+def check_enough_rows(columns: dict[str, np.ndarray], read: int, dropped: Counter, source: str) -> None:
+    """check_rows_left on the finished columns, which must hold every REQUIRED one."""
+    check_rows_left(len(columns["t"]), read, dropped, source)
     missing = [c for c in REQUIRED if c not in columns]
     if missing:   # a bug in an importer, not bad input
         raise AssertionError(f"importer produced no {', '.join(missing)}")

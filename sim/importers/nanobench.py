@@ -34,9 +34,11 @@ from sim.importers import (
     STANDARD_GRAVITY_MPS2,
     ImportedFlight,
     check_enough_rows,
+    check_rows_left,
     drop_repeated_times,
     import_sidecar,
     keep_rows,
+    unit_quaternions,
 )
 from sim.vehicle import Vehicle
 
@@ -47,8 +49,6 @@ GYRO_COLUMNS = ("imu_gyro_x", "imu_gyro_y", "imu_gyro_z")
 ACCEL_COLUMNS = ("imu_acc_x", "imu_acc_y", "imu_acc_z")
 VBAT_COLUMN = "pwr_pm_vbat"
 PWM_MAX = 65535.0
-QUATERNION_NORM_TOLERANCE = 0.1
-"""A Vicon quaternion whose norm is further than this from 1 is a corrupt row, not noise."""
 REST_ROWS_MIN = 5
 """Rows with all motors off before take-off needed to measure the resting height."""
 
@@ -140,8 +140,7 @@ def _usable_rows(src: dict[str, np.ndarray], dropped: Counter) -> np.ndarray:
     checks = (
         ("time not finite", np.isfinite(src["t"])),
         ("pose not finite (lost Vicon frame)", np.isfinite(pose).all(axis=1)),
-        ("quaternion norm not 1", np.abs(np.linalg.norm(np.nan_to_num(pose[:, 4:]), axis=1) - 1.0)
-         <= QUATERNION_NORM_TOLERANCE),
+        ("quaternion norm not 1", unit_quaternions(pose[:, 4:])),
         ("motor command not finite", np.isfinite(motors).all(axis=1)),
         (f"motor command outside 0..{PWM_MAX:.0f}",
          ((np.nan_to_num(motors) >= 0) & (np.nan_to_num(motors) <= PWM_MAX)).all(axis=1)),
@@ -170,6 +169,7 @@ def import_nanobench(path: str | Path, options: NanoBenchOptions = NanoBenchOpti
     if repeats:
         dropped["time repeated"] += repeats
     src = keep_rows(src, unique)
+    check_rows_left(len(src["t"]), read, dropped, str(path))
 
     motors = np.column_stack([src[c] for c in MOTOR_COLUMNS])
     floor = options.floor_height_m

@@ -12,7 +12,9 @@ has its own timestamps, so everything is resampled to the pose topic's timestamp
   (FRD, specific force) interpolated.
 A pose time whose nearest sample of a topic is older than `max_hold_s` gets no value
 from it (required topic: the row is dropped and counted; optional: NaN) — a dropout
-stays a gap rather than being bridged. pyulog is imported only when a file is read.
+stays a gap rather than being bridged. A pose time whose attitude comes from a quaternion
+sample that is not a unit quaternion (a zero one, say) is dropped and counted too, as
+NanoBench's corrupt Vicon rows are. pyulog is imported only when a file is read.
 """
 
 from __future__ import annotations
@@ -29,8 +31,10 @@ from sim.flightlog import FlightLogError
 from sim.importers import (
     ImportedFlight,
     check_enough_rows,
+    check_rows_left,
     drop_repeated_times,
     import_sidecar,
+    unit_quaternions,
 )
 from sim.vehicle import Vehicle
 
@@ -118,7 +122,8 @@ def interpolated_quaternion(t_sample: np.ndarray, q: np.ndarray, t: np.ndarray,
     b = b * np.where(np.einsum("ij,ij->i", a, b) < 0, -1.0, 1.0)[:, None]
     t0, t1 = t_sample[k - 1], t_sample[k]
     w = np.where(t1 > t0, (t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)[:, None]
-    out = rotations.normalize((1 - w) * a + w * b)
+    with np.errstate(invalid="ignore"):      # a zero sample gives NaN; pose_samples flags its rows
+        out = rotations.normalize((1 - w) * a + w * b)
     ok = (t >= t_sample[0]) & (t <= t_sample[-1]) & (t1 - t0 <= max_hold_s)
     out[~ok] = np.nan
     return out
@@ -136,9 +141,18 @@ def _field(fields: dict, name: str, topic: str, path: Path) -> np.ndarray:
     return fields[name]
 
 
-def pose_samples(topics: dict, options: ULogOptions, path: Path) -> tuple[np.ndarray, np.ndarray,
-                                                                       np.ndarray, dict[str, Any]]:
-    """(t [K], position [K, 3] NED, quaternion [K, 4], notes) on the pose topic's own times."""
+def corrupt_quaternions(q: np.ndarray) -> np.ndarray:
+    """1.0 where a sample q [K, 4] is finite but not a unit quaternion, else 0.0, as a column [K, 1]."""
+    return (np.isfinite(q).all(axis=1) & ~unit_quaternions(q)).astype(float)[:, None]
+
+
+def pose_samples(topics: dict, options: ULogOptions,
+                 path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """(t [K], position [K, 3] NED, quaternion [K, 4], unit [K], notes) on the pose topic's own times.
+
+    `unit` is False where the attitude comes from a quaternion sample that is not a unit
+    one: a corrupt sample, which interpolation must not pass off as an attitude.
+    """
     max_hold = options.max_hold_s
     if options.pose == "mocap":
         name = next((n for n in MOCAP_TOPICS if n in topics and len(topics[n]["t"])), None)
@@ -154,7 +168,7 @@ def pose_samples(topics: dict, options: ULogOptions, path: Path) -> tuple[np.nda
         frame = odo.get("pose_frame", odo.get("local_frame"))
         frame_id = int(frame[0]) if frame is not None and len(frame) else NED_POSE_FRAME
         notes = {"pose_topic": name, "pose_frame": frame_id}
-        return odo["t"], position, q, notes
+        return odo["t"], position, q, corrupt_quaternions(q)[:, 0] == 0, notes
     local = _require(topics, "vehicle_local_position", path)
     attitude = _require(topics, "vehicle_attitude", path)
     position = np.column_stack([_field(local, c, "vehicle_local_position", path) for c in ("x", "y", "z")])
@@ -162,10 +176,12 @@ def pose_samples(topics: dict, options: ULogOptions, path: Path) -> tuple[np.nda
     if q_att is None:
         raise FlightLogError(f"{path}: vehicle_attitude has no field q[0..3]")
     q = interpolated_quaternion(attitude["t"], q_att, local["t"], max_hold)
+    # a row is corrupt where a corrupt sample has weight in its interpolation (NaN: no sample near)
+    corrupt = interpolated(attitude["t"], corrupt_quaternions(q_att), local["t"], max_hold)[:, 0] > 0
     for flag in ("xy_valid", "z_valid"):
         if flag in local:
             position[local[flag] == 0] = np.nan
-    return local["t"], position, q, {"pose_topic": "vehicle_local_position + vehicle_attitude"}
+    return local["t"], position, q, ~corrupt, {"pose_topic": "vehicle_local_position + vehicle_attitude"}
 
 
 def command_unit(outputs: np.ndarray, choice: str) -> str:
@@ -180,7 +196,7 @@ def import_ulog(path: str | Path, options: ULogOptions = ULogOptions(),
     """Read one PX4 ULog and resample it to its pose timestamps in our schema."""
     path = Path(path)
     topics = read_topics(path)
-    t, position, quaternion, notes = pose_samples(topics, options, path)
+    t, position, quaternion, attitude_ok, notes = pose_samples(topics, options, path)
     outputs_topic = _require(topics, "actuator_outputs", path)
     outputs = vector(outputs_topic, "output", 4)
     if outputs is None:
@@ -193,6 +209,7 @@ def import_ulog(path: str | Path, options: ULogOptions = ULogOptions(),
     dropped: Counter = Counter()
     keep = np.ones(read, dtype=bool)
     for reason, ok in (("position not finite or not valid", np.isfinite(position).all(axis=1)),
+                       ("attitude sample not a unit quaternion (corrupt)", attitude_ok),
                        ("attitude not finite (no vehicle_attitude sample near)",
                         np.isfinite(quaternion).all(axis=1)),
                        ("no actuator_outputs sample within max_hold_s before", fresh),
@@ -206,11 +223,12 @@ def import_ulog(path: str | Path, options: ULogOptions = ULogOptions(),
     if repeats:
         dropped["time repeated"] += repeats
     t, position, quaternion, motors = t[unique], position[unique], quaternion[unique], motors[unique]
+    check_rows_left(len(t), read, dropped, str(path))
 
-    t0 = float(t[0]) if len(t) else 0.0
+    t0 = float(t[0])
     columns: dict[str, np.ndarray] = {"t": t - t0}
     columns.update({c: position[:, i] for i, c in enumerate(("x", "y", "z"))})
-    quaternion = rotations.normalize(quaternion) if len(t) else quaternion
+    quaternion = rotations.normalize(quaternion)
     columns.update({c: quaternion[:, i] for i, c in enumerate(("qw", "qx", "qy", "qz"))})
     columns.update({f"m{i + 1}": motors[:, i] for i in range(4)})
     present = []
