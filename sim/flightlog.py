@@ -49,6 +49,16 @@ def same_file(a: str | Path, b: str | Path) -> bool:
         return os.path.abspath(a) == os.path.abspath(b)
 
 
+def check_not_overwriting(outputs: Iterable[str | Path], inputs: Iterable[str | Path]) -> None:
+    """Refuse, naming both, an output path that is one of the inputs (a log or its sidecar)."""
+    inputs = [Path(p) for p in inputs]
+    for output in outputs:
+        for given in inputs:
+            if same_file(output, given):
+                raise FlightLogError(f"{output}: the same file as the input {given}; writing it would "
+                                     "overwrite it (choose another output path)")
+
+
 SOURCE_KEYS = {"source_file": False, "source_log": True}
 """Sidecar keys naming the file a log was made from → whether that file is a flight log (whose
 own sidecar is then an input too): an import's source, a replay's measured flight."""

@@ -210,6 +210,8 @@ def run_make_testbench(args: argparse.Namespace) -> int:
     config = BenchConfig(noise_thrust_n=args.noise_thrust_n, noise_torque_nm=args.noise_torque_nm,
                          noise_omega_rad_s=args.noise_omega_rad_s, tau_s=args.tau_s,
                          loadcell_tau_s=args.loadcell_tau_s, curvature=args.curvature, seed=args.seed)
+    if Path(args.out).suffix.lower() == ".json":
+        raise ValueError(f"--out {args.out}: the truth goes to the .json beside the CSV; name the CSV .csv")
     synthetic = make_testbench(vehicle.actuator, config, source=args.out)
     path = tb.write_testbench(synthetic.bench, args.out)
     truth = synthetic.truth() | {"vehicle": vehicle.name, "vehicle_source": vehicle.source}

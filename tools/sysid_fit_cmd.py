@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
 from sim.dynamics import Model
-from sim.flightlog import read_log
+from sim.flightlog import check_not_overwriting, read_log, sidecar_path
 from sim.replay import replay
 from sim.vehicle import load_vehicle, save_vehicle
 from sysid.fit import PARAMETERS, FitConfig, fit
@@ -61,15 +62,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.window <= 0 or args.bound <= 1:
+    if not (math.isfinite(args.window) and args.window > 0 and math.isfinite(args.bound) and args.bound > 1):
         raise ValueError(f"--window must be positive and --bound above 1 (got {args.window}, {args.bound})")
+    out = Path(args.out)
+    check_not_overwriting([out, out.with_suffix(".json")],                 # the vehicle and its report
+                          [p for log in args.logs for p in (Path(log), sidecar_path(log))])
     vehicle = load_vehicle(args.vehicle)
     logs = [read_log(path) for path in args.logs]
     free = [name.strip() for name in args.free.split(",") if name.strip()]
     config = replace(FitConfig(), window_s=args.window, min_altitude_m=args.min_altitude,
                      bound_factor=args.bound)
     result = fit(logs, vehicle, free, config)
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_vehicle(result.vehicle, out)
     report = result.report() | {"logs": [str(p) for p in args.logs], "start_vehicle": vehicle.source,

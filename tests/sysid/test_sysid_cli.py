@@ -134,3 +134,9 @@ def test_a_bad_components_file_exits_2_naming_the_file_and_the_key(tmp_path, cap
     err = capsys.readouterr().err
     assert code == 2
     assert f"{parts}: components[0].mass_kg = 0.0: must be positive" in err
+
+
+def test_make_testbench_refuses_a_json_out_its_truth_would_overwrite(tmp_path, capsys):
+    code = main(["sysid", "make-testbench", "--vehicle", THESIS, "--out", str(tmp_path / "bench.json")])
+    assert code == 2 and "name the CSV .csv" in capsys.readouterr().err
+    assert not (tmp_path / "bench.json").exists()

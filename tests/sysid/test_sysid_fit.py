@@ -141,3 +141,27 @@ def test_quad_sysid_fit_names_a_bad_parameter(tmp_path, truth, capsys):
                  "--free", "ixx,colour", "--out", str(tmp_path / "x.yaml")])
     assert code == 2
     assert "'colour'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["flight.yaml", "flight.csv", "flight.json"])
+def test_quad_sysid_fit_refuses_an_out_that_would_overwrite_a_log_or_its_sidecar(tmp_path, truth, capsys,
+                                                                                name):
+    """--out flight.yaml writes its report to flight.json: the sidecar of flight.csv."""
+    log = flown_log(tmp_path, truth, trajectory=Trajectory("short", ((0.0, 0.0, -1.0),), segment_s=4.0))
+    flight = tmp_path / "flight.csv"
+    log.path.rename(flight)
+    log.path.with_suffix(".json").rename(flight.with_suffix(".json"))
+    before = flight.read_bytes(), flight.with_suffix(".json").read_bytes()
+    code = main(["sysid", "fit", str(flight), "--vehicle", str(bundled_vehicle("thesis")), "--free", "ixx",
+                 "--out", str(tmp_path / name)])
+    assert code == 2 and "overwrite" in capsys.readouterr().err
+    assert (flight.read_bytes(), flight.with_suffix(".json").read_bytes()) == before
+
+
+@pytest.mark.parametrize("window, bound", [("nan", "10"), ("2", "nan"), ("inf", "10")])
+def test_quad_sysid_fit_refuses_a_window_or_bound_that_is_not_a_number(tmp_path, truth, capsys, window,
+                                                                       bound):
+    log = flown_log(tmp_path, truth, trajectory=Trajectory("short", ((0.0, 0.0, -1.0),), segment_s=4.0))
+    code = main(["sysid", "fit", str(log.path), "--vehicle", str(bundled_vehicle("thesis")), "--free", "ixx",
+                 "--window", window, "--bound", bound, "--out", str(tmp_path / "x.yaml")])
+    assert code == 2 and "--window must be positive" in capsys.readouterr().err
