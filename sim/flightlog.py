@@ -75,18 +75,12 @@ def check_output_paths(path: str | Path, sidecar: dict[str, Any]) -> None:
     if same_file(path, side):
         raise FlightLogError(f"{path}: a flight log cannot be named .json: its sidecar {side} "
                              "would be the same file (name it .csv)")
+    inputs = []
     for key, is_log in SOURCE_KEYS.items():
         source = sidecar.get(key) if isinstance(sidecar, dict) else None
-        if not isinstance(source, (str, Path)):
-            continue
-        inputs = [Path(source)] + ([sidecar_path(source)] if is_log else [])
-        for output in (path, side):
-            for given in inputs:
-                if same_file(output, given):
-                    what = "input" if given == inputs[0] else "input's sidecar"
-                    written = "the log" if output == path else f"the sidecar of {path}"
-                    raise FlightLogError(f"{output}: the same file as the {what} {given}: {written} "
-                                         "would overwrite it (choose another output path)")
+        if isinstance(source, (str, Path)):
+            inputs += [Path(source)] + ([sidecar_path(source)] if is_log else [])
+    check_not_overwriting([path, side], inputs)
 
 
 def ordered_columns(names: Iterable[str]) -> list[str]:

@@ -27,6 +27,7 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from policy.metadata import parse_metadata
+from sim.flightlog import same_file
 from training.observation import Layout, artifact_layout, layout_from_names
 from training.td3 import OBS_CLIP, Actor, load_checkpoint
 
@@ -133,7 +134,7 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     `trained_obs_layout`), unless `native_layout`.
     Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
-    if Path(out_path).resolve() == Path(checkpoint_path).resolve():
+    if same_file(out_path, checkpoint_path):
         raise ValueError(f"--out {out_path}: is the checkpoint itself; the export would overwrite it")
     ckpt = load_checkpoint(checkpoint_path, averaged=averaged)
     low = (ckpt.actor.action_bias - ckpt.actor.action_scale).numpy()
