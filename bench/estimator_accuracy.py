@@ -1,4 +1,4 @@
-"""Accuracy and cost of the pose-only estimator (firmware_py.estimator) on a simulated flight.
+"""Accuracy and cost of the pose-only estimator (estimation.estimator) on a simulated flight.
 
 The PID baseline flies square_z at 100 Hz (`sim.flight.fly`); its motion-capture frames
 (σ 0.5 mm, 0.2°, 10 % lost) are encoded as SPEC §9 messages that arrive 2–5 ms late and
@@ -27,15 +27,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _common import cpu_name  # noqa: E402
 from _common import parser as bench_parser  # noqa: E402
 
-from firmware_py.config import EstimatorConfig  # noqa: E402
-from firmware_py.estimator import PoseEstimator  # noqa: E402
-from firmware_py.pose import PoseValidator, encode_pose  # noqa: E402
+from estimation.estimator import (
+    EstimatorConfig,  # noqa: E402
+    PoseEstimator,  # noqa: E402
+)
+from firmware_py.pose import PoseValidator  # noqa: E402
 from sim.controllers.pid import PIDConfig, PIDController  # noqa: E402
 from sim.dynamics import Model  # noqa: E402
 from sim.flight import Flight, MocapNoise, fly  # noqa: E402
 from sim.state import RATE, VEL  # noqa: E402
 from sim.trajectories import TRAJECTORIES  # noqa: E402
 from sim.vehicle import bundled_vehicle, load_vehicle  # noqa: E402
+from wire.messages import encode_pose  # noqa: E402
 
 SOURCE_CLOCK_OFFSET_NS = 1_700_000_000_000_000_000
 """The sender's clock reads Unix time; ours starts at 0."""

@@ -1,5 +1,5 @@
 """The flight runtime's tick in real time: the real `flight-runtime` process flies the SITL
-simulator process (tools.sitl_cmd, real Zenoh on loopback, 100 Hz poses, control at the
+simulator process (sitl.launch, real Zenoh on loopback, 100 Hz poses, control at the
 policy's period: 50 Hz for the thesis policies, 250 Hz for hover_250hz.onnx) and
 its flight log gives, per run:
 
@@ -69,7 +69,8 @@ def hover_actor(path: Path) -> Path:
 
 
 def sitl_run(policy: str, duration: float, out: Path) -> dict:
-    from tools.sitl_cmd import add_arguments, fly
+    from sitl.launch import fly
+    from tools.sitl_cmd import add_arguments
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)

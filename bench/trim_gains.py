@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _common import cpu_name  # noqa: E402
 from _common import parser as bench_parser  # noqa: E402
 
+from policy.observation import TargetTrim  # noqa: E402
 from training.evaluate import open_setup, run_position_policy, trajectory_report  # noqa: E402
-from training.observation import TargetTrim  # noqa: E402
 from training.validation import Validation, flight_score, validation_trajectories  # noqa: E402
 
 SEED = 8_000_003

@@ -11,21 +11,11 @@ in peer mode with multicast scouting off.
 from __future__ import annotations
 
 import json
-import struct
 import time
 from collections.abc import Callable, Sequence
 
 from drivers.interface import Unit
-
-MOTORS_FORMAT = struct.Struct("<Q4d")           # 40 bytes
-
-
-def motors_key(body: str, key_prefix: str = "") -> str:
-    if not body or "/" in body or any(c in body for c in "*$?#"):
-        raise ValueError(f"sim:// needs a rigid-body name without '/' or wildcards, got {body!r}")
-    if key_prefix and not key_prefix.endswith("/"):
-        key_prefix += "/"
-    return f"{key_prefix}sitl/{body}/motors"
+from wire.messages import MOTORS, motors_key
 
 
 def peer_config(connect: Sequence[str] = (), listen: Sequence[str] = ()):
@@ -52,15 +42,18 @@ class SimBackend:
                  clock: Callable[[], int] = time.monotonic_ns):
         import zenoh
 
-        self.key = motors_key(body, key_prefix)
+        try:
+            self.key = motors_key(body, key_prefix)
+        except ValueError as exc:
+            raise ValueError(f"sim://: {exc}") from None
         self.description = f"sim: Zenoh {self.key}"
         self._own_session = session is None
         self.session = session if session is not None else zenoh.open(zenoh_config or peer_config())
         self._publisher = self.session.declare_publisher(
             self.key, congestion_control=zenoh.CongestionControl.DROP, express=True)
         self._clock = clock
-        self._buffer = bytearray(MOTORS_FORMAT.size)
-        self._pack = MOTORS_FORMAT.pack_into
+        self._buffer = bytearray(MOTORS.size)
+        self._pack = MOTORS.pack_into
 
     def output(self, commands: Sequence[float]) -> None:
         buffer = self._buffer

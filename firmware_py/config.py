@@ -18,9 +18,11 @@ from pathlib import Path
 from typing import Any
 
 from drivers.registry import DRIVERS
-from firmware_py.zenoh_link import ENDPOINT, KEY_CHUNK, key_prefix_ok
+from estimation.estimator import EstimatorConfig
+from firmware_py.zenoh_link import ENDPOINT
 from sim.errors import ConfigError, check_keys, non_negative, positive, read_yaml, real
 from sim.vehicle import bundled_vehicle
+from wire.messages import KEY_CHUNK, key_prefix_ok
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_POLICY = REPO_ROOT / "policy" / "models" / "position.onnx"
@@ -106,30 +108,6 @@ class MocapConfig:
     a restarted sender)."""
     latency_s: float = 0.0
     """Known fixed delay from exposure to the sender's timestamp, added to the prediction."""
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Tuning of the pose-only state estimator (firmware_py.estimator)."""
-
-    position_sigma_m: float = 0.0005
-    """Measurement noise of the position, per axis."""
-    attitude_sigma_rad: float = 0.0035
-    """Measurement noise of the attitude, per body axis."""
-    position_jerk_psd: float = 1.0
-    """Process noise: spectral density of the jerk [m²/s⁵]."""
-    attitude_jerk_psd: float = 100.0
-    """Process noise: spectral density of the angular jerk [rad²/s⁵]."""
-    position_accel_tau_s: float = 0.3
-    """The acceleration decays with this time constant (Singer model) [s]."""
-    attitude_accel_tau_s: float = 0.1
-    """The angular acceleration decays with this time constant [s]."""
-    max_predict_s: float = 0.5
-    """Predict at most this far past the last pose; an older estimate is not valid."""
-    reinit_position_m: float = 0.5
-    """A pose this far from the prediction restarts the position filter there."""
-    reinit_attitude_rad: float = 0.5
-    """An attitude this far from the prediction restarts the attitude filter there."""
 
 
 @dataclass(frozen=True)

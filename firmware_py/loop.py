@@ -23,7 +23,6 @@ pose's receive time is the tick time (it arrived in this simulated frame).
 from __future__ import annotations
 
 import collections
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -31,9 +30,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from firmware_py.estimator import StateEstimate
+from estimation.estimator import StateEstimate
 from firmware_py.scheduler import TickTimer
 from firmware_py.supervisor import Mode
+from wire.messages import pose_frame
 
 STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write")
 POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE = range(len(STAGES))
@@ -173,7 +173,7 @@ class FlightLoop:
         sched, link = self.scheduler, self.link
         counters = link.counters
         taken = link.take_pose()
-        newest = -1 if taken is None else _frame_of(taken[0])
+        newest = -1 if taken is None else pose_frame(taken[0])
         deadline = 0.0
         while (newest < sched.frame or counters.commands_received + counters.commands_rejected
                + counters.setpoints_received + counters.setpoints_rejected < sched.controls):
@@ -186,7 +186,7 @@ class FlightLoop:
             time.sleep(2e-5)
             newer = link.take_pose()
             if newer is not None:
-                taken, newest = newer, _frame_of(newer[0])
+                taken, newest = newer, pose_frame(newer[0])
         return taken
 
     def _drive(self, mode) -> None:
@@ -269,9 +269,3 @@ class FlightLoop:
 
 
 _DISARM = (0.0, 0.0, 0.0, 0.0)          # a disarmed driver sends its own disarm value anyway
-_FRAME = struct.Struct("<I")
-
-
-def _frame_of(payload: bytes) -> int:
-    """The frame number of a pose payload (offset 8 of SPEC §9's '<QI7d'); -1 if too short."""
-    return _FRAME.unpack_from(payload, 8)[0] if len(payload) >= 12 else -1

@@ -1,7 +1,7 @@
 """The policy's input, built from the state estimate exactly as training built it.
 
 Layouts and their group order come from the one observation spec shared with training
-(`training.observation`, numpy only). What training feeds (`training.fleet.Fleet`) and this
+(`policy.observation`, numpy only). What training feeds (`training.fleet.Fleet`) and this
 builder repeats:
 
 - position, Δ = target − position and the Euler angles in the world frame, u v w and
@@ -12,7 +12,7 @@ builder repeats:
   with an `integral_radius_m`, only while ‖Δ‖ ≤ that radius (else the integral holds);
 - the observed Δ shortened to the policy's `delta_limit_m` when it has one (the integral
   takes the true Δ);
-- a `target_trim` (metadata; training.observation.TargetTrim): before the integral, the trim
+- a `target_trim` (metadata; policy.observation.TargetTrim): before the integral, the trim
   offset ← clip(offset + k_i · Δ_i · dt, ±limit) per axis, only while ‖Δ‖ ≤ its radius (if
   it has one), then the policy's Δ and integral see the target moved by the offset;
 - `prev_action`: the action applied at the previous tick, zero after a reset;
@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.estimator import StateEstimate
-from training.observation import Layout, TargetTrim, layout, layout_from_names
+from estimation.estimator import StateEstimate
+from policy.observation import Layout, TargetTrim, layout, layout_from_names
 
 DEFAULT_INTEGRAL_LIMIT_M_S = 2.0
 """`training.task_config.TaskConfig.integral_limit_m_s`'s default (a test keeps them equal)."""

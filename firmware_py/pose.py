@@ -1,10 +1,8 @@
-"""Motion-capture pose messages (SPEC §9 `mocap/<body>/pose`): the wire format and its gatekeeper.
+"""Motion-capture pose messages (SPEC §9 `mocap/<body>/pose`, `wire.messages.POSE`): their gatekeeper.
 
-A pose is `struct '<QI7d'`, 68 bytes, little-endian: source timestamp [ns, the sender's
-clock], frame number, x y z [m, NED], qw qx qy qz. `encode_pose` and `decode_pose` are
-the pure wire format; `PoseValidator.update(payload, t_receive_s)` is what the runtime
-calls per message. It returns a `PoseSample` or None, never raises, and counts every
-rejection by reason, so that bad input is reported in status instead of flown.
+`decode_pose` checks one message's own content; `PoseValidator.update(payload, t_receive_s)`
+is what the runtime calls per message. It returns a `PoseSample` or None, never raises, and
+counts every rejection by reason, so that bad input is reported in status instead of flown.
 
 Rules, in the order they are checked:
 
@@ -33,16 +31,13 @@ configured fixed latency (`t_measured_s`), which is what the estimator predicts 
 from __future__ import annotations
 
 import math
-import struct
-from dataclasses import dataclass
 
 import numpy as np
 
+from estimation.estimator import PoseSample
 from firmware_py.config import MocapConfig
+from wire.messages import POSE
 
-POSE_FORMAT = "<QI7d"
-POSE_SIZE = struct.calcsize(POSE_FORMAT)
-assert POSE_SIZE == 68
 MAX_ABS_POSITION_M = 1000.0
 """No arena is larger: a coordinate beyond this is garbage, whatever the rate."""
 CLOCK_DRIFT = 1e-4
@@ -65,51 +60,14 @@ class PoseRejected(ValueError):
         super().__init__(f"{reason}: {detail}" if detail else reason)
 
 
-@dataclass(frozen=True, slots=True)
-class PoseSample:
-    """One accepted motion-capture pose."""
-
-    t_source_ns: int
-    """Source timestamp [ns, the sender's clock]."""
-    frame: int
-    """The sender's frame number."""
-    position: np.ndarray
-    """x, y, z [m, NED] (3,)."""
-    quaternion: np.ndarray
-    """qw, qx, qy, qz, body → NED, unit (4,)."""
-    t_receive_s: float
-    """When it arrived [s, the runtime's clock]."""
-    t_measured_s: float | None = None
-    """When it was measured, in the runtime's clock (the estimate described above); None:
-    taken as t_receive_s."""
-    reseated: bool = False
-    """The stream was re-seated on this pose (a relocation, a restarted sender): what came
-    before does not continue into it."""
-
-    def __post_init__(self):
-        if self.t_measured_s is None:
-            object.__setattr__(self, "t_measured_s", self.t_receive_s)
-
-
-def encode_pose(t_source_ns: int, frame: int, position, quaternion) -> bytes:
-    """The 68-byte message; a timestamp or frame number outside its field raises ValueError."""
-    if not 0 <= t_source_ns < 2**64:
-        raise ValueError(f"t_source_ns = {t_source_ns} does not fit an unsigned 64-bit field")
-    if not 0 <= frame < 2**32:
-        raise ValueError(f"frame = {frame} does not fit an unsigned 32-bit field")
-    x, y, z = (float(v) for v in position)
-    qw, qx, qy, qz = (float(v) for v in quaternion)
-    return struct.pack(POSE_FORMAT, int(t_source_ns), int(frame), x, y, z, qw, qx, qy, qz)
-
-
 def decode_pose(payload, t_receive_s: float = 0.0, quaternion_tolerance: float = 1e-3) -> PoseSample:
     """A checked pose from one message (its own content only: size, finite, range, unit
     quaternion, normalised); raises PoseRejected. t_measured_s is set to t_receive_s."""
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise PoseRejected(TYPE, f"payload is {type(payload).__name__}, not bytes")
-    if len(payload) != POSE_SIZE:
-        raise PoseRejected(SIZE, f"{len(payload)} bytes, not {POSE_SIZE}")
-    t_ns, frame, x, y, z, qw, qx, qy, qz = struct.unpack(POSE_FORMAT, payload)
+    if len(payload) != POSE.size:
+        raise PoseRejected(SIZE, f"{len(payload)} bytes, not {POSE.size}")
+    t_ns, frame, x, y, z, qw, qx, qy, qz = POSE.unpack(payload)
     values = (x, y, z, qw, qx, qy, qz)
     if not all(math.isfinite(v) for v in values):
         raise PoseRejected(NOT_FINITE, f"{values}")

@@ -33,18 +33,19 @@ from typing import Any
 import numpy as np
 
 from drivers import open_driver
+from estimation.estimator import EstimatorConfig, PoseEstimator, StateEstimate
 from firmware_py import notify
-from firmware_py.config import EstimatorConfig, RuntimeConfig, load_runtime_config, parse_runtime_config
-from firmware_py.estimator import PoseEstimator, StateEstimate
+from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
 from firmware_py.logwriter import BackgroundLogWriter
 from firmware_py.loop import LOG_COLUMNS, FlightLoop
 from firmware_py.observer import ObservationBuilder
 from firmware_py.pose import PoseValidator
-from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler, sitl_clock_key
+from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler
 from firmware_py.supervisor import Mode, Supervisor, check_policy_matches
 from firmware_py.zenoh_link import ZenohLink, open_session
 from sim.errors import ConfigError, read_yaml
 from sim.vehicle import Vehicle, load_vehicle
+from wire.messages import sitl_clock_key
 
 log = logging.getLogger("flight-runtime")
 

@@ -8,7 +8,7 @@ skips forward to the latest deadline that has passed, counting the deadlines it 
 missed, so the loop never bursts several ticks back to back to catch up.
 
 `LockstepScheduler` ticks whenever a trigger delivers a new time stamp (the SITL simulator's
-clock frame, see `tools.sitl_sim`); tick time is simulated time, so a flight is
+clock frame, see `sitl.simulator`); tick time is simulated time, so a flight is
 deterministic and runs as fast as the two processes can answer each other.
 
 Both expose the same attributes after `wait()`: `index`, `t_ns` (the tick's time),
@@ -18,29 +18,17 @@ so far). `TickTimer` keeps per-stage durations in preallocated arrays for the pe
 
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from wire.messages import SITL_CLOCK
+
 SPIN_S = 0.0002
 """Default busy-wait before a deadline (see `bench/runtime_tick.py --spin` for its effect)."""
 
-SITL_CLOCK = struct.Struct("<QqI")
-"""`<prefix>sitl/<body>/clock`, SITL lockstep only: the simulated time of a frame [ns], the
-frame number of the newest pose published just before it (-1: none in this frame), and how
-many setpoints and commands the simulator has published so far. Zenoh keeps each key's
-messages in order but not the order between keys, so the loop waits for that pose and those
-messages before it ticks: what the simulator sent in a frame is seen in that frame."""
-
-
-def sitl_clock_key(body: str, key_prefix: str = "") -> str:
-    """The lockstep trigger's key, beside SPEC §9's `sitl/<body>/motors`."""
-    if key_prefix and not key_prefix.endswith("/"):
-        key_prefix += "/"
-    return f"{key_prefix}sitl/{body}/clock"
 
 
 class FixedRateScheduler:

@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
+from estimation.estimator import StateEstimate
 from firmware_py.config import FailsafeAction, RuntimeConfig
-from firmware_py.estimator import StateEstimate
 from policy.metadata import PolicyMetadataError, PolicyMismatchError, check_expected, parse_metadata
+from policy.observation import layout_from_names
 from sim.vehicle import Vehicle
-from training.observation import layout_from_names
 
 
 class Mode(enum.Enum):

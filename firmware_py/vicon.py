@@ -31,8 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_py.pose import encode_pose
-from firmware_py.zenoh_link import spec_key
+from wire.messages import encode_pose, pose_key
 
 PACKET_HEADER = struct.Struct("<IB")          # frame number, items in block
 ITEM_HEADER = struct.Struct("<BH")            # item id, item data size
@@ -218,7 +217,7 @@ class ViconBridge:
         if not objects:
             raise ValueError("the bridge needs at least one object to republish")
         self.conversion = conversion or FrameConversion()
-        self.keys = {name: spec_key("mocap", body, "pose", key_prefix) for name, body in objects.items()}
+        self.keys = {name: pose_key(body, key_prefix) for name, body in objects.items()}
         drop = zenoh.CongestionControl.DROP
         self._publishers = {name: session.declare_publisher(key, congestion_control=drop, express=True)
                             for name, key in self.keys.items()}

@@ -23,27 +23,28 @@ import json
 import math
 import re
 import socket
-import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-POSE_SIZE = struct.calcsize("<QI7d")                  # 68 bytes, SPEC §9
-SETPOINT_FORMAT = struct.Struct("<Q3d")               # 32 bytes
-COMMANDS = ("arm", "disarm", "terminate")
-MAX_COMMAND_BYTES = 64
+from wire.messages import (
+    MAX_COMMAND_BYTES,
+    POSE,
+    SETPOINT,
+    Command,
+    decode_setpoint,
+    parse_command,
+    spec_key,
+)
+
 STATUS_KEYS = ("mode", "t", "pose_age_s", "tick_p99_ms", "rejected_messages")
 
 
 ENDPOINT = re.compile(r"[a-z][a-z0-9\-]*/\S+")
 """A Zenoh endpoint: PROTOCOL/ADDRESS, e.g. tcp/192.168.1.10:7447."""
-KEY_CHUNK = re.compile(r"[A-Za-z0-9_.\-]+")
-"""One chunk of a key prefix: no wildcards, no '/'."""
-
-
 def check_endpoint(endpoint: Any) -> str:
     """`endpoint` if it reads PROTOCOL/ADDRESS; else a ValueError naming it (zenoh's own
     error for `192.168.1.20:7447` names neither the option nor the form)."""
@@ -51,23 +52,6 @@ def check_endpoint(endpoint: Any) -> str:
         raise ValueError(f"zenoh endpoint {endpoint!r}: an endpoint reads PROTOCOL/ADDRESS, "
                          f"e.g. tcp/192.168.1.10:7447")
     return endpoint
-
-
-def key_prefix_ok(prefix: str) -> bool:
-    """'' or key chunks joined by single '/' (no wildcards, no leading, trailing or doubled '/')."""
-    return not prefix or all(KEY_CHUNK.fullmatch(chunk) for chunk in prefix.split("/"))
-
-
-def spec_key(kind: str, body: str, leaf: str, key_prefix: str = "") -> str:
-    """`<prefix>/<kind>/<body>/<leaf>`, refusing body names and prefixes that would change the
-    key's shape (a trailing '/' on the prefix is allowed)."""
-    if not body or "/" in body or any(c in body for c in "*$?#"):
-        raise ValueError(f"a rigid-body name without '/' or wildcards is needed, got {body!r}")
-    key_prefix = key_prefix.removesuffix("/")
-    if not key_prefix_ok(key_prefix):
-        raise ValueError(f"key prefix {key_prefix!r}: must be '' or key chunks of letters, digits, '_', "
-                         f"'-', '.' joined by single '/' (no wildcards)")
-    return f"{key_prefix}/{kind}/{body}/{leaf}" if key_prefix else f"{kind}/{body}/{leaf}"
 
 
 def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = (),
@@ -220,7 +204,7 @@ class ZenohLink:
 
     def _on_pose(self, sample) -> None:
         t_receive = self._clock()
-        if len(sample.payload) != POSE_SIZE:     # checked before copying: huge payloads cost nothing
+        if len(sample.payload) != POSE.size:     # checked before copying: huge payloads cost nothing
             self.counters.poses_rejected += 1
             return
         payload = sample.payload.to_bytes()
@@ -237,12 +221,12 @@ class ZenohLink:
             self.counters.commands_rejected += 1
             return
         self.counters.commands_received += 1
-        self._commands.put(command, urgent=command == "terminate")
+        self._commands.put(command.value, urgent=command is Command.TERMINATE)
         self.counters.commands_dropped = self._commands.dropped
 
     def _on_setpoint(self, sample) -> None:
         t_receive = self._clock()
-        setpoint = parse_setpoint(sample.payload.to_bytes() if len(sample.payload) == SETPOINT_FORMAT.size
+        setpoint = parse_setpoint(sample.payload.to_bytes() if len(sample.payload) == SETPOINT.size
                                   else None, t_receive)
         if setpoint is None:
             self.counters.setpoints_rejected += 1
@@ -295,31 +279,10 @@ class ZenohLink:
                 pass
 
 
-def parse_command(payload: bytes | None) -> str | None:
-    """`arm`, `disarm` or `terminate` from a UTF-8 payload; None for anything else."""
-    if payload is None or len(payload) > MAX_COMMAND_BYTES:
-        return None
-    try:
-        text = payload.decode("utf-8").strip()
-    except UnicodeDecodeError:
-        return None
-    return text if text in COMMANDS else None
-
-
 def parse_setpoint(payload: bytes | None, t_receive: float) -> Setpoint | None:
-    """A '<Q3d' NED setpoint with finite coordinates; None otherwise."""
-    if payload is None or len(payload) != SETPOINT_FORMAT.size:
-        return None
-    stamp, x, y, z = SETPOINT_FORMAT.unpack(payload)
-    if not all(math.isfinite(v) for v in (x, y, z)):
-        return None
-    return Setpoint(stamp, (x, y, z), t_receive)
-
-
-def encode_setpoint(stamp_ns: int, position_ned: Iterable[float]) -> bytes:
-    """The '<Q3d' wire form (for ground-station tools and tests)."""
-    x, y, z = position_ned
-    return SETPOINT_FORMAT.pack(stamp_ns, x, y, z)
+    """A SETPOINT message with finite coordinates, stamped with its receive time; None otherwise."""
+    decoded = decode_setpoint(payload)
+    return None if decoded is None else Setpoint(decoded[0], decoded[1], t_receive)
 
 
 def _plain(value: Any) -> Any:

@@ -2,7 +2,7 @@
 
 No onnxruntime and no training library, so the exporter checks what it writes with the
 same code that the runtime uses to check what it loads. The observation names come from
-the one observation spec, `training.observation` (numpy only).
+the one observation spec, `policy.observation` (numpy only).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import math
 import re
 from typing import Any
 
-from training.observation import GROUPS, TargetTrim
+from policy.observation import GROUPS, TargetTrim
 
 REQUIRED_KEYS = ("obs_layout", "action_low_rad_s", "action_high_rad_s", "control_period_s", "task",
                  "reward", "vehicle_sha256", "train_steps", "seed", "producer_version")

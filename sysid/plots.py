@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.plots import pyplot, save_figure
 from sysid.testbench import LineFit, TestbenchFit
-from tools.plots import pyplot, save_figure
 
 
 def _coefficient_plot(fit: TestbenchFit, y: np.ndarray, line: LineFit, symbol: str, unit: str,

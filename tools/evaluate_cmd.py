@@ -28,10 +28,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from policy.observation import TargetTrim
 from sim.trajectories import TRAJECTORIES
 from tools.trim_args import add_trim_arguments
 from training import evaluate
-from training.observation import TargetTrim
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         print_position(report)
         print(f"motor std: {evaluate.MOTOR_STD_STAT}")
     if args.plots:
-        from tools.plots import plot_flight
+        from sim.plots import plot_flight
         folder = Path(args.plots)
         if args.task == "hover":
             paths = [evaluate.plot_hover(hover, folder / "hover_attitude.png",

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
           f"measurement) through {vehicle.name}: written to {path}")
     print(f"position error: rms {np.sqrt(np.mean(error**2)):.4f} m, max {error.max():.4f} m")
     if args.plot:
-        from tools.plots import plot_replay
+        from sim.plots import plot_replay
         title = f"{log.path.name}: measured vs {vehicle.name}"
         print(f"plot written to {plot_replay(log, simulated, args.plot, title=title)}")
     return 0

@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{vehicle.name} on {args.trajectory} with {args.controller}: log written to {path}")
     print_errors(flight)
     if args.plot:
-        from tools.plots import plot_flight
+        from sim.plots import plot_flight
         title = f"{vehicle.name}: {args.trajectory}, {args.controller}"
         print(f"plot written to {plot_flight(flight, args.plot, title=title)}")
     return 0 if flight.completed else 1

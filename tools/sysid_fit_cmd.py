@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
           f"{after['pos_rmse_m']:.4g} m, {after['att_rmse_rad']:.4g} rad")
     print(f"fitted vehicle written to {out}, report to {out.with_suffix('.json')}")
     if args.plots:
-        from tools.plots import plot_fit
+        from sim.plots import plot_fit
         start_model, fitted_model = Model.from_vehicle(vehicle), Model.from_vehicle(result.vehicle)
         for log in logs:
             before_run = replay(start_model, log, horizon_s=config.window_s)

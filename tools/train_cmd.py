@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import argparse
 
+from policy.observation import LAYOUTS
 from tools.trim_args import add_trim_arguments
-from training.observation import LAYOUTS
 from training.presets import PRESETS
 from training.run import ALGOS, FLOORS, RANDOMISE, RANDOMISED, REWARDS, RunOptions, run_training
 

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from policy.loader import Policy, load_policy
+from policy.observation import TargetTrim, action_to_command, layout_from_names
 from sim import rotations
 from sim.controllers.pid import PIDConfig, PIDController
 from sim.dynamics import Model
@@ -42,7 +43,6 @@ from sim.state import QUAT
 from sim.trajectories import START_POSITION, TRAJECTORIES, Trajectory
 from sim.vehicle import Vehicle, bundled_vehicle, load_vehicle
 from training.fleet import Fleet, vehicle_rngs
-from training.observation import TargetTrim, action_to_command, layout_from_names
 from training.task_config import TaskConfig
 
 EPISODE_STEPS = 1200
@@ -350,7 +350,7 @@ def select_trajectories(name: str) -> list[Trajectory]:
 
 def plot_hover(run: HoverRun, path, episodes: int = 5, title: str = "") -> Path:
     """Roll, pitch and yaw over time of the first few episodes (thesis figure 7.3)."""
-    from tools.plots import pyplot, save_figure
+    from sim.plots import pyplot, save_figure
     plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for j, name in enumerate(("roll φ", "pitch θ", "yaw ψ")):

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import asdict
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -27,8 +26,8 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from policy.metadata import parse_metadata
+from policy.observation import Layout, artifact_layout, layout_from_names
 from sim.flightlog import same_file
-from training.observation import Layout, artifact_layout, layout_from_names
 from training.td3 import OBS_CLIP, Actor, load_checkpoint
 
 OPSET = 17          # onnxruntime ≥ 1.13 runs it (the Raspberry Pi's wheel included)
@@ -130,7 +129,7 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     `out_path`. Metadata: the checkpoint's own, then `metadata` over it; train_steps, seed,
     producer_version, the training config and which actor (`exported_actor`) are added.
     A policy trained on a layout without SPEC §6's absolute position (`relative…`) takes the
-    SPEC observation all the same (training.observation.artifact_layout; its own layout in
+    SPEC observation all the same (policy.observation.artifact_layout; its own layout in
     `trained_obs_layout`), unless `native_layout`.
     Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
@@ -205,13 +204,3 @@ def run(args: argparse.Namespace) -> int:
           f"{meta['control_period_s']:g} s; task {meta['task']}, reward {meta['reward']}, "
           f"{meta['train_steps']} steps, seed {meta['seed']}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """The `export-policy` console script."""
-    from tools.cli import export_policy_main
-    return export_policy_main(argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

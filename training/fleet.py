@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from policy.observation import action_to_command, integrate_error, layout, observe
 from sim import rotations
 from sim.dynamics import Model, step
 from sim.state import MOTOR, POS, QUAT, RIGID_DIM, VEL, initial_state
 from sim.vehicle import Vehicle, bundled_vehicle, load_vehicle
 from training.measurement import Sensing
-from training.observation import action_to_command, integrate_error, layout, observe
 from training.randomisation import ModelBank, sample_vehicle
 from training.rewards import base_action, reward
 from training.task_config import FloorContact, Task, TaskConfig

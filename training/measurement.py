@@ -11,7 +11,7 @@ kinematics an observation is built from:
    a first-order filter v̂ ← v̂ + α (v_diff − v̂), α = dt / (τ + dt). A stand-in for the
    runtime's real estimator, that keeps the policy from relying on perfect velocities;
 4. or — with `runtime_estimator` — everything (position, attitude, velocities, rates) is
-   what the runtime's own estimator (`firmware_py.estimator.PoseEstimator`, default
+   what the runtime's own estimator (`estimation.estimator.PoseEstimator`, default
    tuning) makes of the delayed measured poses, one estimator per vehicle, warmed up on
    half a second of the resting vehicle's poses as the runtime's is before arming. The
    policy then learns on the estimate it will fly on, lag and noise included.
@@ -82,8 +82,7 @@ class RuntimeEstimation:
     """One runtime `PoseEstimator` per vehicle; `kinematics` as `Sensing.kinematics` gives them."""
 
     def __init__(self, n: int, dt: float):
-        from firmware_py.estimator import PoseEstimator
-        from firmware_py.pose import PoseSample
+        from estimation.estimator import PoseEstimator, PoseSample
 
         self.dt = dt
         self.estimators = [PoseEstimator() for _ in range(n)]

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policy.observation import command_to_action
 from sim.vehicle import Vehicle
-from training.observation import command_to_action
 
 
 @dataclass(frozen=True)

@@ -41,9 +41,9 @@ from typing import Any
 
 import numpy as np
 
+from policy.observation import TargetTrim
 from training import td3
 from training.measurement import ObservationNoise
-from training.observation import TargetTrim
 from training.presets import PRESETS
 from training.randomisation import Randomisation
 from training.symmetry import mirror_group
@@ -116,7 +116,7 @@ class RunOptions:
     checkpoint_every: int = 100_000
     """environment steps between checkpoints/step_N.pt; 0: only final.pt"""
     layout: str = "spec15"
-    """observation layout (training.observation.LAYOUTS)"""
+    """observation layout (policy.observation.LAYOUTS)"""
     randomise: bool | str = False
     """randomise the vehicle per episode: True/"all" (RANDOMISE) or a comma-separated subset
     of RANDOMISED, e.g. mass,thrust_gain"""
@@ -157,7 +157,7 @@ class RunOptions:
     """length limit of the observed Δ (TaskConfig.delta_limit_m; default off)"""
     trim: tuple[float, float] | None = None
     """position task: the set-point trim's gains (xy, z) [1/s] the policy is flown with
-    (training.observation.TargetTrim): recorded as metadata target_trim, applied by the
+    (policy.observation.TargetTrim): recorded as metadata target_trim, applied by the
     validation, the evaluation and the runtime; the learner trains without it unless
     trim_in_training"""
     trim_radius_m: float | None = None
@@ -333,7 +333,7 @@ def task_metadata(config: TaskConfig, env) -> dict[str, Any]:
            "vehicle_sha256": fleet.vehicle.sha256(), "vehicle_name": fleet.vehicle.name,
            "task_config": config.to_dict()}
     if config.runtime_estimator:        # the tuning it learned on, for the runtime to compare
-        from firmware_py.config import EstimatorConfig
+        from estimation.estimator import EstimatorConfig
 
         out["estimator_config"] = asdict(EstimatorConfig())
     return out
@@ -541,7 +541,7 @@ def plot_curve(values: np.ndarray, path: Path, *, window: int, xlabel: str, ylab
                title: str) -> Path:
     """Raw values (thin) and their running mean (thick), thesis figures 7.1/7.2; long series
     are thinned to ≤ 20,000 drawn points."""
-    from tools.plots import pyplot, save_figure
+    from sim.plots import pyplot, save_figure
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 4.5))

@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from policy.observation import TargetTrim, layout
 from training.measurement import ObservationNoise
-from training.observation import TargetTrim, layout
 from training.randomisation import Randomisation
 from training.rewards import Reward
 
@@ -45,7 +45,7 @@ class TaskConfig:
     vehicle: str | None = None
     """Path of a vehicle.yaml; None: the bundled thesis vehicle."""
     layout: str = "spec15"
-    """Observation layout name (training.observation.LAYOUTS)."""
+    """Observation layout name (policy.observation.LAYOUTS)."""
     control_period_s: float = 0.02
     substeps: int = 1
     """RK4 sub-steps per control period."""
@@ -77,7 +77,7 @@ class TaskConfig:
     estimated_velocities: bool = False
     """Observe velocities and rates differenced from the (noisy, delayed) poses, filtered."""
     runtime_estimator: bool = False
-    """Observe what the runtime's estimator (firmware_py.estimator, default tuning) makes of
+    """Observe what the runtime's estimator (estimation.estimator, default tuning) makes of
     the (noisy, delayed) poses: position, attitude, velocities and rates (overrides
     estimated_velocities)."""
     velocity_filter_tau_s: float = 0.03
@@ -93,7 +93,7 @@ class TaskConfig:
     target looks like one this far away, so a waypoint step never asks for more than a
     step of this size does. The reward sees the true distance. 0: off (SPEC §6)."""
     target_trim: TargetTrim = field(default_factory=TargetTrim)
-    """The set-point trim the policy is flown with (training.observation.TargetTrim; off).
+    """The set-point trim the policy is flown with (policy.observation.TargetTrim; off).
     `quad train --trim` keeps it out of the learner's episodes and records it for the
     validation, the evaluation and the runtime."""
     shaping_m: float = 0.0

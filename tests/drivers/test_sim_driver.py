@@ -11,8 +11,9 @@ import pytest
 import zenoh
 
 from drivers import open_driver
-from drivers.sim import motors_key, peer_config
+from drivers.sim import peer_config
 from firmware_py.zenoh_link import free_loopback_endpoint
+from wire.messages import motors_key
 
 
 @pytest.fixture(scope="module")

@@ -10,16 +10,17 @@ from types import SimpleNamespace
 import numpy as np
 
 from drivers import open_driver
+from estimation.estimator import PoseEstimator
 from firmware_py.config import default_config
-from firmware_py.estimator import PoseEstimator
 from firmware_py.logwriter import BackgroundLogWriter
 from firmware_py.loop import LOG_COLUMNS, STAGES, FlightLoop
-from firmware_py.pose import PoseValidator, encode_pose
+from firmware_py.pose import PoseValidator
 from firmware_py.runtime import PidController
 from firmware_py.scheduler import LockstepScheduler
 from firmware_py.supervisor import Mode, Supervisor
 from sim.flightlog import REQUIRED, read_log
 from sim.vehicle import load_vehicle
+from wire.messages import encode_pose
 
 MS = 1_000_000
 

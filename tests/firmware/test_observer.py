@@ -8,15 +8,15 @@ import json
 import numpy as np
 import pytest
 
-from firmware_py.estimator import StateEstimate
+from estimation.estimator import StateEstimate
 from firmware_py.observer import (
     DEFAULT_INTEGRAL_LIMIT_M_S,
     DEFAULT_RIG_POSITION,
     ObservationBuilder,
     resolve_layout,
 )
+from policy.observation import LAYOUTS, TargetTrim, integrate_error, layout, observe
 from sim import rotations
-from training.observation import LAYOUTS, TargetTrim, integrate_error, layout, observe
 from training.task_config import TaskConfig
 from training.tasks import QuadEnv
 
@@ -162,7 +162,7 @@ def test_the_runtime_s_plain_objects_import_no_training_library():
     import subprocess
     import sys
 
-    code = ("import sys, firmware_py.config, firmware_py.pose, firmware_py.estimator, firmware_py.observer, "
+    code = ("import sys, firmware_py.config, firmware_py.pose, estimation.estimator, firmware_py.observer, "
             "firmware_py.supervisor; "
             "print(','.join(m for m in ('torch', 'scipy', 'gymnasium', 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

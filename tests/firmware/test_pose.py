@@ -11,13 +11,12 @@ import pytest
 
 from firmware_py.config import MocapConfig
 from firmware_py.pose import (
-    POSE_SIZE,
     REASONS,
     PoseRejected,
     PoseValidator,
     decode_pose,
-    encode_pose,
 )
+from wire.messages import POSE, encode_pose
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 PERIOD_NS = 10_000_000                      # 100 Hz
@@ -41,7 +40,7 @@ def test_encode_writes_the_spec_layout_bit_for_bit():
                           (0.5, 0.5, -0.5, 0.5))
     expected = (le_uint(1_700_000_000_123_456_789, 8) + le_uint(4_000_000_000, 4)
                 + b"".join(le_double(v) for v in (1.5, -2.25, -0.75, 0.5, 0.5, -0.5, 0.5)))
-    assert payload == expected and len(payload) == POSE_SIZE == 68
+    assert payload == expected and len(payload) == POSE.size == 68
 
 
 def test_decode_reads_back_what_was_encoded_and_normalises_a_slightly_long_quaternion():
@@ -54,7 +53,7 @@ def test_decode_reads_back_what_was_encoded_and_normalises_a_slightly_long_quate
 
 
 def test_a_sample_without_a_measurement_time_was_measured_when_it_arrived():
-    from firmware_py.pose import PoseSample
+    from estimation.estimator import PoseSample
 
     sample = PoseSample(1, 2, np.zeros(3), np.array(LEVEL), 4.5)
     assert sample.t_measured_s == 4.5
@@ -192,11 +191,11 @@ def test_random_and_mutated_payloads_never_raise_and_every_message_is_counted():
         if kind == 0:
             payload = rng.bytes(int(rng.integers(0, 140)))
         elif kind == 1:
-            payload = rng.bytes(POSE_SIZE)
+            payload = rng.bytes(POSE.size)
         else:
             good = bytearray(pose(k, (0.001 * k, 0, -1)))
             for _ in range(int(rng.integers(0, 4)) if kind == 2 else 0):
-                good[int(rng.integers(0, POSE_SIZE))] = int(rng.integers(0, 256))
+                good[int(rng.integers(0, POSE.size))] = int(rng.integers(0, 256))
             payload = bytes(good)
         validator.update(payload, 0.01 * k)
         messages += 1

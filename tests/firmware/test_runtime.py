@@ -21,9 +21,9 @@ import yaml
 import zenoh
 
 from drivers.sim import peer_config
-from firmware_py.pose import encode_pose
 from firmware_py.zenoh_link import free_loopback_port
 from sim.flightlog import read_log
+from wire.messages import encode_pose
 
 ROOT = Path(__file__).resolve().parents[2]
 VEHICLE = ROOT / "sim" / "vehicles" / "thesis.yaml"
@@ -215,7 +215,7 @@ def test_a_policy_file_that_is_no_model_is_named_without_a_traceback(tmp_path, a
 def test_a_policy_trained_on_another_estimator_tuning_is_named_key_by_key():
     from dataclasses import asdict, replace
 
-    from firmware_py.config import EstimatorConfig
+    from estimation.estimator import EstimatorConfig
     from firmware_py.runtime import estimator_tuning_differences
 
     trained = asdict(EstimatorConfig())

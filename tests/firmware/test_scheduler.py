@@ -8,7 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from firmware_py.scheduler import SITL_CLOCK, FixedRateScheduler, LockstepScheduler, TickTimer, sitl_clock_key
+from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler, TickTimer
+from wire.messages import SITL_CLOCK, sitl_clock_key
 
 MS = 1_000_000
 

@@ -1,4 +1,4 @@
-"""Software in the loop (tools.sitl_sim, tools.sitl_cmd): the simulated world alone, then whole
+"""Software in the loop (sitl.simulator, sitl.launch): the simulated world alone, then whole
 flights of the real flight-runtime process against the simulator process, in lockstep."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sim.vehicle import bundled_vehicle, load_vehicle
-from tools.sitl_sim import SCENARIOS, Fault, MocapQueue, SitlWorld, get_scenario
+from sitl.simulator import SCENARIOS, Fault, MocapQueue, SitlWorld, get_scenario
 
 VEHICLE = load_vehicle(bundled_vehicle("thesis"))
 ROOT = Path(__file__).resolve().parents[2]
@@ -105,7 +105,8 @@ def test_extra_faults_are_added_to_the_scenario_and_unknown_kinds_refused():
 def sitl(tmp_path, *argv):
     import argparse
 
-    from tools.sitl_cmd import add_arguments, fly
+    from sitl.launch import fly
+    from tools.sitl_cmd import add_arguments
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)

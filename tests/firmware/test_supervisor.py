@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
+from estimation.estimator import StateEstimate
 from firmware_py.config import default_config
-from firmware_py.estimator import StateEstimate
 from firmware_py.supervisor import Decision, Mode, PolicyMismatch, Supervisor, check_policy_matches
 from sim import rotations
 from sim.vehicle import bundled_vehicle, load_vehicle

@@ -13,19 +13,14 @@ import zenoh
 
 from firmware_py.config import ZenohConfig
 from firmware_py.zenoh_link import (
-    POSE_SIZE,
     STATUS_KEYS,
     ZenohLink,
     check_endpoint,
-    encode_setpoint,
     free_loopback_endpoint,
     open_session,
-    parse_command,
-    spec_key,
     zenoh_config,
 )
-
-POSE = struct.Struct("<QI7d")
+from wire.messages import POSE, encode_setpoint
 
 
 @pytest.fixture(scope="module")
@@ -74,17 +69,6 @@ def deliver(ground, key, payloads):
         ground.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
-def test_keys_follow_spec_section_9_with_the_prefix():
-    assert spec_key("mocap", "drone1", "pose") == "mocap/drone1/pose"
-    assert spec_key("quad", "d", "status", "lab") == "lab/quad/d/status"
-    with pytest.raises(ValueError, match="rigid-body name"):
-        spec_key("quad", "a/*", "status")
-    assert spec_key("quad", "d", "status", "lab/") == "lab/quad/d/status"     # one trailing '/' is fine
-    for prefix in ("/lab", "a//b", "lab/*", "lab//"):
-        with pytest.raises(ValueError, match="key prefix"):
-            spec_key("quad", "d", "status", prefix)
-
-
 def test_an_endpoint_must_read_protocol_slash_address():
     for endpoint in ("192.168.1.20:7447", "", "tcp/", "TCP/1.2.3.4:5", 7447):
         with pytest.raises(ValueError, match="PROTOCOL/ADDRESS"):
@@ -113,7 +97,7 @@ def test_poses_published_fast_leave_only_the_newest_to_take(sessions, link):
     wait_for(lambda: link.counters.poses_received - start == 50, "50 poses")
     publisher.undeclare()
     payload, t_receive = link.take_pose()
-    assert len(payload) == POSE_SIZE and POSE.unpack(payload)[1] == 50
+    assert len(payload) == POSE.size and POSE.unpack(payload)[1] == 50
     assert POSE.unpack(payload)[2] == pytest.approx(0.5)
     assert 0 < time.monotonic() - t_receive < 5
     assert link.counters.poses_overwritten == 49
@@ -199,8 +183,3 @@ def test_status_arrives_as_json_with_the_spec_keys(sessions, link):
 def test_a_status_that_cannot_be_sent_is_counted_not_raised(sessions, link):
     status = dict.fromkeys(STATUS_KEYS, 0) | {"bad": object()}
     assert link.publish_status(status) is False and link.counters.status_errors == 1
-
-
-def test_parse_command_accepts_exactly_the_three_words():
-    assert [parse_command(p) for p in (b"arm", b"disarm\n", b"terminate")] == ["arm", "disarm", "terminate"]
-    assert [parse_command(p) for p in (None, b"Arm", b"\xc3", b"x" * 65)] == [None] * 4

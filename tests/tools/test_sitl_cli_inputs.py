@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from sitl.simulator import SCENARIOS
 from tools.cli import main
-from tools.sitl_sim import SCENARIOS
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "policy" / "models"

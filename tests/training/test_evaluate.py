@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import torch
 
+from policy.observation import LAYOUTS, TargetTrim
 from sim.trajectories import TRAJECTORIES, Trajectory, steady_state_errors
 from sim.vehicle import bundled_vehicle, load_vehicle
 from tools.cli import main
 from training import evaluate
 from training.export import export_policy
-from training.observation import LAYOUTS, TargetTrim
 from training.td3 import TD3Config, make_state, save_checkpoint
 
 THESIS = load_vehicle(bundled_vehicle("thesis"))

@@ -1,9 +1,9 @@
 import numpy as np
 
 import training.tasks  # noqa: F401
+from policy.observation import layout
 from sim.rotations import to_euler
 from sim.state import POS, QUAT, VEL
-from training.observation import layout
 from training.randomisation import Randomisation
 from training.tasks import QuadEnv
 

@@ -2,12 +2,11 @@
 
 import numpy as np
 
-from firmware_py.estimator import PoseEstimator
+from estimation.estimator import PoseEstimator, PoseSample
 from firmware_py.observer import ObservationBuilder
-from firmware_py.pose import PoseSample
+from policy.observation import layout
 from sim.state import POS, QUAT
 from training.measurement import WARMUP_TICKS
-from training.observation import layout
 from training.tasks import QuadEnv
 
 

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
+from policy.observation import LAYOUTS, observe
 from sim import rotations
 from sim.dynamics import Model, step
 from sim.state import POS, QUAT, RATE, VEL, initial_state
 from sim.vehicle import bundled_vehicle, load_vehicle
 from training.export import actor_to_onnx
-from training.observation import LAYOUTS, observe
 from training.symmetry import mirror_group
 from training.td3 import Actor
 

@@ -8,9 +8,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import training.tasks  # noqa: F401  (registers the tasks)
+from policy.observation import layout
 from sim.dynamics import Model, step
 from sim.state import POS, VEL
-from training.observation import layout
 from training.task_config import FloorContact, Reward, Task
 
 SPEC15 = layout("spec15")

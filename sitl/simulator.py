@@ -11,7 +11,7 @@ Two modes:
   the latest motor command applied at each physics step; source timestamps are
   `time.monotonic_ns()`, the clock the runtime's ticks use.
 - lockstep: one frame per control period. Frame k publishes its pose (unless lost), then
-  `sitl/<body>/clock` (time and frame number, `firmware_py.scheduler.SITL_CLOCK`), waits for
+  `sitl/<body>/clock` (time and frame number, `wire.messages.SITL_CLOCK`), waits for
   the motor command stamped with that time (or `answer_timeout_s`), then steps the physics
   one period with it. Simulated time starts at 0 ns; runs are deterministic for a seed.
 
@@ -23,7 +23,7 @@ motor (its thrust and torque scaled by `value` through the `motor_imbalance` eff
 model clips to its minimum speed: the vehicle rests on the floor. The true state at every frame
 goes to `OUT/truth.csv` (a SPEC §10 log, true pose, with u v w p q r) and its sidecar.
 
-    python -m tools.sitl_sim CONFIG.json     (written by `quad sitl`)
+    python -m sitl.simulator CONFIG.json     (written by `quad sitl`)
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import struct
 import sys
 import threading
 import time
@@ -41,17 +40,23 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py.scheduler import SITL_CLOCK, FixedRateScheduler, sitl_clock_key
+from firmware_py.scheduler import FixedRateScheduler
 from sim.dynamics import Model, step
 from sim.flight import MocapNoise, out_of_limits
 from sim.flightlog import write_log
 from sim.state import POS, QUAT, RATE, VEL, initial_state
 from sim.trajectories import START_POSITION, TRAJECTORIES, Trajectory
 from sim.vehicle import Vehicle, load_vehicle
+from wire.messages import (
+    POSE,
+    SITL_CLOCK,
+    Command,
+    decode_motors,
+    encode_setpoint,
+    motors_key,
+    sitl_clock_key,
+)
 
-POSE_FORMAT = struct.Struct("<QI7d")          # SPEC §9 mocap/<body>/pose
-SETPOINT_FORMAT = struct.Struct("<Q3d")       # SPEC §9 quad/<body>/setpoint
-MOTORS_FORMAT = struct.Struct("<Q4d")         # SPEC §9 sitl/<body>/motors
 HOVER_POINT = (0.0, 0.0, -1.0)
 
 
@@ -271,7 +276,7 @@ class MocapQueue:
         frame, self.frame = self.frame, self.frame + 1
         if seen is None:
             return False
-        payload = POSE_FORMAT.pack(stamp_ns, frame & 0xFFFFFFFF, *seen[0], *seen[1])
+        payload = POSE.pack(stamp_ns, frame & 0xFFFFFFFF, *seen[0], *seen[1])
         self.pending.append((world.t + world.delivery_delay(), payload, frame))
         return True
 
@@ -300,13 +305,12 @@ class MotorInbox:
         self._expected_after = 0
 
     def on_sample(self, sample) -> None:
-        payload = bytes(sample.payload.to_bytes())
-        if len(payload) != MOTORS_FORMAT.size:
+        decoded = decode_motors(bytes(sample.payload.to_bytes()))
+        if decoded is None:
             self.malformed += 1
             return
-        stamp, *omega = MOTORS_FORMAT.unpack(payload)
         with self._cond:
-            self.stamp, self.omega = stamp, tuple(omega)
+            self.stamp, self.omega = decoded
             self.received += 1
             self._cond.notify_all()
 
@@ -363,7 +367,7 @@ class SimNet:
     def __init__(self, config: SimConfig):
         import zenoh
 
-        from drivers.sim import motors_key, peer_config
+        from drivers.sim import peer_config
 
         self.session = zenoh.open(peer_config(listen=[config.endpoint]))
         prefix = config.key_prefix + "/" if config.key_prefix and not config.key_prefix.endswith("/") \
@@ -417,13 +421,13 @@ class Ground:
     def _arm(self, t: float, stamp_ns: int) -> None:
         self.world.flight_start_s = t
         self._send_target(stamp_ns)
-        self.net.command.put(b"arm")
+        self.net.command.put(Command.ARM.value.encode())
         self.sent += 1
         self.arm_sent_t = t
 
     def _send_target(self, stamp_ns: int) -> None:
         target = self.world.target()
-        self.net.setpoint.put(SETPOINT_FORMAT.pack(stamp_ns, *target))
+        self.net.setpoint.put(encode_setpoint(stamp_ns, target))
         self.sent += 1
         self.last_target = target
 
@@ -556,7 +560,7 @@ def serve(config: SimConfig) -> dict:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
-        print("usage: python -m tools.sitl_sim CONFIG.json", file=sys.stderr)
+        print("usage: python -m sitl.simulator CONFIG.json", file=sys.stderr)
         return 2
     config = SimConfig.from_json(Path(argv[0]).read_text())
     try:

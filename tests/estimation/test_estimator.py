@@ -1,4 +1,4 @@
-"""The pose-only estimator (firmware_py.estimator): the issue's accuracy target on a simulated
+"""The pose-only estimator (estimation.estimator): the issue's accuracy target on a simulated
 square_z flight, steps, dropouts, prediction, frames and cost."""
 
 from __future__ import annotations
@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py.config import EstimatorConfig
-from firmware_py.estimator import PoseEstimator, StateEstimate, singer_transition
-from firmware_py.pose import PoseSample
+from estimation.estimator import EstimatorConfig, PoseEstimator, PoseSample, StateEstimate, singer_transition
 from sim import rotations
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -30,8 +30,56 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_py.config import EstimatorConfig
-from firmware_py.pose import PoseSample
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Tuning of the pose-only state estimator (this module)."""
+
+    position_sigma_m: float = 0.0005
+    """Measurement noise of the position, per axis."""
+    attitude_sigma_rad: float = 0.0035
+    """Measurement noise of the attitude, per body axis."""
+    position_jerk_psd: float = 1.0
+    """Process noise: spectral density of the jerk [m²/s⁵]."""
+    attitude_jerk_psd: float = 100.0
+    """Process noise: spectral density of the angular jerk [rad²/s⁵]."""
+    position_accel_tau_s: float = 0.3
+    """The acceleration decays with this time constant (Singer model) [s]."""
+    attitude_accel_tau_s: float = 0.1
+    """The angular acceleration decays with this time constant [s]."""
+    max_predict_s: float = 0.5
+    """Predict at most this far past the last pose; an older estimate is not valid."""
+    reinit_position_m: float = 0.5
+    """A pose this far from the prediction restarts the position filter there."""
+    reinit_attitude_rad: float = 0.5
+    """An attitude this far from the prediction restarts the attitude filter there."""
+
+
+@dataclass(frozen=True, slots=True)
+class PoseSample:
+    """One accepted motion-capture pose."""
+
+    t_source_ns: int
+    """Source timestamp [ns, the sender's clock]."""
+    frame: int
+    """The sender's frame number."""
+    position: np.ndarray
+    """x, y, z [m, NED] (3,)."""
+    quaternion: np.ndarray
+    """qw, qx, qy, qz, body → NED, unit (4,)."""
+    t_receive_s: float
+    """When it arrived [s, the runtime's clock]."""
+    t_measured_s: float | None = None
+    """When it was measured, in the runtime's clock (the receiver estimates it from the source
+    timestamp); None: taken as t_receive_s."""
+    reseated: bool = False
+    """The stream was re-seated on this pose (a relocation, a restarted sender): what came
+    before does not continue into it."""
+
+    def __post_init__(self):
+        if self.t_measured_s is None:
+            object.__setattr__(self, "t_measured_s", self.t_receive_s)
+
 
 INITIAL_RATE_SIGMA = 2.0
 """Prior standard deviation of a (angular) velocity before the second pose [m/s, rad/s]."""

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from training.observation import (
+from policy.observation import (
     LAYOUTS,
     TargetTrim,
     action_to_command,
