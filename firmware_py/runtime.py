@@ -38,11 +38,11 @@ from firmware_py import notify
 from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
 from firmware_py.logwriter import BackgroundLogWriter
 from firmware_py.loop import LOG_COLUMNS, FlightLoop
-from firmware_py.observer import ObservationBuilder
 from firmware_py.pose import PoseValidator
 from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler
 from firmware_py.supervisor import Mode, Supervisor, check_policy_matches
 from firmware_py.zenoh_link import ZenohLink, open_session
+from policy.observation import ObservationBuilder
 from sim.errors import ConfigError, read_yaml
 from sim.vehicle import Vehicle, load_vehicle
 from wire.messages import sitl_clock_key
@@ -88,7 +88,7 @@ class PolicyController:
     def trim_offset(self) -> list[float] | None:
         """How far the policy's set-point trim has moved the target [m] (None: not trimmed):
         the steady error the policy alone would leave, a sim-to-real figure worth watching."""
-        return list(self.observer.trim_offset) if self.observer.target_trim.enabled else None
+        return self.observer.trim_offset[0].tolist() if self.observer.target_trim.enabled else None
 
 
 class PidController:

@@ -17,17 +17,21 @@ The `relative` layouts see the target only through Δ: the nominal dynamics do n
 where the vehicle is, so a policy that cannot see it either behaves the same at every
 altitude and in every corner, including those its training targets did not reach. But it
 cannot see the floor either, and a floor contact ends a training episode: `relative+alt`
-keeps x and y out and z in (session 4 found the relative policies holding 14–18 cm above
-every target).
+keeps x and y out and z in (the relative policies measured in docs/results.md hold
+14–18 cm above every target).
 
 Δ = target − position, world frame; u v w and p q r in the body frame. Slices come
 from `layout.slice("delta")`, never from literal indices.
+
+`ObservationBuilder` is the one stateful builder: training runs it for a batch of vehicles
+(`training.fleet.Fleet`), the onboard runtime for one, so both see the same numbers.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -187,11 +191,11 @@ class TargetTrim:
     leaves of the error: offset ← clip(offset + k ⊙ (target − position) dt, ±limit_m), with
     k = (gain_xy, gain_xy, gain_z) and, with a radius, only while ‖target − position‖ ≤ it
     (the transit to a new waypoint leaves it alone). A learned policy holds a steady offset
-    of a few centimetres from the target that its reward hardly sees (session 4: 12.8 cm,
-    constant over every waypoint); a trim slower than the policy's own dynamics takes it to
-    zero, as the integrator of a PI loop does, without the policy knowing. The learner
-    trains without it; it travels with the policy as metadata `target_trim` and the
-    evaluation, the validation and the runtime apply it alike."""
+    of a few centimetres from the target that its reward hardly sees (12.8 cm, constant over
+    every waypoint, for the untrimmed position policy of docs/results.md); a trim slower than
+    the policy's own dynamics takes it to zero, as the integrator of a PI loop does, without
+    the policy knowing. The learner trains without it; it travels with the policy as metadata
+    `target_trim` and the evaluation, the validation and the runtime apply it alike."""
 
     gain_xy_per_s: float = 0.0
     gain_z_per_s: float = 0.0
@@ -258,3 +262,150 @@ def action_to_command(action, low: float, high: float) -> np.ndarray:
 def command_to_action(command, low: float, high: float) -> np.ndarray:
     """The inverse of `action_to_command` (not clipped)."""
     return 2.0 * (np.asarray(command, dtype=float) - low) / (high - low) - 1.0
+
+
+DEFAULT_INTEGRAL_LIMIT_M_S = 2.0
+"""`training.task_config.TaskConfig.integral_limit_m_s`'s default (a test keeps them equal)."""
+DEFAULT_RIG_POSITION = (0.0, 0.0, -1.0)
+"""`TaskConfig.hover_position_m`'s default: where the hover rig holds the vehicle."""
+
+
+def resolve_layout(spec: str | Sequence[str] | Layout) -> Layout:
+    """A Layout from itself, a layout name ('spec15+int_err'), or SPEC §8 obs_layout names
+    (comma-separated, or a sequence as `Policy.obs_layout` holds them)."""
+    if isinstance(spec, Layout):
+        return spec
+    if not isinstance(spec, str):
+        return layout_from_names(",".join(spec))
+    if "," in spec:
+        return layout_from_names(spec)
+    return layout(spec)
+
+
+def _task_config(metadata: dict[str, Any]) -> dict[str, Any]:
+    raw = metadata.get("task_config")
+    if isinstance(raw, dict):
+        return raw
+    if isinstance(raw, str):
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            return {}
+        return value if isinstance(value, dict) else {}
+    return {}
+
+
+class ObservationBuilder:
+    """The observations of N vehicles [N, dim] and the state they carry between ticks.
+
+    The state: `trim_offset` (the set-point trim, `TargetTrim`) and `int_err` (the integral of
+    Δ to the trimmed target), [N, 3] each, zero after `reset`. Per tick, after the vehicles
+    moved, `advance(position, target)` integrates both from this tick's Δ:
+
+        trim_offset ← clip(trim_offset + k ⊙ (target − position) dt, ±limit), while ‖Δ‖ ≤ radius
+        int_err     ← clip(int_err + ((target + trim_offset) − position) dt, ±integral_limit),
+                      while ‖Δ‖ ≤ integral_radius (if the layout has int_err)
+
+    then `observe(...)` builds the observation with Δ to the trimmed target, shortened to
+    `delta_limit_m` (the integral takes the true Δ). Training calls the two itself; the runtime
+    calls `update` (one vehicle), which skips `advance` on the first tick after a reset, as a
+    training episode's first observation follows no step.
+
+    rig_position: the hover task (a gyro rig): `update` observes the rig's point, zero
+    velocity and zero Δ instead of the estimate's position and velocity.
+    """
+
+    def __init__(self, spec: str | Sequence[str] | Layout, control_period_s: float, n: int = 1, *,
+                 integral_limit_m_s: float = DEFAULT_INTEGRAL_LIMIT_M_S, integral_radius_m: float = 0.0,
+                 delta_limit_m: float = 0.0, target_trim: TargetTrim | None = None,
+                 rig_position: Sequence[float] | None = None):
+        for name, value, ok in (("control_period_s", control_period_s, control_period_s > 0),
+                                ("integral_limit_m_s", integral_limit_m_s, integral_limit_m_s > 0),
+                                ("delta_limit_m", delta_limit_m, delta_limit_m >= 0),
+                                ("integral_radius_m", integral_radius_m, integral_radius_m >= 0)):
+            if not ok:
+                rule = "positive" if name in ("control_period_s", "integral_limit_m_s") else ">= 0 (0: off)"
+                raise ValueError(f"{name} = {value!r}: must be {rule}")
+        self.layout = resolve_layout(spec)
+        self.control_period_s = float(control_period_s)
+        self.integral_limit_m_s = float(integral_limit_m_s)
+        self.integral_radius_m = float(integral_radius_m)
+        """Integrate only while ‖Δ‖ ≤ this (0: always)."""
+        self.delta_limit_m = float(delta_limit_m)
+        """The observed Δ's length limit (0: off)."""
+        self.target_trim = target_trim or TargetTrim()
+        self.rig_position = None if rig_position is None else np.array(rig_position, dtype=float)
+        self.n = int(n)
+        self.trim_offset = np.zeros((self.n, 3))
+        """How far the target the policy is shown lies from the commanded one [m]."""
+        self.int_err = np.zeros((self.n, 3))
+        """The position-error integral [m s]."""
+        self._fresh = True
+        self._zero3 = np.zeros((1, 3))
+        self._prev = np.zeros((1, 4))
+
+    @classmethod
+    def from_metadata(cls, metadata: dict[str, Any], control_period_s: float | None = None,
+                      n: int = 1) -> ObservationBuilder:
+        """The builder a policy's metadata asks for: its obs_layout, its period (unless the
+        runtime runs another), its integral, Δ limit and trim and, for the hover task, the rig."""
+        task_config = _task_config(metadata)
+        period = control_period_s if control_period_s is not None else float(metadata["control_period_s"])
+        rig = None
+        if str(metadata.get("task", "")) == "hover":
+            rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
+        limit = float(task_config.get("integral_limit_m_s", DEFAULT_INTEGRAL_LIMIT_M_S))
+        return cls(metadata["obs_layout"], period, n, integral_limit_m_s=limit,
+                   integral_radius_m=float(task_config.get("integral_radius_m", 0.0)),
+                   delta_limit_m=float(task_config.get("delta_limit_m", 0.0)),
+                   target_trim=TargetTrim.from_value(metadata.get("target_trim")), rig_position=rig)
+
+    def reset(self, index=None) -> None:
+        """Vehicles `index` (None: all) start as a training episode starts: no integral, no trim."""
+        where = slice(None) if index is None else index
+        self.trim_offset[where] = 0.0
+        self.int_err[where] = 0.0
+        self._fresh = True
+
+    def policy_target(self, target: np.ndarray) -> np.ndarray:
+        """The target the policy is shown [N, 3]: `target`, moved by the trim offset if trimmed."""
+        return target + self.trim_offset if self.target_trim.enabled else target
+
+    def advance(self, position: np.ndarray, target: np.ndarray) -> None:
+        """One tick on: the trim and the integral take Δ of the vehicles' new `position` [N, 3]."""
+        trim = self.target_trim
+        if trim.enabled:
+            self.trim_offset = integrate_error(self.trim_offset, target - position, self.control_period_s,
+                                               trim.limit_m, trim.radius_m, trim.gains)
+        if self.layout.has("int_err"):
+            self.int_err = integrate_error(self.int_err, self.policy_target(target) - position,
+                                           self.control_period_s, self.integral_limit_m_s,
+                                           self.integral_radius_m)
+
+    def observe(self, position, velocity, euler, rates, target, prev_action=None) -> np.ndarray:
+        """Observations [N, dim] float32 in the layout's order (arrays [N, 3]; prev_action [N, 4],
+        the action applied at the previous tick, needed only if the layout holds it)."""
+        return observe(self.layout, position, velocity, euler, rates, self.policy_target(target),
+                       int_err=self.int_err, prev_action=prev_action, delta_limit=self.delta_limit_m)
+
+    def update(self, estimate, target_ned, last_action=None) -> np.ndarray:
+        """The runtime's tick for one vehicle: `advance` (not on the first tick after `reset`),
+        then `observe`. estimate: position, velocity_body, euler, rates (a StateEstimate);
+        last_action: the action applied at the previous tick (clipped to [−1, 1]; None or NaN
+        count as zero, as after a reset)."""
+        target = np.asarray(target_ned, dtype=float)[None, :3]
+        if self.rig_position is None:
+            position, velocity = estimate.position[None], estimate.velocity_body[None]
+        else:
+            position, velocity = self.rig_position[None], self._zero3
+            target = position
+        if self._fresh:
+            self._fresh = False
+        else:
+            self.advance(position, target)
+        previous = self._prev
+        if last_action is None:
+            previous[:] = 0.0
+        else:
+            previous[0] = np.clip(np.nan_to_num(np.asarray(last_action, dtype=float), nan=0.0), -1.0, 1.0)
+        return self.observe(position, velocity, estimate.euler[None], estimate.rates[None], target, previous)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policy.observation import action_to_command, integrate_error, layout, observe
+from policy.observation import ObservationBuilder, action_to_command, layout
 from sim import rotations
 from sim.dynamics import Model, step
 from sim.state import MOTOR, POS, QUAT, RIGID_DIM, VEL, initial_state
@@ -67,10 +67,11 @@ class Fleet:
         self.target = np.zeros((n, 3))
         self.tick = np.zeros(n, dtype=int)
         self.prev_action = np.zeros((n, 4))
-        self.int_err = np.zeros((n, 3))
-        self.trim = config.target_trim
-        self.trim_offset = np.zeros((n, 3))
-        """How far the target the policy is shown lies from `target` (TaskConfig.target_trim) [m]."""
+        self.observer = ObservationBuilder(
+            self.spec, self.dt, n, integral_limit_m_s=config.integral_limit_m_s,
+            integral_radius_m=config.integral_radius_m, delta_limit_m=config.delta_limit_m,
+            target_trim=config.target_trim)
+        """The observation and its state (trim offset, integral), as the runtime builds them."""
         self.episode_return = np.zeros(n)
         self.rngs: list[Rngs | None] = [None] * n
         self.sensing = Sensing(n, config.noise, config.estimated_velocities, config.velocity_filter_tau_s,
@@ -115,8 +116,7 @@ class Fleet:
             self.target[i] = self._draw_target(episode_rng)
         self.tick[index] = 0
         self.prev_action[index] = 0.0
-        self.int_err[index] = 0.0
-        self.trim_offset[index] = 0.0
+        self.observer.reset(index)
         self.episode_return[index] = 0.0
         self.sensing.reset(index, self.state[index], [self.rngs[i][1] for i in index])
         self._kinematics = self.sensing.kinematics()
@@ -169,25 +169,13 @@ class Fleet:
                 self.target[i] = self._draw_target(self.rngs[i][0])
         self.sensing.update(state, euler)
         self._kinematics = self.sensing.kinematics()
-        position = self._kinematics[0]
-        if self.trim.enabled:
-            self.trim_offset = integrate_error(self.trim_offset, self.target - position, self.dt,
-                                               self.trim.limit_m, self.trim.radius_m, self.trim.gains)
-        if self.spec.has("int_err"):
-            self.int_err = integrate_error(self.int_err, self.policy_target() - position, self.dt,
-                                           c.integral_limit_m_s, c.integral_radius_m)
+        self.observer.advance(self._kinematics[0], self.target)
         return r, terminated, truncated
-
-    def policy_target(self) -> np.ndarray:
-        """The target the policy is shown [N, 3]: `target`, moved by the trim offset if trimmed."""
-        return self.target + self.trim_offset if self.trim.enabled else self.target
 
     def observe(self) -> np.ndarray:
         """Observations [N, D] in the configured layout (float32)."""
         pos, vel, euler, rates = self._kinematics
-        return observe(self.spec, pos, vel, euler, rates, self.policy_target(),
-                       int_err=self.int_err, prev_action=self.prev_action,
-                       delta_limit=self.config.delta_limit_m)
+        return self.observer.observe(pos, vel, euler, rates, self.target, self.prev_action)
 
     def motor_state(self) -> np.ndarray | None:
         """Actual rotor speeds [N, 4] with motor lag, else None."""

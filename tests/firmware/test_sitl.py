@@ -187,8 +187,8 @@ def test_lockstep_is_deterministic_two_flights_of_one_scenario_are_identical(tmp
 
 
 def test_an_exported_actor_flies_and_every_motor_command_is_its_output_for_the_logged_estimate(tmp_path):
-    from firmware_py.observer import ObservationBuilder
     from policy.loader import load_policy
+    from policy.observation import ObservationBuilder
     from sim.flightlog import read_log
 
     actor = export_actor(tmp_path / "actor.onnx", VEHICLE.sha256())

@@ -108,11 +108,11 @@ def test_a_fleet_with_a_trim_shows_the_policy_the_moved_target_and_resets_it():
     fleet = env.fleet
     for _ in range(5):
         obs, *_ = env.step(np.full(4, 0.1))
-    assert np.abs(fleet.trim_offset).min() > 0
-    expected = (fleet.target + fleet.trim_offset) - fleet._kinematics[0]
+    assert np.abs(fleet.observer.trim_offset).min() > 0
+    expected = (fleet.target + fleet.observer.trim_offset) - fleet._kinematics[0]
     np.testing.assert_allclose(obs[layout("relative").slice("delta")], expected[0], rtol=1e-6)
     env.reset(seed=2)
-    np.testing.assert_array_equal(fleet.trim_offset, 0.0)
+    np.testing.assert_array_equal(fleet.observer.trim_offset, 0.0)
 
 
 @pytest.mark.parametrize("value, message", [

@@ -15,7 +15,8 @@ import torch
 from policy.loader import load_policy
 from policy.metadata import REQUIRED_KEYS
 from tools import export_policy_cmd
-from training.export import export_policy, main
+from tools.cli import export_policy_main as main
+from training.export import export_policy
 from training.td3 import RunningMeanStd, TD3Config, make_state, save_checkpoint, set_obs_stats
 
 LAYOUT = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"

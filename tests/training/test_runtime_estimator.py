@@ -3,8 +3,7 @@
 import numpy as np
 
 from estimation.estimator import PoseEstimator, PoseSample
-from firmware_py.observer import ObservationBuilder
-from policy.observation import layout
+from policy.observation import ObservationBuilder, layout
 from sim.state import POS, QUAT
 from training.measurement import WARMUP_TICKS
 from training.tasks import QuadEnv

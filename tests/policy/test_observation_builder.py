@@ -1,5 +1,5 @@
-"""The observation builder (firmware_py.observer): the same observation as training builds, from the
-same states, targets and actions, in every layout."""
+"""The observation builder (policy.observation.ObservationBuilder) as the runtime drives it: from a
+state estimate, one vehicle, the same observation as a training episode, in every layout."""
 
 from __future__ import annotations
 
@@ -9,13 +9,17 @@ import numpy as np
 import pytest
 
 from estimation.estimator import StateEstimate
-from firmware_py.observer import (
+from policy.observation import (
     DEFAULT_INTEGRAL_LIMIT_M_S,
     DEFAULT_RIG_POSITION,
+    LAYOUTS,
     ObservationBuilder,
+    TargetTrim,
+    integrate_error,
+    layout,
+    observe,
     resolve_layout,
 )
-from policy.observation import LAYOUTS, TargetTrim, integrate_error, layout, observe
 from sim import rotations
 from training.task_config import TaskConfig
 from training.tasks import QuadEnv
@@ -74,7 +78,7 @@ def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta
         assert 0 < held < 39          # both branches of the conditional integral were taken
     if trim:                          # the trim moved and reached its limit, as the Fleet's did
         builder.update(as_estimate(*(a[0] for a in fleet._kinematics)), fleet.target[0], action)
-        np.testing.assert_array_equal(builder.trim_offset, fleet.trim_offset[0])
+        np.testing.assert_array_equal(builder.trim_offset[0], fleet.observer.trim_offset[0])
         assert np.abs(builder.trim_offset).max() == pytest.approx(trim.limit_m)
 
 
@@ -108,7 +112,7 @@ def test_the_integral_is_clipped_at_the_policy_s_limit_and_reset_on_arming():
 
 def test_the_integral_matches_training_s_integrate_error_over_a_sequence():
     rng = np.random.default_rng(5)
-    builder = ObservationBuilder("spec15+int_err", 0.02, 0.3)
+    builder = ObservationBuilder("spec15+int_err", 0.02, integral_limit_m_s=0.3)
     reference = np.zeros(3)
     for k in range(200):
         pos = rng.uniform(-1, 1, 3)
@@ -162,7 +166,7 @@ def test_the_runtime_s_plain_objects_import_no_training_library():
     import subprocess
     import sys
 
-    code = ("import sys, firmware_py.config, firmware_py.pose, estimation.estimator, firmware_py.observer, "
+    code = ("import sys, firmware_py.config, firmware_py.pose, estimation.estimator, policy.observation, "
             "firmware_py.supervisor; "
             "print(','.join(m for m in ('torch', 'scipy', 'gymnasium', 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
