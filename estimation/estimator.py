@@ -30,29 +30,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schema import POSITIVE, param
+
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Tuning of the pose-only state estimator (this module)."""
+    """Tuning of the pose-only state estimator (this module); every value positive."""
 
-    position_sigma_m: float = 0.0005
-    """Measurement noise of the position, per axis."""
-    attitude_sigma_rad: float = 0.0035
-    """Measurement noise of the attitude, per body axis."""
-    position_jerk_psd: float = 1.0
-    """Process noise: spectral density of the jerk [m²/s⁵]."""
-    attitude_jerk_psd: float = 100.0
-    """Process noise: spectral density of the angular jerk [rad²/s⁵]."""
-    position_accel_tau_s: float = 0.3
-    """The acceleration decays with this time constant (Singer model) [s]."""
-    attitude_accel_tau_s: float = 0.1
-    """The angular acceleration decays with this time constant [s]."""
-    max_predict_s: float = 0.5
-    """Predict at most this far past the last pose; an older estimate is not valid."""
-    reinit_position_m: float = 0.5
-    """A pose this far from the prediction restarts the position filter there."""
-    reinit_attitude_rad: float = 0.5
-    """An attitude this far from the prediction restarts the attitude filter there."""
+    position_sigma_m: float = param(0.0005, **POSITIVE, unit="m",
+                                    doc="measurement noise of the position, per axis")
+    attitude_sigma_rad: float = param(0.0035, **POSITIVE, unit="rad",
+                                      doc="measurement noise of the attitude, per body axis")
+    position_jerk_psd: float = param(1.0, **POSITIVE, unit="m²/s⁵",
+                                     doc="process noise: spectral density of the jerk")
+    attitude_jerk_psd: float = param(100.0, **POSITIVE, unit="rad²/s⁵",
+                                     doc="process noise: spectral density of the angular jerk")
+    position_accel_tau_s: float = param(0.3, **POSITIVE, unit="s",
+                                        doc="the acceleration decays with this time constant (Singer model)")
+    attitude_accel_tau_s: float = param(0.1, **POSITIVE, unit="s",
+                                        doc="the angular acceleration decays with this time constant")
+    max_predict_s: float = param(0.5, **POSITIVE, unit="s",
+                                 doc="predict at most this far past the last pose; an older estimate is "
+                                     "not valid")
+    reinit_position_m: float = param(0.5, **POSITIVE, unit="m",
+                                     doc="a pose this far from the prediction restarts the position filter "
+                                         "there")
+    reinit_attitude_rad: float = param(0.5, **POSITIVE, unit="rad",
+                                       doc="an attitude this far from the prediction restarts the attitude "
+                                           "filter there")
 
 
 @dataclass(frozen=True, slots=True)

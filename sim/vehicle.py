@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from schema.errors import ConfigError, check_keys, positive, read_yaml, real
 from sim.effects import Effects, parse_effects
-from sim.errors import ConfigError, check_keys, positive, read_yaml, real
 
 VEHICLE_KEYS = ("name", "mass_kg", "arm_m", "inertia_kgm2", "gravity_mps2", "spin", "actuator")
 

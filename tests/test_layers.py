@@ -25,18 +25,19 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 ALLOWED: dict[str, frozenset[str]] = {
-    "sim": frozenset(),
+    "schema": frozenset(),
+    "sim": frozenset({"schema"}),
     "wire": frozenset(),
-    "estimation": frozenset({"sim"}),
-    "policy": frozenset({"sim"}),
-    "drivers": frozenset({"sim", "wire"}),
-    "sysid": frozenset({"sim"}),
-    "discrepancy": frozenset({"sim", "sysid"}),
-    "training": frozenset({"sim", "estimation", "policy", "sysid"}),
-    "firmware_py": frozenset({"sim", "wire", "estimation", "policy", "drivers"}),
-    "sitl": frozenset({"sim", "wire", "estimation", "policy", "drivers", "firmware_py"}),
-    "tools": frozenset({"sim", "wire", "estimation", "policy", "drivers", "sysid", "discrepancy", "training",
-                        "firmware_py", "sitl"}),
+    "estimation": frozenset({"schema", "sim"}),
+    "policy": frozenset({"schema", "sim"}),
+    "drivers": frozenset({"schema", "sim", "wire"}),
+    "sysid": frozenset({"schema", "sim"}),
+    "discrepancy": frozenset({"schema", "sim", "sysid"}),
+    "training": frozenset({"schema", "sim", "estimation", "policy", "sysid"}),
+    "firmware_py": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers"}),
+    "sitl": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers", "firmware_py"}),
+    "tools": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers", "sysid", "discrepancy",
+                        "training", "firmware_py", "sitl"}),
 }
 """Each package of the project and the other packages of the project it may import."""
 

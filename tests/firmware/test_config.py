@@ -17,7 +17,7 @@ from firmware_py.config import (
     load_runtime_config,
     parse_runtime_config,
 )
-from sim.errors import ConfigError
+from schema import ConfigError
 from sim.vehicle import bundled_vehicle
 
 SPEC_EXAMPLE = """\

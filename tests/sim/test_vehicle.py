@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
+from schema import ConfigError
 from sim.effects import Effects
-from sim.errors import ConfigError
 from sim.vehicle import (
     RadSActuator,
     ThrustPolyActuator,
