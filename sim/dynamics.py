@@ -4,6 +4,12 @@
 leading axis, RK4 with the command held over the step (zero-order hold), optional
 sub-steps, floor contact after each sub-step.
 
+With `motor_delay` the state carries the commands of the last ticks (`Model.history`,
+newest first), so a delayed command is still a pure function of state and input: over
+a step the motors see the command issued d earlier, which changes once inside the step,
+at the fraction f = d − m·dt (m = ⌊d/dt⌋); the step is integrated in those two pieces,
+each with its command held.
+
 Speed: the physics is written once, over *component rows* — a list with one entry
 per state variable. A batch passes contiguous numpy rows [N] (few, long array
 operations); a single vehicle passes plain Python floats, because at batch size one
@@ -12,6 +18,7 @@ numpy's per-call overhead (~0.5 µs) would cost ten times the arithmetic itself.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,9 +67,22 @@ class Model:
     """Coefficients of −I⁻¹(ω × Iω): ((Iy−Iz)/Ix, (Iz−Ix)/Iy, (Ix−Iy)/Iz)."""
     stage_dependent: bool
     """Whether the applied forces change within a step (effects), or stay held."""
+    bias_acc: tuple[float, float, float] | None = None
+    """Angular acceleration of the `torque_bias` effect: (tx/Ixx, ty/Iyy, tz/Izz) [rad/s²]."""
+    period_s: float | None = None
+    """Control period the model steps at; needed (and enforced) only with `motor_delay`."""
+    delay_slots: int = 0
+    """Commands kept in the state for `motor_delay`: ⌈d/period⌉ (the largest d of a batch)."""
+
+    @property
+    def history(self) -> slice:
+        """The command-history columns of the state: slot j [4] is the command of j+1 ticks ago."""
+        start = self.dim - 4 * self.delay_slots
+        return slice(start, self.dim)
 
     @classmethod
-    def from_vehicle(cls, vehicle: Vehicle) -> Model:
+    def from_vehicle(cls, vehicle: Vehicle, period_s: float | None = None) -> Model:
+        """Compile `vehicle`; `period_s` is the step's dt, which a `motor_delay` needs."""
         fx: Effects = vehicle.effects
         inertia = list(vehicle.inertia_kgm2)
         if fx.inertia is not None:
@@ -74,11 +94,23 @@ class Model:
             scale = [s * fx.thrust_gain.k for s in scale]
         if fx.motor_imbalance is not None:
             scale[fx.motor_imbalance.motor - 1] *= fx.motor_imbalance.k
+        if fx.motor_gains is not None:
+            scale = [s * k for s, k in zip(scale, fx.motor_gains.k)]
+        bias = None
+        if fx.torque_bias is not None:
+            b = fx.torque_bias
+            bias = (b.tx_nm / ixx, b.ty_nm / iyy, b.tz_nm / izz)
+        slots = 0
+        if fx.motor_delay is not None and period_s is not None:
+            if not (math.isfinite(period_s) and period_s > 0):
+                raise ValueError(f"period_s = {period_s!r}: must be a positive number of seconds")
+            longest = float(np.max(fx.motor_delay.delay_s))
+            slots = max(1, math.ceil(longest / period_s - 1e-9))
         arm = vehicle.arm_m
         kappa = vehicle.actuator.torque_per_thrust()
         return cls(
             vehicle=vehicle,
-            dim=LAGGED_DIM if fx.motor_lag is not None else RIGID_DIM,
+            dim=(LAGGED_DIM if fx.motor_lag is not None else RIGID_DIM) + 4 * slots,
             inertia=(ixx, iyy, izz),
             cmd_min=float(vehicle.actuator.min),
             cmd_max=float(vehicle.actuator.max),
@@ -88,7 +120,26 @@ class Model:
             yaw_per_thrust=tuple(kappa * s / izz for s in vehicle.spin),
             gyro=((iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz),
             stage_dependent=any(getattr(fx, name) is not None for name in _STAGE_EFFECTS),
+            bias_acc=bias,
+            period_s=None if period_s is None else float(period_s),
+            delay_slots=slots,
         )
+
+
+def full_state(model: Model, rigid: np.ndarray, command=None) -> np.ndarray:
+    """A [N, model.dim] state from a rigid-body one [N, 13]: the motor-lag states and every
+    command-history slot at `command` (one value, four, or [N, 4]; default the actuator
+    minimum: motors idle), as if that command had been held for long."""
+    rigid = np.asarray(rigid, dtype=float)
+    command = model.cmd_min if command is None else command
+    state = np.zeros((rigid.shape[0], model.dim))
+    state[:, :RIGID_DIM] = rigid[:, :RIGID_DIM]
+    if model.vehicle.effects.motor_lag is not None:
+        state[:, MOTOR] = command
+    if model.delay_slots:
+        hist = np.broadcast_to(np.asarray(command, dtype=float), (rigid.shape[0], 4))
+        state[:, model.history] = np.tile(hist, (1, model.delay_slots))
+    return state
 
 
 def rigid_body_derivative(model: Model, x: list, acc: list) -> list:
@@ -173,6 +224,8 @@ def applied_accelerations(model: Model, x: list, cmd: list, t: float, vbat) -> l
         ixx, iyy, _ = model.inertia
         acc[3] = acc[3] + fx.com_offset.dy_m * total / ixx
         acc[4] = acc[4] - fx.com_offset.dx_m * total / iyy
+    if model.bias_acc is not None:
+        acc[3:6] = [a + b for a, b in zip(acc[3:6], model.bias_acc)]
     if fx.motor_lag is not None:
         tau = fx.motor_lag.tau_s
         acc += [(c - o) / tau for c, o in zip(cmd, x[MOTOR])]
@@ -247,6 +300,8 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
                  t=t if np.ndim(t) == 0 else t[i:i + _CHUNK], substeps=substeps,
                  vbat=vbat if np.ndim(vbat) == 0 else vbat[i:i + _CHUNK])
             for i in range(0, state.shape[0], _CHUNK)])
+    if model.vehicle.effects.motor_delay is not None:
+        return _step_delayed(model, state, cmd, dt, t, substeps, vbat)
     single = state.shape[0] == 1
     if single:
         x, cmd_rows = state[0].tolist(), cmd[0].tolist()
@@ -255,10 +310,59 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
     else:
         t = t if np.ndim(t) == 0 else np.asarray(t, dtype=float)
         x, cmd_rows = list(np.ascontiguousarray(state.T)), list(np.ascontiguousarray(cmd.T))
-    h = dt / substeps
+    x = _integrate(model, x, cmd_rows, dt, t, substeps, vbat, single)
+    return np.array([x]) if single else np.stack(x, axis=1)
+
+
+def _integrate(model: Model, x, cmd_rows, duration, t, substeps: int, vbat, single: bool):
+    """`substeps` RK4 steps over `duration` (a float, or [N] per row) with the command held."""
+    h = duration / substeps
     for i in range(substeps):
         x = _rk4(model, x, cmd_rows, h, t + i * h, vbat)
         if (x[2] > 0.0) if single else (x[2] > 0.0).any():
             x = floor_contact(np.array([x]) if single else np.stack(x, axis=1))
             x = x[0].tolist() if single else list(np.ascontiguousarray(x.T))
-    return np.array([x]) if single else np.stack(x, axis=1)
+    return x
+
+
+def delay_split(delay_s, dt: float, slots: int):
+    """(m, f): the motors see the command of m+1 ticks ago for the first f seconds of a
+    step, then that of m ticks ago (m = 0: the new one); m = ⌊d/dt⌋, f = d − m dt."""
+    m = np.clip(np.floor(np.asarray(delay_s, dtype=float) / dt), 0, slots - 1).astype(int)
+    f = np.clip(delay_s - m * dt, 0.0, dt)
+    return m, f
+
+
+def _step_delayed(model: Model, state: np.ndarray, cmd: np.ndarray, dt: float, t, substeps: int, vbat):
+    """`step` with `motor_delay`: the delayed command in two held pieces, the history shifted."""
+    if model.period_s is None:
+        raise ValueError("motor_delay keeps the last commands in the state: build the model with "
+                         "Model.from_vehicle(vehicle, period_s=dt)")
+    if abs(dt - model.period_s) > 1e-9 * model.period_s:
+        raise ValueError(f"the model keeps one command per {model.period_s:g} s tick (motor_delay); "
+                         f"it cannot step by dt = {dt!r}")
+    n, slots = state.shape[0], model.delay_slots
+    hist = state[:, model.history].reshape(n, slots, 4)
+    issued = np.concatenate([cmd[:, None, :], hist], axis=1)          # [N, slots + 1, 4], newest first
+    m, f = delay_split(model.vehicle.effects.motor_delay.delay_s, dt, slots)
+    rows = np.arange(n)
+    before, after = issued[rows, m + 1], issued[rows, m]
+    dynamic = state[:, :model.history.start]
+    single = n == 1
+    if single:
+        x = dynamic[0].tolist()
+        vbat = None if vbat is None else float(np.ravel(vbat)[0])
+        t = t if isinstance(t, float) else float(np.ravel(t)[0])
+        f = float(np.ravel(f)[0])
+        pieces = [(before[0].tolist(), f, t), (after[0].tolist(), dt - f, t + f)]
+    else:
+        t = t if np.ndim(t) == 0 else np.asarray(t, dtype=float)
+        x = list(np.ascontiguousarray(dynamic.T))
+        f = f if np.ndim(f) == 0 else np.asarray(f, dtype=float)
+        pieces = [(list(np.ascontiguousarray(before.T)), f, t),
+                  (list(np.ascontiguousarray(after.T)), dt - f, t + f)]
+    for cmd_rows, duration, start in pieces:
+        if np.any(duration > 0.0):
+            x = _integrate(model, x, cmd_rows, duration, start, substeps, vbat, single)
+    x = np.array([x]) if single else np.stack(x, axis=1)
+    return np.concatenate([x, issued[:, :slots].reshape(n, 4 * slots)], axis=1)

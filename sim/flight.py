@@ -1,8 +1,9 @@
 """Closed-loop flights of a controller along an evaluation trajectory, and their logs.
 
 The flight starts level and at rest at SPEC §7's start point; each tick the controller
-sees the measured pose (true pose plus optional motion-capture noise) and the true
-velocities and rates, as an ideal state estimator would give them.
+sees the measured pose (true pose plus optional motion-capture noise, in the body frame
+that motion capture knows: turned by the vehicle's `mocap_misalignment`, if any) and the
+true velocities and rates, as an ideal state estimator would give them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from sim import rotations
-from sim.dynamics import Model, step
+from sim.dynamics import Model, full_state, step
 from sim.flightlog import write_log
 from sim.state import POS, QUAT, RATE, VEL, initial_state
 from sim.trajectories import START_POSITION, Trajectory, steady_state_errors
@@ -77,6 +78,13 @@ def out_of_limits(state: np.ndarray) -> bool:
                 or (state[:, 2] < -CEILING_M).any())
 
 
+def measured_pose(model: Model, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position [N, 3] and attitude [N, 4] as noise-free motion capture reports them."""
+    misaligned = model.vehicle.effects.mocap_misalignment
+    quat = state[:, QUAT] if misaligned is None else misaligned.measured(state[:, QUAT])
+    return state[:, POS], quat
+
+
 def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_s: float = 0.02,
         substeps: int = 1, seed: int = 0, mocap_noise: MocapNoise | None = None,
         drop_frames: float = 0.0, start=START_POSITION) -> Flight:
@@ -94,8 +102,7 @@ def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_
     rng = np.random.default_rng(seed)
     ticks = int(round(trajectory.duration_s / period_s))
     hover = model.vehicle.hover_command()
-    x = initial_state(1, position=start,
-                      motor=None if model.dim == 13 else model.cmd_min)
+    x = full_state(model, initial_state(1, position=start))
     controller.reset()
     t = np.arange(ticks) * period_s
     states = np.zeros((ticks, model.dim))
@@ -107,7 +114,7 @@ def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_
     clock = time.perf_counter()
     for k in range(ticks):
         target = trajectory.target(t[k])
-        pos, quat = x[:, POS], x[:, QUAT]
+        pos, quat = measured_pose(model, x)
         if mocap_noise is not None:
             pos, quat = mocap_noise.apply(rng, pos, quat)
         if logged[k]:

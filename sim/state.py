@@ -5,6 +5,8 @@ state[..., VEL]   u, v, w       body FRD velocity [m/s]
 state[..., QUAT]  qw..qz        body → NED, scalar first
 state[..., RATE]  p, q, r       body rates [rad/s]
 state[..., MOTOR] actual motor command, only with the `motor_lag` effect [actuator unit]
+state[..., model.history]  the commands of the last ticks, newest first, only with the
+                  `motor_delay` effect (`sim.dynamics.Model.history`, `full_state`)
 """
 
 from __future__ import annotations

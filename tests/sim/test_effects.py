@@ -4,14 +4,21 @@ against the SPEC formula computed here by hand."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from sim import rotations
-from sim.dynamics import Model, step
+from sim.controllers.pid import PIDController
+from sim.dynamics import Model, full_state, step
+from sim.effects import MocapMisalignment, MotorDelay, torque_authority_nm
+from sim.errors import ConfigError
+from sim.flight import fly, measured_pose
 from sim.state import LAGGED_DIM, MOTOR, QUAT, RATE, RIGID_DIM, VEL, initial_state, world_velocity
+from sim.trajectories import TRAJECTORIES
+from sim.vehicle import load_vehicle, save_vehicle
 
 DT = 0.02
 RX = np.array([1.0, -1.0, 1.0, -1.0])   # rotor x / l, SPEC §2
@@ -354,3 +361,239 @@ def test_battery_sag_takes_one_flight_time_per_vehicle_of_a_batch(variant):
         alone = step(model, state[i:i + 1], cmd[i:i + 1], 0.02, t=float(t))
         np.testing.assert_allclose(together[i], alone[0], rtol=0, atol=1e-15)
     assert together[0, VEL.start + 2] < together[1, VEL.start + 2] < together[2, VEL.start + 2]
+
+
+# --- motor gains ----------------------------------------------------------------------------------
+
+def test_motor_gains_scale_each_motors_thrust_and_torque_by_its_own_gain(
+        variant, accelerations, thesis):
+    gains = np.array([1.04, 0.95, 1.0, 0.97])
+    model = with_effect(variant, "motor_gains", k=gains.tolist())
+    thrusts = rotor_thrusts(thesis, UNEQUAL) * gains
+    acc = accelerations(model, initial_state(position=(0, 0, -3))[0], UNEQUAL)
+    np.testing.assert_allclose(acc[:3], [0, 0, -thrusts.sum() / thesis.mass_kg], rtol=1e-13)
+    np.testing.assert_allclose(acc[3:6], spec_torque(thesis, thrusts) / thesis.inertia_kgm2, rtol=1e-12)
+
+
+def test_equal_motor_gains_are_one_thrust_gain_and_unit_gains_are_no_effect(variant, nominal):
+    state = initial_state(2, position=(0, 0, -1), euler=(0.2, -0.1, 0.5), rates=(0.3, -0.2, 0.1))
+    cmd = np.tile(UNEQUAL, (2, 1))
+    np.testing.assert_array_equal(step(with_effect(variant, "motor_gains", k=[1.0] * 4), state, cmd, DT),
+                                  step(nominal, state, cmd, DT))
+    np.testing.assert_allclose(step(with_effect(variant, "motor_gains", k=[0.9] * 4), state, cmd, DT),
+                               step(with_effect(variant, "thrust_gain", k=0.9), state, cmd, DT),
+                               rtol=0, atol=1e-14)
+
+
+# --- torque bias ----------------------------------------------------------------------------------
+
+def test_torque_bias_adds_a_constant_body_torque_over_the_true_inertia(variant, accelerations, thesis):
+    tau = np.array([0.02, -0.015, 0.004])
+    true_inertia = np.array([0.06, 0.05, 0.11])
+    for effects, inertia in (({}, np.array(thesis.inertia_kgm2)),
+                             ({"inertia": dict(zip(("ixx", "iyy", "izz"), true_inertia))}, true_inertia)):
+        base = Model.from_vehicle(variant(effects=effects))
+        model = Model.from_vehicle(variant(effects=effects | {"torque_bias": dict(
+            zip(("tx_nm", "ty_nm", "tz_nm"), tau))}))
+        state = initial_state(position=(0, 0, -3), euler=(0.3, 0.1, -1.0), velocity=(1, 0, 0),
+                              rates=(0.2, 0.1, -0.3))[0]
+        delta = accelerations(model, state, UNEQUAL) - accelerations(base, state, UNEQUAL)
+        np.testing.assert_allclose(delta[3:6], tau / inertia, rtol=1e-10)
+        np.testing.assert_array_equal(delta[:3], 0.0)
+
+
+def test_a_positive_roll_bias_rolls_a_hovering_vehicle_right(variant, thesis):
+    tx = 0.01
+    model = with_effect(variant, "torque_bias", tx_nm=tx)
+    state = initial_state(position=(0, 0, -5))
+    for _ in range(10):   # 0.2 s
+        state = step(model, state, np.full((1, 4), thesis.hover_command()), DT)
+    roll, pitch, yaw = rotations.to_euler(state[0, QUAT])
+    # constant angular acceleration from rest: φ = ½ (tx / Ixx) t²
+    assert roll == pytest.approx(0.5 * tx / thesis.inertia_kgm2[0] * 0.2 ** 2, rel=1e-6)
+    assert pitch == pytest.approx(0.0, abs=1e-12) and yaw == pytest.approx(0.0, abs=1e-12)
+
+
+# --- motor delay ----------------------------------------------------------------------------------
+
+def delayed(variant, delay_s, period_s=DT, **more):
+    return Model.from_vehicle(variant(effects={"motor_delay": {"delay_s": delay_s}, **more}),
+                              period_s=period_s)
+
+
+def test_motor_delay_keeps_the_last_commands_in_the_state_newest_first(variant):
+    model = delayed(variant, 0.05)   # 2.5 ticks: three commands are still to come
+    assert model.delay_slots == 3 and model.dim == RIGID_DIM + 12
+    state = full_state(model, initial_state(2, position=(0, 0, -5)), 588.0)
+    for c in (500.0, 600.0, 700.0):
+        state = step(model, state, np.full((2, 4), c), DT)
+    np.testing.assert_array_equal(state[:, model.history].reshape(2, 3, 4)[:, :, 0],
+                                  [[700.0, 600.0, 500.0]] * 2)
+
+
+def test_a_delayed_climb_starts_exactly_the_delay_later(variant, thesis):
+    """Hovering, then full thrust at t = 0 with d = 1.5 ticks: nothing changes for 1.5 ticks,
+    then the vehicle accelerates at (4 ct Ω² − m g)/m (level: pure vertical motion)."""
+    d = 0.03
+    model = delayed(variant, d)
+    hover, full = thesis.hover_command(), 700.0
+    state = full_state(model, initial_state(1, position=(0, 0, -5)), hover)
+    climb = 4 * thesis.actuator.thrust_coeff * full ** 2 / thesis.mass_kg - thesis.gravity_mps2
+    # tick 1 and 2: the motors still see the hover command, then full thrust for 0.01 s
+    for k, active_s in ((1, 0.0), (2, 2 * DT - d), (3, 3 * DT - d)):
+        state = step(model, state, np.full((1, 4), full), DT)
+        assert state[0, VEL.start + 2] == pytest.approx(-climb * active_s, abs=1e-12), k
+
+
+@pytest.mark.parametrize("ticks", [1, 2])
+def test_a_delay_of_whole_ticks_flies_the_nominal_trajectory_that_many_ticks_late(
+        variant, nominal, thesis, ticks):
+    model = delayed(variant, ticks * DT)
+    rng = np.random.default_rng(3)
+    commands = thesis.hover_command() + rng.uniform(-40, 40, (12, 4))
+    hover = thesis.hover_command()
+    x_nom = initial_state(1, position=(0, 0, -5))
+    x_del = full_state(model, x_nom, hover)
+    for k in range(12):
+        x_del = step(model, x_del, commands[k:k + 1], DT)
+        late = commands[k - ticks:k - ticks + 1] if k >= ticks else np.full((1, 4), hover)
+        x_nom = step(nominal, x_nom, late, DT)
+        np.testing.assert_allclose(x_del[:, :RIGID_DIM], x_nom, rtol=0, atol=1e-12)
+
+
+def test_motor_delay_acts_before_motor_lag(variant, thesis):
+    """The lag follows the delayed command: during the dead time the rotors do not move."""
+    model = delayed(variant, 0.04, motor_lag={"tau_s": 0.05})
+    assert model.dim == LAGGED_DIM + 8
+    state = full_state(model, initial_state(1, position=(0, 0, -5)), 400.0)
+    for _ in range(2):
+        state = step(model, state, np.full((1, 4), 700.0), DT, substeps=4)
+    np.testing.assert_allclose(state[0, MOTOR], 400.0, atol=1e-9)
+    state = step(model, state, np.full((1, 4), 700.0), DT, substeps=4)
+    covered = (state[0, MOTOR] - 400.0) / 300.0
+    np.testing.assert_allclose(covered, 1.0 - math.exp(-DT / 0.05), rtol=1e-5)
+
+
+def test_a_delayed_model_needs_its_period_and_steps_only_at_it(variant):
+    vehicle = variant(effects={"motor_delay": {"delay_s": 0.03}})
+    unknown = Model.from_vehicle(vehicle)
+    with pytest.raises(ValueError, match="period_s"):
+        step(unknown, initial_state(1, position=(0, 0, -5)), np.full((1, 4), 500.0), DT)
+    model = Model.from_vehicle(vehicle, period_s=DT)
+    with pytest.raises(ValueError, match="0.01"):
+        step(model, full_state(model, initial_state(1)), np.full((1, 4), 500.0), 0.01)
+
+
+# --- motion-capture misalignment ------------------------------------------------------------------
+
+MISALIGNED = {"roll_rad": 0.03, "pitch_rad": -0.02, "yaw_rad": 0.05}
+
+
+def test_mocap_misalignment_leaves_the_dynamics_alone(variant, nominal):
+    model = with_effect(variant, "mocap_misalignment", **MISALIGNED)
+    state = initial_state(3, position=(0, 0, -1), euler=(0.2, -0.1, 0.5), velocity=(1, -2, 0.5),
+                          rates=(0.3, -0.2, 0.1))
+    cmd = np.tile(UNEQUAL, (3, 1))
+    np.testing.assert_array_equal(step(model, state, cmd, DT), step(nominal, state, cmd, DT))
+
+
+def test_a_level_vehicle_is_measured_tilted_by_the_misalignment(variant):
+    model = with_effect(variant, "mocap_misalignment", roll_rad=0.05)
+    state = initial_state(1, position=(1, 2, -3), euler=(0.0, 0.0, 0.7))
+    pos, quat = measured_pose(model, state)
+    np.testing.assert_array_equal(pos, state[:, :3])
+    # q_true ⊗ q_m: a roll about the body x axis after the yaw, so the Euler angles just add
+    np.testing.assert_allclose(rotations.to_euler(quat)[0], [0.05, 0.0, 0.7], atol=1e-15)
+
+
+def test_the_misaligned_attitude_is_the_true_one_turned_in_the_body_frame(variant):
+    fx = MocapMisalignment(**MISALIGNED)
+    true = initial_state(1, euler=(0.4, -0.3, 2.0))[:, QUAT]
+    measured = fx.measured(true)
+    r_m = rotations.rotation_matrix(rotations.from_euler(0.03, -0.02, 0.05))
+    np.testing.assert_allclose(rotations.rotation_matrix(measured)[0],
+                               rotations.rotation_matrix(true)[0] @ r_m, atol=1e-15)
+    np.testing.assert_allclose(fx.true(measured), true, atol=1e-15)
+
+
+def test_a_simulated_flight_logs_the_misaligned_attitude(variant, thesis):
+    model = with_effect(variant, "mocap_misalignment", **MISALIGNED)
+    flight = fly(model, PIDController(thesis), TRAJECTORIES["square_z"], period_s=DT)
+    fx = model.vehicle.effects.mocap_misalignment
+    np.testing.assert_allclose(flight.measured_quat, fx.measured(flight.state[:, QUAT]), atol=1e-15)
+
+
+# --- the new effects: batched == single, vehicle.yaml round trip ------------------------------------
+
+NEW_EFFECTS = {
+    "motor_gains": {"k": [1.04, 0.95, 1.0, 0.97]},
+    "torque_bias": {"tx_nm": 0.01, "ty_nm": -0.005, "tz_nm": 0.002},
+    "motor_delay": {"delay_s": 0.035},
+    "mocap_misalignment": MISALIGNED,
+}
+
+
+@pytest.mark.parametrize("name", list(NEW_EFFECTS) + ["all four"])
+def test_a_batch_with_a_new_effect_steps_each_vehicle_as_it_steps_alone(variant, name):
+    effects = NEW_EFFECTS if name == "all four" else {name: NEW_EFFECTS[name]}
+    model = Model.from_vehicle(variant(effects=effects | {"motor_lag": {"tau_s": 0.04}}), period_s=DT)
+    rng = np.random.default_rng(5)
+    rigid = initial_state(4, position=(0, 0, -3))
+    rigid[:, VEL] = rng.normal(0, 1, (4, 3))
+    rigid[:, RATE] = rng.normal(0, 0.5, (4, 3))
+    together = full_state(model, rigid, rng.uniform(400, 700, (4, 4)))
+    alone = [together[i:i + 1] for i in range(4)]
+    for _ in range(6):
+        cmd = rng.uniform(400, 700, (4, 4))
+        together = step(model, together, cmd, DT, substeps=2)
+        alone = [step(model, a, cmd[i:i + 1], DT, substeps=2) for i, a in enumerate(alone)]
+    np.testing.assert_allclose(together, np.concatenate(alone), rtol=0, atol=1e-11)
+
+
+def test_a_batch_of_different_delays_steps_each_as_a_model_of_its_own(variant):
+    """The discrepancy tool flies many parameter values at once: delay_s as an array [N]."""
+    delays = np.array([0.0, 0.013, 0.02, 0.047])
+    base = variant(effects={"motor_delay": {"delay_s": 0.01}})
+    bank = Model.from_vehicle(dataclasses.replace(
+        base, effects=dataclasses.replace(base.effects, motor_delay=MotorDelay(delays))), period_s=DT)
+    rng = np.random.default_rng(8)
+    cmd = rng.uniform(450, 700, (5, 4, 4))
+    x = full_state(bank, initial_state(4, position=(0, 0, -3)), 588.0)
+    for c in cmd:
+        x = step(bank, x, c, DT)
+    for i, d in enumerate(delays):
+        own = Model.from_vehicle(variant(effects={"motor_delay": {"delay_s": float(d)}}), period_s=DT)
+        y = full_state(own, initial_state(1, position=(0, 0, -3)), 588.0)
+        for c in cmd:
+            y = step(own, y, c[i:i + 1], DT)
+        np.testing.assert_allclose(x[i, :RIGID_DIM], y[0, :RIGID_DIM], rtol=0, atol=1e-12)
+
+
+def test_the_new_effects_survive_a_round_trip_through_vehicle_yaml(variant, tmp_path):
+    vehicle = variant(effects=NEW_EFFECTS)
+    save_vehicle(vehicle, tmp_path / "v.yaml")
+    again = load_vehicle(tmp_path / "v.yaml")
+    assert again.effects == vehicle.effects
+    assert again.effects.to_mapping() == NEW_EFFECTS
+    assert again.effects.motor_gains.k == (1.04, 0.95, 1.0, 0.97)
+
+
+@pytest.mark.parametrize("effects, key", [
+    ({"motor_gains": {"k": [1.0, 1.0, 1.0]}}, "effects.motor_gains.k"),
+    ({"motor_gains": {"k": [1.0, 1.6, 1.0, 1.0]}}, "effects.motor_gains.k"),
+    ({"motor_gains": {"k": [1.0, "x", 1.0, 1.0]}}, "effects.motor_gains.k"),
+    ({"motor_delay": {"delay_s": 0.2}}, "effects.motor_delay.delay_s"),
+    ({"motor_delay": {"delay_s": -0.01}}, "effects.motor_delay.delay_s"),
+    ({"mocap_misalignment": {"pitch_rad": 0.2}}, "effects.mocap_misalignment.pitch_rad"),
+    ({"torque_bias": {"tx_nm": float("nan")}}, "effects.torque_bias.tx_nm"),
+], ids=["three gains", "gain 1.6", "a gain not a number", "delay 0.2 s", "negative delay",
+        "misaligned 11.5°", "NaN bias"])
+def test_a_new_effect_outside_its_physical_range_is_refused_naming_the_key(variant, effects, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        variant(effects=effects)
+
+
+def test_the_torque_authority_is_what_four_motors_can_cancel_at_hover():
+    # hover 1 N per motor, range 0.2–1.5 N: each motor can move 0.5 N
+    tx, ty, tz = torque_authority_nm(0.1, 0.01, 1.0, 0.2, 1.5)
+    assert (tx, ty, tz) == pytest.approx((4 * 0.1 * 0.5, 4 * 0.1 * 0.5, 4 * 0.01 * 0.5))
