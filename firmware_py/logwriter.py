@@ -21,9 +21,7 @@ moves the head, only the writer thread moves the tail (CPython's int assignment 
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as dt
-import enum
 import json
 import os
 import threading
@@ -34,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from schema import to_plain
 from sim.flightlog import ordered_columns, sidecar_path
 
 CHUNK_ROWS = 8
@@ -69,7 +68,7 @@ class BackgroundLogWriter:
         self.poll_period_s = poll_period_s
         self.rotate_bytes = rotate_bytes
         self._sidecar = dict(sidecar)
-        json.dumps(self._sidecar, default=_jsonable)   # not serialisable: fail before any file exists
+        json.dumps(to_plain(self._sidecar))   # not serialisable: fail before any file exists
         self._ring = np.zeros((capacity, len(self.input_columns)))
         self._capacity = capacity
         self._head = 0                     # rows appended (moved by append only)
@@ -230,7 +229,7 @@ class BackgroundLogWriter:
         return self._sidecar | {"log": log}
 
     def _write_sidecar(self, path: Path, complete: bool, exclusive: bool) -> None:
-        text = json.dumps(self._sidecar_content(path, complete), indent=2, default=_jsonable) + "\n"
+        text = json.dumps(to_plain(self._sidecar_content(path, complete)), indent=2) + "\n"
         target = sidecar_path(path)
         if exclusive:                            # a new part: never replace someone's file
             fd = _create(target)
@@ -282,17 +281,3 @@ def _claim(csv_path: Path) -> int:
     return fd
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, enum.Enum):
-        return value.name
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.asdict(value)
-    if isinstance(value, (set, frozenset, tuple)):
-        return list(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from schema import to_plain
+
 REQUIRED = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4")
 OPTIONAL = ("w1", "w2", "w3", "w4", "vbat", "gx", "gy", "gz", "ax", "ay", "az")
 QUATERNION_NORM_MIN = 0.5
@@ -101,7 +103,7 @@ class FlightLogWriter:
         check_output_paths(self.path, sidecar)
         self.columns = ordered_columns(columns)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        sidecar_path(self.path).write_text(json.dumps(sidecar, indent=2, default=_jsonable) + "\n")
+        sidecar_path(self.path).write_text(json.dumps(to_plain(sidecar), indent=2) + "\n")
         self._file = open(self.path, "w", newline="")
         self._file.write(",".join(self.columns) + "\n")
         self._file.flush()
@@ -256,11 +258,3 @@ def _json_type(value: Any) -> str:
     return "null" if value is None else names.get(type(value), type(value).__name__)
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import ConfigError
+from schema import ConfigError, to_plain
 from sim.vehicle import RadSActuator, load_vehicle
 from sysid import inertia as inertia_model
 from sysid import testbench as tb
@@ -143,7 +143,7 @@ def run_testbench(args: argparse.Namespace) -> int:
     written = [out / "actuator.yaml", out / "motor_calibration.yaml", out / "report.json"]
     written[0].write_text(tb.actuator_yaml(fit, source))
     written[1].write_text(tb.motor_calibration_yaml(fit.pwm_map, source))
-    written[2].write_text(json.dumps(report, indent=2, default=_jsonable) + "\n")
+    written[2].write_text(json.dumps(to_plain(report), indent=2) + "\n")
     if not args.no_plots:
         from sysid import plots
         name = bench_path.name
@@ -155,10 +155,6 @@ def run_testbench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _jsonable(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 # --- make-testbench --------------------------------------------------------------------------

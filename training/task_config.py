@@ -1,8 +1,9 @@
 """The configuration of a training task (SPEC §6), one frozen dataclass, recorded whole.
 
 `TaskConfig.for_task(task, **overrides)` gives SPEC §6 exactly, plus whatever is
-overridden; every robustness option is off by default. `to_dict()` is plain JSON data
-for a policy's metadata.
+overridden; every robustness option is off by default. Bounded fields carry their bound
+(schema.param), checked at construction. `to_dict()` is plain JSON data for a policy's
+metadata (schema.to_plain: enums as their values).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from policy.observation import TargetTrim, layout
+from schema import NON_NEGATIVE, POSITIVE, check_fields, param, to_plain
 from training.measurement import ObservationNoise
 from training.randomisation import Randomisation
 from training.rewards import Reward
@@ -46,12 +48,12 @@ class TaskConfig:
     """Path of a vehicle.yaml; None: the bundled thesis vehicle."""
     layout: str = "spec15"
     """Observation layout name (policy.observation.LAYOUTS)."""
-    control_period_s: float = 0.02
-    substeps: int = 1
+    control_period_s: float = param(0.02, **POSITIVE, unit="s")
+    substeps: int = param(1, **POSITIVE)
     """RK4 sub-steps per control period."""
-    episode_steps: int = 5000
+    episode_steps: int = param(5000, **POSITIVE)
     """Episode length; reaching it truncates."""
-    target_period_steps: int = 500
+    target_period_steps: int = param(500, **POSITIVE)
     """A new random target every this many steps (position task)."""
     initial_attitude_rad: float = math.radians(8.0)
     """Initial roll, pitch and yaw each uniform in ±this."""
@@ -80,15 +82,15 @@ class TaskConfig:
     """Observe what the runtime's estimator (estimation.estimator, default tuning) makes of
     the (noisy, delayed) poses: position, attitude, velocities and rates (overrides
     estimated_velocities)."""
-    velocity_filter_tau_s: float = 0.03
+    velocity_filter_tau_s: float = param(0.03, **NON_NEGATIVE, unit="s")
     """Time constant of that filter [s]."""
-    integral_limit_m_s: float = 2.0
+    integral_limit_m_s: float = param(2.0, **POSITIVE, unit="m s")
     """Clip of each component of the position-error integral (layouts with int_err) [m s]."""
-    integral_radius_m: float = 0.0
+    integral_radius_m: float = param(0.0, **NON_NEGATIVE, unit="m")
     """The integral integrates only while ‖Δ‖ ≤ this (conditional integration): the transit
     to a new target leaves it as it was, so near a target it holds the steady-state error
     only, not the wind-up of the last step. 0: always integrate."""
-    delta_limit_m: float = 0.0
+    delta_limit_m: float = param(0.0, **NON_NEGATIVE, unit="m")
     """The observed Δ is shortened to at most this length, its direction kept [m]: a far
     target looks like one this far away, so a waypoint step never asks for more than a
     step of this size does. The reward sees the true distance. 0: off (SPEC §6)."""
@@ -96,14 +98,14 @@ class TaskConfig:
     """The set-point trim the policy is flown with (policy.observation.TargetTrim; off).
     `quad train --trim` keeps it out of the learner's episodes and records it for the
     validation, the evaluation and the runtime."""
-    shaping_m: float = 0.0
+    shaping_m: float = param(0.0, **NON_NEGATIVE, unit="1/m")
     """Potential-based shaping for training (Ng, Harada & Russell 1999): the learner gets
     r + γ Φ(s') − Φ(s) with Φ = −shaping_m · ‖target − position‖ [1/m]. It leaves the
     optimal policies of the SPEC reward unchanged but gives a gradient towards the target
     where the SPEC reward is clipped to zero (more than ≈0.3 m away). 0: off (SPEC §6)."""
-    shaping_gamma: float = 0.99
+    shaping_gamma: float = param(0.99, low=0, low_open=True, high=1)
     """The γ of that shaping term: the learner's discount factor."""
-    smoothness: float = 0.0
+    smoothness: float = param(0.0, **NON_NEGATIVE)
     """Training only: the learner also pays smoothness · mean_i(Δa_i²) outside SPEC's max(0, ·).
     Inside the clip the SPEC action-change penalty stops counting once the rest of the
     reward is used up, which is how the thesis' type 1 policy came to switch its motors
@@ -125,21 +127,7 @@ class TaskConfig:
                 object.__setattr__(self, name, kind(**value))
         object.__setattr__(self, "target_trim", TargetTrim.from_value(self.target_trim))
         layout(self.layout)
-        for name in ("control_period_s", "episode_steps", "target_period_steps", "substeps",
-                     "integral_limit_m_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must be positive")
-        if self.velocity_filter_tau_s < 0:
-            raise ValueError(f"velocity_filter_tau_s = {self.velocity_filter_tau_s!r}: must be >= 0")
-        if self.smoothness < 0:
-            raise ValueError(f"smoothness = {self.smoothness!r}: must be >= 0")
-        if self.integral_radius_m < 0:
-            raise ValueError(f"integral_radius_m = {self.integral_radius_m!r}: must be >= 0 (0: off)")
-        if self.delta_limit_m < 0:
-            raise ValueError(f"delta_limit_m = {self.delta_limit_m!r}: must be >= 0 (0: off)")
-        if self.shaping_m < 0 or not 0 < self.shaping_gamma <= 1:
-            raise ValueError(f"shaping_m = {self.shaping_m!r}, shaping_gamma = {self.shaping_gamma!r}: "
-                             f"need shaping_m >= 0 and 0 < shaping_gamma <= 1")
+        check_fields(self)
 
     @classmethod
     def for_task(cls, task: Task | str, **overrides: Any) -> TaskConfig:
@@ -157,12 +145,4 @@ class TaskConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (enums as their values) for JSON or a policy's metadata."""
-        def plain(value):
-            if isinstance(value, enum.Enum):
-                return value.value
-            if dataclasses.is_dataclass(value):
-                return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-            if isinstance(value, tuple):
-                return [plain(v) for v in value]
-            return value
-        return plain(self)
+        return to_plain(self)
