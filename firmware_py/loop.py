@@ -33,7 +33,7 @@ import numpy as np
 from estimation.estimator import StateEstimate
 from firmware_py.scheduler import TickTimer
 from firmware_py.supervisor import Mode
-from wire.messages import pose_frame
+from wire.messages import Command, pose_frame
 
 STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write")
 POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE = range(len(STAGES))
@@ -129,7 +129,7 @@ class FlightLoop:
         extra = self.extra_commands
         while extra:
             command = extra.popleft()
-            if isinstance(command, str):
+            if isinstance(command, Command):
                 commands.append(command)
             else:
                 self._take_setpoint(command)

@@ -33,6 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from firmware_py.zenoh_link import CommandInbox
+from wire.messages import Command
 
 os.environ["MAVLINK20"] = "1"                    # before pymavlink chooses its message set
 from pymavlink import mavutil  # noqa: E402
@@ -94,22 +95,25 @@ class Telemetry:
     """Sensors (pose) and driver healthy, for SYS_STATUS."""
 
 
-class CommandKind(enum.Enum):
-    ARM = "arm"
-    DISARM = "disarm"
-    TERMINATE = "terminate"
-    SETPOINT = "setpoint"
+@dataclass(frozen=True)
+class ReceivedCommand:
+    """An arm, disarm or terminate from the ground station."""
+
+    command: Command
+    t_receive: float
+    """time.monotonic() when it arrived."""
+    source: tuple[int, int] = (0, 0)
+    """The sender's MAVLink system and component id."""
 
 
 @dataclass(frozen=True)
-class Command:
-    """What the ground station asked for; `kind.value` is the Zenoh command's text."""
+class ReceivedSetpoint:
+    """A position target from the ground station (SET_POSITION_TARGET_LOCAL_NED)."""
 
-    kind: CommandKind
+    position_ned: tuple[float, float, float]
+    """x, y, z [m, NED]."""
     t_receive: float
     """time.monotonic() when it arrived."""
-    position_ned: tuple[float, float, float] | None = None
-    """The target of a SETPOINT [m, NED]."""
     source: tuple[int, int] = (0, 0)
     """The sender's MAVLink system and component id."""
 
@@ -158,7 +162,7 @@ class MavlinkLink:
         self._outbox_size = outbox_size
         self._outbox_lock = threading.Lock()
         self._inbox = CommandInbox(inbox_size)
-        self._setpoint: Command | None = None
+        self._setpoint: ReceivedSetpoint | None = None
         self._setpoint_lock = threading.Lock()
         self._text_id = 0
         sent = dict.fromkeys([*DEFAULT_RATES_HZ, "STATUSTEXT", "COMMAND_ACK"], 0)
@@ -178,7 +182,7 @@ class MavlinkLink:
         """Queue a STATUSTEXT (e.g. 'mode FLYING'); long texts go out in 50-byte chunks."""
         self._enqueue(("STATUSTEXT", str(text), int(severity)))
 
-    def poll(self) -> list[Command]:
+    def poll(self) -> list[ReceivedCommand | ReceivedSetpoint]:
         """Arm, disarm and terminate commands in arrival order, then the newest setpoint, if any."""
         commands = self._inbox.take()
         with self._setpoint_lock:
@@ -321,17 +325,16 @@ class MavlinkLink:
         command, p1 = message.command, message.param1
         kind = None
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and p1 in (0.0, 1.0):
-            kind = CommandKind.ARM if p1 == 1.0 else CommandKind.DISARM
+            kind = Command.ARM if p1 == 1.0 else Command.DISARM
         elif command == mavlink.MAV_CMD_DO_FLIGHTTERMINATION and p1 > 0.5:
-            kind = CommandKind.TERMINATE
+            kind = Command.TERMINATE
         if kind is None:
             self.counters.rejected += 1
             known = command in (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_FLIGHTTERMINATION)
             result = mavlink.MAV_RESULT_DENIED if known else mavlink.MAV_RESULT_UNSUPPORTED
         else:
             self.counters.commands += 1
-            queued = self._inbox.put(Command(kind, self._clock(), source=source),
-                                     urgent=kind is CommandKind.TERMINATE)
+            queued = self._inbox.put(kind, ReceivedCommand(kind, self._clock(), source=source))
             result = mavlink.MAV_RESULT_ACCEPTED if queued else mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         self._enqueue(("COMMAND_ACK", command, result, source))
 
@@ -342,8 +345,8 @@ class MavlinkLink:
             self.counters.rejected += 1
             return
         self.counters.setpoints += 1
-        setpoint = Command(CommandKind.SETPOINT, self._clock(), position_ned=position,
-                           source=(message.get_srcSystem(), message.get_srcComponent()))
+        setpoint = ReceivedSetpoint(position, self._clock(),
+                                    source=(message.get_srcSystem(), message.get_srcComponent()))
         with self._setpoint_lock:
             self._setpoint = setpoint
 

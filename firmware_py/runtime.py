@@ -326,10 +326,11 @@ def _transition_text(transition) -> str:
     return f"{transition.from_mode.name} -> {transition.to_mode.name}: {transition.reason}"
 
 
-def _mavlink_command(command):
-    """A MAVLink command as the loop takes it: the Zenoh command's text, or a setpoint position."""
-    kind = command.kind.value
-    return tuple(command.position_ned) if kind == "setpoint" else kind
+def _mavlink_command(received):
+    """What MAVLink received, as the loop takes it: a command's `Command`, a setpoint's position."""
+    from firmware_py.mavlink_link import ReceivedSetpoint
+
+    return tuple(received.position_ned) if isinstance(received, ReceivedSetpoint) else received.command
 
 
 def _jsonable(value):

@@ -1,16 +1,33 @@
 """The safety supervisor: the flight mode, and what the motors may do in it.
 
 A plain object: `update(now_s, estimate, commands)` once a tick returns a `Decision` (the
-mode, whether the policy runs, a motor override, the transitions of this tick). The rules:
+mode, whether the policy runs, a motor override, the transitions of this tick). It reads in
+three parts, after the Crazyflie firmware's supervisor:
 
-  DISARMED   → ARMED       `arm`, if every arming check passes (else a refusal, below)
-  ARMED      → FLYING      after `spin_up_s` at idle (0: on the next tick)
-  ARMED      → DISARMED    no pose for failsafe_timeout_s, or outside the geofence
-  FLYING     → FAILSAFE    no pose for failsafe_timeout_s, or outside the geofence
-  FAILSAFE   → DISARMED    descend: after `failsafe.seconds` of fixed thrust; cut: at once
-  any        → DISARMED    `disarm` (from ARMED, FLYING, FAILSAFE)
-  any        → TERMINATED  `terminate`, or |roll| or |pitch| beyond attitude_limit_rad
-  TERMINATED               stays, motors at the disarm value, until restart (or `reset()`)
+1. **Conditions.** Each step first works out which `Condition`s hold, a pure function of
+   the inputs, the state and the configuration: the command being handled, whether arming
+   is blocked, the pose's freshness, loss, tilt and geofence, the time spent in the mode.
+2. **Transition.** `next_rule(mode, conditions)` looks the answer up in `RULES`: per mode,
+   rules in priority order, the first whose conditions all hold wins (`terminate` first in
+   every mode it applies to). No rule: the mode stays.
+3. **Effects, only when a rule fires:** the transition is recorded with its reason and, if
+   the mode changed, the mode's clock restarts. A refused `arm` is the one rule that keeps
+   the mode (DISARMED → DISARMED, reason "arm refused: …"): recorded, so that the loop logs
+   and publishes it like any other, and counted, the clock left alone.
+
+A tick has two phases. Each command (a `wire.messages.Command`; anything else is counted in
+`rejected_commands`) is a step of its own, in arrival order, on its own conditions. Then the
+tick's conditions — the pose's and the clock's — step until no rule fires (at most one step
+per mode): a cut failsafe goes FLYING → FAILSAFE → DISARMED within one tick.
+
+The rules, in the order they are tried:
+
+  DISARMED    terminate → TERMINATED; arm, an arming check failing → refused; arm → ARMED
+  ARMED       terminate; disarm → DISARMED; tilted → TERMINATED; pose lost → DISARMED;
+              outside the geofence → DISARMED; spin_up_s at idle done → FLYING
+  FLYING      terminate; disarm; tilted; pose lost → FAILSAFE; outside → FAILSAFE
+  FAILSAFE    terminate; disarm; tilted; cut → DISARMED; descent of failsafe.seconds done → DISARMED
+  TERMINATED  arm → refused; `reset()` → DISARMED (otherwise it stays until the runtime restarts)
 
 Between the pose timeout (default two control periods) and failsafe_timeout_s the policy
 flies on the estimator's prediction (`Decision.predicted`); a pose returning in that window
@@ -20,9 +37,8 @@ the pose returns: the descent completes (the operator may `disarm` sooner).
 
 Arming checks, in order: policy metadata matches vehicle and configuration
 (`check_policy_matches`), not TERMINATED, a fresh pose, level (|roll|, |pitch| ≤
-arm_level_limit_rad), driver healthy, inside the geofence. A refused `arm` is reported as
-a transition from DISARMED to DISARMED whose reason starts with "arm refused", so that the
-loop logs and publishes it like any other.
+arm_level_limit_rad), driver healthy, inside the geofence; `arming_refusal` names the first
+that fails.
 """
 
 from __future__ import annotations
@@ -40,6 +56,7 @@ from firmware_py.config import FailsafeAction, RuntimeConfig
 from policy.metadata import PolicyMetadataError, PolicyMismatchError, check_expected, parse_metadata
 from policy.observation import layout_from_names
 from sim.vehicle import Vehicle
+from wire.messages import Command
 
 
 class Mode(enum.Enum):
@@ -50,8 +67,145 @@ class Mode(enum.Enum):
     TERMINATED = "TERMINATED"
 
 
-COMMANDS = ("arm", "disarm", "terminate")
-"""The commands of SPEC §9 (`quad/<body>/command`)."""
+class Condition(enum.IntFlag):
+    """What holds at one step of the supervisor; a rule fires when all of its conditions hold."""
+
+    TERMINATE_COMMAND = enum.auto()
+    """A `terminate` is being handled."""
+    DISARM_COMMAND = enum.auto()
+    """A `disarm` is being handled."""
+    ARM_COMMAND = enum.auto()
+    """An `arm` is being handled."""
+    ARMING_BLOCKED = enum.auto()
+    """With an `arm`: an arming check fails (`Supervisor.arming_refusal` names it)."""
+    RESET_REQUEST = enum.auto()
+    """The operator's `Supervisor.reset()`."""
+    POSE_FRESH = enum.auto()
+    """The estimate is valid and its pose no older than the pose timeout."""
+    POSE_LOST = enum.auto()
+    """The estimate is invalid, or its pose older than failsafe_timeout_s."""
+    TILTED = enum.auto()
+    """|roll| or |pitch| beyond attitude_limit_rad, or not a number (looked at on a fresh pose only)."""
+    OUTSIDE_GEOFENCE = enum.auto()
+    """The position breaks a bound of the geofence (looked at on a fresh pose only)."""
+    SPIN_UP_DONE = enum.auto()
+    """spin_up_s have passed since the mode began, and time has moved on since."""
+    FAILSAFE_CUT = enum.auto()
+    """The configured failsafe cuts the motors instead of descending."""
+    DESCENT_DONE = enum.auto()
+    """failsafe.seconds have passed since the mode began."""
+
+
+class Reason(enum.Enum):
+    """Why a rule fires; the value is the template of the transition's reason text."""
+
+    TERMINATE_COMMAND = "terminate command"
+    DISARM_COMMAND = "disarm command"
+    ARM_ACCEPTED = "arm command: checks passed"
+    ARM_REFUSED = "arm refused: {refusal}"
+    TILTED = ("attitude beyond the limit: roll {roll:.3f} rad, pitch {pitch:.3f} rad "
+              "(limit {attitude_limit_rad} rad)")
+    POSE_LOST_WHILE_ARMED = "pose lost while armed (age {age_s:.3f} s)"
+    POSE_LOST = "pose lost for {age_s:.3f} s (limit {failsafe_timeout_s} s)"
+    OUTSIDE_GEOFENCE = "outside the geofence ({bound}; at {x:.2f}, {y:.2f}, {z:.2f} m)"
+    SPIN_UP_DONE = "spin-up done"
+    MOTORS_CUT = "failsafe: motors cut"
+    DESCENT_DONE = "failsafe: descent of {failsafe_seconds} s done"
+    RESET = "reset after termination"
+
+
+@dataclass(frozen=True, slots=True)
+class Rule:
+    """One row of the table: when every one of `conditions` holds, go to `to` for `reason`."""
+
+    conditions: Condition
+    to: Mode
+    reason: Reason
+
+
+_C, _R = Condition, Reason
+_TERMINATE = Rule(_C.TERMINATE_COMMAND, Mode.TERMINATED, _R.TERMINATE_COMMAND)
+_DISARM = Rule(_C.DISARM_COMMAND, Mode.DISARMED, _R.DISARM_COMMAND)
+_TILT = Rule(_C.POSE_FRESH | _C.TILTED, Mode.TERMINATED, _R.TILTED)
+
+RULES: dict[Mode, tuple[Rule, ...]] = {
+    Mode.DISARMED: (
+        _TERMINATE,
+        Rule(_C.ARM_COMMAND | _C.ARMING_BLOCKED, Mode.DISARMED, _R.ARM_REFUSED),
+        Rule(_C.ARM_COMMAND, Mode.ARMED, _R.ARM_ACCEPTED),
+    ),
+    Mode.ARMED: (
+        _TERMINATE, _DISARM, _TILT,
+        Rule(_C.POSE_LOST, Mode.DISARMED, _R.POSE_LOST_WHILE_ARMED),
+        Rule(_C.POSE_FRESH | _C.OUTSIDE_GEOFENCE, Mode.DISARMED, _R.OUTSIDE_GEOFENCE),
+        Rule(_C.SPIN_UP_DONE, Mode.FLYING, _R.SPIN_UP_DONE),
+    ),
+    Mode.FLYING: (
+        _TERMINATE, _DISARM, _TILT,
+        Rule(_C.POSE_LOST, Mode.FAILSAFE, _R.POSE_LOST),
+        Rule(_C.POSE_FRESH | _C.OUTSIDE_GEOFENCE, Mode.FAILSAFE, _R.OUTSIDE_GEOFENCE),
+    ),
+    Mode.FAILSAFE: (
+        _TERMINATE, _DISARM, _TILT,
+        Rule(_C.FAILSAFE_CUT, Mode.DISARMED, _R.MOTORS_CUT),
+        Rule(_C.DESCENT_DONE, Mode.DISARMED, _R.DESCENT_DONE),
+    ),
+    Mode.TERMINATED: (
+        Rule(_C.ARM_COMMAND, Mode.TERMINATED, _R.ARM_REFUSED),
+        Rule(_C.RESET_REQUEST, Mode.DISARMED, _R.RESET),
+    ),
+}
+"""Per mode, its rules in priority order: the first whose conditions all hold fires."""
+
+
+def _first_match(rules: tuple[Rule, ...], conditions: int) -> Rule | None:
+    for rule in rules:
+        if conditions & rule.conditions == rule.conditions:
+            return rule
+    return None
+
+
+def _combinations(mask: int) -> Iterable[int]:
+    """Every subset of the bits of `mask`, `mask` itself first and 0 last."""
+    subset = mask
+    while True:
+        yield subset
+        if subset == 0:
+            return
+        subset = (subset - 1) & mask
+
+
+def _compile(rules: dict[Mode, tuple[Rule, ...]]) -> dict[Mode, tuple[int, dict[int, Rule | None]]]:
+    """Per mode: the conditions its rules read, and the rule that fires for each combination
+    of them (a tick then costs one lookup, not a walk over the rules)."""
+    compiled = {}
+    for mode, mode_rules in rules.items():
+        reads = 0
+        for rule in mode_rules:
+            reads |= int(rule.conditions)
+        compiled[mode] = (reads, {bits: _first_match(mode_rules, bits) for bits in _combinations(reads)})
+    return compiled
+
+
+_TRANSITIONS = _compile(RULES)
+
+
+def next_rule(mode: Mode, conditions: int) -> Rule | None:
+    """The rule that fires in `mode` when `conditions` (Condition bits) hold, None when the mode
+    stays: the first of RULES[mode] whose conditions all hold."""
+    reads, answers = _TRANSITIONS[mode]
+    return answers[int(conditions) & reads]
+
+
+# The tick combines plain ints: IntFlag arithmetic costs microseconds a step.
+_TERMINATE_COMMAND, _DISARM_COMMAND, _ARM_COMMAND, _ARMING_BLOCKED, _RESET_REQUEST = (
+    int(_C.TERMINATE_COMMAND), int(_C.DISARM_COMMAND), int(_C.ARM_COMMAND), int(_C.ARMING_BLOCKED),
+    int(_C.RESET_REQUEST))
+_POSE_FRESH, _POSE_LOST, _TILTED, _OUTSIDE_GEOFENCE = (
+    int(_C.POSE_FRESH), int(_C.POSE_LOST), int(_C.TILTED), int(_C.OUTSIDE_GEOFENCE))
+_SPIN_UP_DONE, _FAILSAFE_CUT, _DESCENT_DONE = int(_C.SPIN_UP_DONE), int(_C.FAILSAFE_CUT), int(_C.DESCENT_DONE)
+_COMMAND_CONDITIONS = {Command.TERMINATE: _TERMINATE_COMMAND, Command.DISARM: _DISARM_COMMAND,
+                       Command.ARM: _ARM_COMMAND}
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,6 +290,11 @@ def _readonly(values) -> np.ndarray:
     return out
 
 
+def _position(estimate: StateEstimate) -> tuple[float, float, float]:
+    position = estimate.position
+    return float(position[0]), float(position[1]), float(position[2])
+
+
 class Supervisor:
     """The mode machine of the module docstring; cheap enough for every tick."""
 
@@ -161,8 +320,12 @@ class Supervisor:
         self.transitions: list[Transition] = []
         """Every transition so far (also handed out, per tick, in the Decision)."""
         self._new: list[Transition] = []
+        self._failsafe_cut = _FAILSAFE_CUT if config.failsafe.action is FailsafeAction.CUT else 0
+        self._steady = {mode: (self._decision_in(mode, False), self._decision_in(mode, True))
+                        for mode in Mode}
+        """The Decision of a tick without transitions, per mode and `predicted`: shared, not rebuilt."""
 
-    # --- checks ----------------------------------------------------------------------------
+    # --- conditions (pure: inputs, state, configuration) ------------------------------------
 
     def arming_refusal(self, estimate: StateEstimate, driver_healthy: bool = True) -> str | None:
         """Why `arm` would be refused now, or None."""
@@ -178,118 +341,130 @@ class Supervisor:
             return f"not level: roll {roll:.3f} rad, pitch {pitch:.3f} rad (limit {limit} rad)"
         if not driver_healthy:
             return "driver not healthy"
-        fence = self._fence(estimate)
-        if fence is not None:
-            return fence
+        if self._outside(estimate):
+            return self._reason_text(Reason.OUTSIDE_GEOFENCE, estimate, estimate.age_s)
         return None
 
-    def _fence(self, estimate: StateEstimate) -> str | None:
-        x, y, z = (float(v) for v in estimate.position)
-        bound = self.config.geofence.violation(x, y, z)
-        return None if bound is None else f"outside the geofence ({bound}; at {x:.2f}, {y:.2f}, {z:.2f} m)"
+    def _outside(self, estimate: StateEstimate) -> bool:
+        return self.config.geofence.violation(*_position(estimate)) is not None
 
-    def _tilted(self, estimate: StateEstimate) -> str | None:
+    def _tilted(self, estimate: StateEstimate) -> bool:
         roll, pitch = float(estimate.euler[0]), float(estimate.euler[1])
         limit = self.config.attitude_limit_rad
-        if abs(roll) > limit or abs(pitch) > limit or math.isnan(roll + pitch):
-            return (f"attitude beyond the limit: roll {roll:.3f} rad, pitch {pitch:.3f} rad "
-                    f"(limit {limit} rad)")
-        return None
+        return abs(roll) > limit or abs(pitch) > limit or math.isnan(roll + pitch)
 
-    # --- the tick --------------------------------------------------------------------------
+    def conditions(self, now_s: float, estimate: StateEstimate, pose_age_s: float | None = None) -> Condition:
+        """The tick's conditions now, the pose's and the clock's (what `update` steps on after
+        the commands)."""
+        age_s = estimate.age_s if pose_age_s is None else pose_age_s
+        return Condition(self._pose_conditions(estimate, age_s) | self._clock_conditions(now_s))
 
-    def _go(self, now_s: float, mode: Mode, reason: str) -> None:
-        transition = Transition(now_s, self.mode, mode, reason)
-        self._new.append(transition)
-        self.transitions.append(transition)
-        if mode is not self.mode:
-            self.mode, self.since_s = mode, now_s
+    def _command_conditions(self, command: Command, estimate: StateEstimate,
+                            driver_healthy: bool) -> tuple[int, str | None]:
+        """The conditions of a step handling `command`, and why arming is blocked (with an arm)."""
+        conditions = _COMMAND_CONDITIONS[command]
+        refusal = self.arming_refusal(estimate, driver_healthy) if command is Command.ARM else None
+        return (conditions if refusal is None else conditions | _ARMING_BLOCKED), refusal
 
-    def update(self, now_s: float, estimate: StateEstimate, commands: Iterable[str] = (),
+    def _pose_conditions(self, estimate: StateEstimate, age_s: float) -> int:
+        """POSE_FRESH, POSE_LOST, and on a fresh pose TILTED and OUTSIDE_GEOFENCE."""
+        conditions = 0
+        if not estimate.valid or age_s > self.config.failsafe_timeout_s:
+            conditions |= _POSE_LOST
+        if estimate.valid and age_s <= self.pose_timeout_s:
+            conditions |= _POSE_FRESH
+            if self._tilted(estimate):
+                conditions |= _TILTED
+            if self._outside(estimate):
+                conditions |= _OUTSIDE_GEOFENCE
+        return conditions
+
+    def _clock_conditions(self, now_s: float) -> int:
+        """SPIN_UP_DONE and DESCENT_DONE from the time in the mode; FAILSAFE_CUT from the configuration."""
+        in_mode_s = now_s - self.since_s
+        conditions = self._failsafe_cut
+        if in_mode_s >= self.config.spin_up_s and now_s > self.since_s:
+            conditions |= _SPIN_UP_DONE
+        if in_mode_s >= self.config.failsafe.seconds:
+            conditions |= _DESCENT_DONE
+        return conditions
+
+    def _reason_text(self, reason: Reason, estimate: StateEstimate | None, age_s: float,
+                     refusal: str | None = None) -> str:
+        """`reason`'s template filled in from this step's inputs."""
+        template = reason.value
+        if "{" not in template:
+            return template
+        config = self.config
+        x, y, z = _position(estimate)
+        return template.format(
+            refusal=refusal, age_s=age_s, roll=float(estimate.euler[0]), pitch=float(estimate.euler[1]),
+            attitude_limit_rad=config.attitude_limit_rad, failsafe_timeout_s=config.failsafe_timeout_s,
+            failsafe_seconds=config.failsafe.seconds, bound=config.geofence.violation(x, y, z), x=x, y=y, z=z)
+
+    # --- the tick ----------------------------------------------------------------------------
+
+    def update(self, now_s: float, estimate: StateEstimate, commands: Iterable[Command] = (),
                driver_healthy: bool = True, pose_age_s: float | None = None) -> Decision:
         """This tick's decision. pose_age_s defaults to the estimate's age."""
-        self._new = []
-        age = estimate.age_s if pose_age_s is None else pose_age_s
-        fresh = estimate.valid and age <= self.pose_timeout_s
+        self._new.clear()
+        age_s = estimate.age_s if pose_age_s is None else pose_age_s
         for command in commands:
-            self._command(now_s, command, estimate, driver_healthy)
-        mode = self.mode
-        if mode is Mode.ARMED or mode is Mode.FLYING or mode is Mode.FAILSAFE:
-            tilted = self._tilted(estimate) if fresh else None
-            if tilted is not None:
-                self._go(now_s, Mode.TERMINATED, tilted)
-            elif mode is Mode.ARMED:
-                self._armed(now_s, estimate, fresh, age)
-            elif mode is Mode.FLYING:
-                self._flying(now_s, estimate, fresh, age)
-            if self.mode is Mode.FAILSAFE:
-                self._failsafe(now_s)
-        return self._decision(fresh)
+            self._handle(now_s, command, estimate, driver_healthy)
+        pose = self._pose_conditions(estimate, age_s)
+        if self.mode is Mode.FLYING and not pose & (_POSE_FRESH | _POSE_LOST):
+            self.predicted_ticks += 1
+        self._settle(now_s, pose, estimate, age_s)
+        return self._decision(predicted=not pose & _POSE_FRESH)
 
-    def _command(self, now_s: float, command: str, estimate: StateEstimate, driver_healthy: bool) -> None:
-        text = command.strip().lower() if isinstance(command, str) else None
-        if text not in COMMANDS:
+    def _handle(self, now_s: float, command: Any, estimate: StateEstimate, driver_healthy: bool) -> None:
+        """One command's step; anything but a Command is counted and changes nothing."""
+        if not isinstance(command, Command):
             self.rejected_commands += 1
             return
-        if text == "terminate":
-            if self.mode is not Mode.TERMINATED:
-                self._go(now_s, Mode.TERMINATED, "terminate command")
-        elif text == "disarm":
-            if self.mode in (Mode.ARMED, Mode.FLYING, Mode.FAILSAFE):
-                self._go(now_s, Mode.DISARMED, "disarm command")
-        elif self.mode is Mode.DISARMED or self.mode is Mode.TERMINATED:
-            refusal = self.arming_refusal(estimate, driver_healthy)
-            if refusal is None:
-                self._go(now_s, Mode.ARMED, "arm command: checks passed")
-            else:
+        conditions, refusal = self._command_conditions(command, estimate, driver_healthy)
+        rule = next_rule(self.mode, conditions)
+        if rule is not None:
+            self._fire(now_s, rule, self._reason_text(rule.reason, estimate, estimate.age_s, refusal))
+            if rule.reason is Reason.ARM_REFUSED:
                 self.refusals += 1
                 self.last_refusal = refusal
-                self._go(now_s, self.mode, f"arm refused: {refusal}")
 
-    def _armed(self, now_s: float, estimate: StateEstimate, fresh: bool, age: float) -> None:
-        if not estimate.valid or age > self.config.failsafe_timeout_s:
-            self._go(now_s, Mode.DISARMED, f"pose lost while armed (age {age:.3f} s)")
-            return
-        fence = self._fence(estimate) if fresh else None
-        if fence is not None:
-            self._go(now_s, Mode.DISARMED, fence)
-        elif now_s - self.since_s >= self.config.spin_up_s and now_s > self.since_s:
-            self._go(now_s, Mode.FLYING, "spin-up done")
+    def _settle(self, now_s: float, pose: int, estimate: StateEstimate, age_s: float) -> None:
+        """Step on the tick's conditions until no rule fires (at most one step per mode)."""
+        for _ in RULES:
+            rule = next_rule(self.mode, pose | self._clock_conditions(now_s))
+            if rule is None:
+                return
+            self._fire(now_s, rule, self._reason_text(rule.reason, estimate, age_s))
 
-    def _flying(self, now_s: float, estimate: StateEstimate, fresh: bool, age: float) -> None:
-        if not estimate.valid or age > self.config.failsafe_timeout_s:
-            self._go(now_s, Mode.FAILSAFE,
-                     f"pose lost for {age:.3f} s (limit {self.config.failsafe_timeout_s} s)")
-            return
-        if fresh:
-            fence = self._fence(estimate)
-            if fence is not None:
-                self._go(now_s, Mode.FAILSAFE, fence)
-        else:
-            self.predicted_ticks += 1
+    def _fire(self, now_s: float, rule: Rule, reason: str) -> None:
+        """The effects of a rule: the transition recorded; the mode's clock restarted on a change."""
+        transition = Transition(now_s, self.mode, rule.to, reason)
+        self._new.append(transition)
+        self.transitions.append(transition)
+        if rule.to is not self.mode:
+            self.mode, self.since_s = rule.to, now_s
 
-    def _failsafe(self, now_s: float) -> None:
-        failsafe = self.config.failsafe
-        if failsafe.action is FailsafeAction.CUT:
-            self._go(now_s, Mode.DISARMED, "failsafe: motors cut")
-        elif now_s - self.since_s >= failsafe.seconds:
-            self._go(now_s, Mode.DISARMED, f"failsafe: descent of {failsafe.seconds} s done")
-
-    def _decision(self, fresh: bool) -> Decision:
-        mode = self.mode
-        transitions = tuple(self._new) if self._new else ()
+    def _decision_in(self, mode: Mode, predicted: bool, transitions: tuple[Transition, ...] = ()) -> Decision:
         if mode is Mode.FLYING:
-            return Decision(mode, True, not fresh, None, transitions)
+            return Decision(mode, True, predicted, None, transitions)
         if mode is Mode.ARMED:
-            return Decision(mode, False, not fresh, self.idle, transitions)
+            return Decision(mode, False, predicted, self.idle, transitions)
         if mode is Mode.FAILSAFE:
-            return Decision(mode, False, not fresh, self.descent, transitions)
-        return Decision(mode, False, not fresh, None, transitions)
+            return Decision(mode, False, predicted, self.descent, transitions)
+        return Decision(mode, False, predicted, None, transitions)
+
+    def _decision(self, predicted: bool) -> Decision:
+        if self._new:
+            return self._decision_in(self.mode, predicted, tuple(self._new))
+        return self._steady[self.mode][predicted]
 
     def reset(self, now_s: float) -> None:
         """Leave TERMINATED for DISARMED (an operator's explicit act; restarting does the same)."""
-        if self.mode is Mode.TERMINATED:
-            self._go(now_s, Mode.DISARMED, "reset after termination")
+        rule = next_rule(self.mode, _RESET_REQUEST)
+        if rule is not None:
+            self._fire(now_s, rule, self._reason_text(rule.reason, None, math.nan))
 
     def report(self) -> dict[str, Any]:
         """Plain data for status."""

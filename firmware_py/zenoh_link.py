@@ -8,7 +8,7 @@ slot and count, so the control loop never waits on the network:
   replaced before the loop took it. Decoding and checking the contents (NaN, quaternion norm,
   jumps, frame order) is `firmware_py.pose`'s job; payloads of the wrong size never reach it.
 - `quad/<body>/command`: UTF-8 `arm`, `disarm` or `terminate` (surrounding whitespace ignored),
-  queued in order, anything else rejected and counted.
+  queued in order as `wire.messages.Command`s, anything else rejected and counted.
 - `quad/<body>/setpoint`: `'<Q3d'` (timestamp [ns], x y z [m, NED]), the newest kept.
 
 `publish_status(dict)` puts UTF-8 JSON on `quad/<body>/status` through a publisher that drops
@@ -106,8 +106,9 @@ def open_session(zenoh_cfg: Any):
 class CommandInbox:
     """A bounded, ordered queue of commands shared with the network thread.
 
-    When full, a new command is dropped and counted; `terminate` is never dropped: it pushes
-    the oldest other command out instead.
+    Each entry is a `Command`, or what a link keeps about one (MAVLink: who sent it, when).
+    When full, a new entry is dropped and counted; a TERMINATE is never dropped: it pushes the
+    oldest other entry out instead.
     """
 
     def __init__(self, limit: int = 32):
@@ -116,17 +117,19 @@ class CommandInbox:
         self.limit = limit
         self.dropped = 0
 
-    def put(self, command: Any, urgent: bool = False) -> bool:
+    def put(self, command: Command, entry: Any = None) -> bool:
+        """Queue `entry` (default: `command` itself); False when it was dropped."""
         with self._lock:
             if len(self._queue) >= self.limit:
                 self.dropped += 1
-                if not urgent:
+                if command is not Command.TERMINATE:
                     return False
                 self._queue.popleft()
-            self._queue.append(command)
+            self._queue.append(command if entry is None else entry)
             return True
 
     def take(self) -> list:
+        """Every entry queued since the last call, oldest first."""
         with self._lock:
             taken = list(self._queue)
             self._queue.clear()
@@ -221,7 +224,7 @@ class ZenohLink:
             self.counters.commands_rejected += 1
             return
         self.counters.commands_received += 1
-        self._commands.put(command.value, urgent=command is Command.TERMINATE)
+        self._commands.put(command)
         self.counters.commands_dropped = self._commands.dropped
 
     def _on_setpoint(self, sample) -> None:
@@ -242,7 +245,7 @@ class ZenohLink:
             pose, self._pose = self._pose, None
         return pose
 
-    def take_commands(self) -> list[str]:
+    def take_commands(self) -> list[Command]:
         """Commands received since the last call, oldest first."""
         return self._commands.take()
 

@@ -20,7 +20,7 @@ from firmware_py.scheduler import LockstepScheduler
 from firmware_py.supervisor import Mode, Supervisor
 from sim.flightlog import REQUIRED, read_log
 from sim.vehicle import load_vehicle
-from wire.messages import encode_pose
+from wire.messages import Command, encode_pose
 
 MS = 1_000_000
 
@@ -72,14 +72,14 @@ def test_a_flight_arms_flies_terminates_and_logs_one_row_per_tick_from_the_first
     for k in range(1, 6):
         tick(loop, link, sched, k)
     assert loop.mode is Mode.DISARMED and driver.backend.records[-1].commands == (0.0,) * 4
-    tick(loop, link, sched, 6, commands=["arm"])
+    tick(loop, link, sched, 6, commands=[Command.ARM])
     tick(loop, link, sched, 7)
     assert loop.mode is Mode.FLYING
     for k in range(8, 20):
         tick(loop, link, sched, k)
         assert driver.backend.records[-1].commands == tuple(loop.omega)
         assert all(100.0 <= w <= 750.0 for w in loop.omega)
-    tick(loop, link, sched, 20, commands=["terminate"])
+    tick(loop, link, sched, 20, commands=[Command.TERMINATE])
     assert loop.mode is Mode.TERMINATED and driver.backend.records[-1].commands == (0.0,) * 4
     log.close()
     flight = read_log(log.parts[0])

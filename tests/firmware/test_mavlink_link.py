@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.mavlink_link import MODES, CommandKind, MavlinkLink, Severity, Telemetry, mavlink
+from firmware_py.mavlink_link import MODES, MavlinkLink, ReceivedSetpoint, Severity, Telemetry, mavlink
+from wire.messages import Command
 
 PEER = Path(__file__).parent / "peers" / "gcs_peer.py"
 
@@ -135,26 +136,26 @@ def test_arm_from_the_peer_is_yielded_and_acknowledged(pair):
     peer.expect("HEARTBEAT")                                   # the peer knows where we are
     peer.send("arm")
     (command,) = polled(link)
-    assert command.kind is CommandKind.ARM and command.source == (255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    assert command.command is Command.ARM and command.source == (255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
     ack = peer.expect("COMMAND_ACK")
     assert ack["command"] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
     assert ack["result"] == mavlink.MAV_RESULT_ACCEPTED
     assert ack["target_system"] == 255
     peer.send("disarm")
-    assert polled(link)[0].kind is CommandKind.DISARM
+    assert polled(link)[0].command is Command.DISARM
 
 
 def test_terminate_and_a_setpoint_from_the_peer(pair):
     link, peer = pair
     peer.expect("HEARTBEAT")
     peer.send("terminate")
-    assert polled(link)[0].kind is CommandKind.TERMINATE
+    assert polled(link)[0].command is Command.TERMINATE
     ack = peer.expect("COMMAND_ACK")
     assert ack["command"] == mavlink.MAV_CMD_DO_FLIGHTTERMINATION
     assert ack["result"] == mavlink.MAV_RESULT_ACCEPTED
     peer.send("setpoint 0.5 -0.25 -1.75")
     (setpoint,) = polled(link)
-    assert setpoint.kind is CommandKind.SETPOINT and setpoint.position_ned == (0.5, -0.25, -1.75)
+    assert isinstance(setpoint, ReceivedSetpoint) and setpoint.position_ned == (0.5, -0.25, -1.75)
 
 
 def test_bad_commands_are_answered_and_counted_and_others_targets_ignored(pair):
@@ -169,7 +170,7 @@ def test_bad_commands_are_answered_and_counted_and_others_targets_ignored(pair):
     peer.send("elsewhere arm")
     peer.send("garbage")
     peer.send("arm")                                           # and the link still works
-    assert [c.kind for c in polled(link)] == [CommandKind.ARM]
+    assert [c.command for c in polled(link)] == [Command.ARM]
     assert link.counters.rejected == 4 and link.counters.ignored == 1
     assert link.counters.thread_errors == 0
 
@@ -239,7 +240,7 @@ def test_mavproxy_as_the_ground_station_arms_the_vehicle_and_gets_the_ack(tmp_pa
             wait_for("Detected vehicle 1:1")
             process.stdin.write("arm throttle\n")
             process.stdin.flush()
-            assert [c.kind for c in polled(link, timeout=10)] == [CommandKind.ARM]
+            assert [c.command for c in polled(link, timeout=10)] == [Command.ARM]
             wait_for("COMPONENT_ARM_DISARM: ACCEPTED")
     finally:
         process.terminate()

@@ -11,11 +11,13 @@ import pytest
 
 from estimation.estimator import StateEstimate
 from firmware_py.config import default_config
-from firmware_py.supervisor import Decision, Mode, PolicyMismatch, Supervisor, check_policy_matches
+from firmware_py.supervisor import Condition, Decision, Mode, PolicyMismatch, Supervisor, check_policy_matches
 from sim import rotations
 from sim.vehicle import bundled_vehicle, load_vehicle
+from wire.messages import Command
 
 PERIOD = 0.02
+ARM, DISARM, TERMINATE = Command.ARM, Command.DISARM, Command.TERMINATE
 LAYOUT = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
 
 
@@ -45,9 +47,9 @@ def supervisor_in(mode: Mode, vehicle, **config) -> tuple[Supervisor, float]:
     sup = Supervisor(default_config(**config), vehicle, PERIOD)
     t = 0.0
     if mode is Mode.TERMINATED:
-        sup.update(t, estimate(t), ["terminate"])
+        sup.update(t, estimate(t), [TERMINATE])
     elif mode is not Mode.DISARMED:
-        sup.update(t, estimate(t), ["arm"])
+        sup.update(t, estimate(t), [ARM])
         if mode is not Mode.ARMED:
             t += PERIOD
             sup.update(t, estimate(t))
@@ -60,21 +62,21 @@ def supervisor_in(mode: Mode, vehicle, **config) -> tuple[Supervisor, float]:
 
 TABLE = [
     # start mode, estimate, commands, expected mode, reason of the (last) transition or None
-    (Mode.DISARMED, GOOD, ["arm"], Mode.ARMED, "arm command: checks passed"),
-    (Mode.DISARMED, STALE, ["arm"], Mode.DISARMED, "arm refused: no fresh pose"),
-    (Mode.DISARMED, INVALID, ["arm"], Mode.DISARMED, "arm refused: no fresh pose"),
-    (Mode.DISARMED, TILTED_ARM, ["arm"], Mode.DISARMED, "arm refused: not level"),
-    (Mode.DISARMED, OUTSIDE, ["arm"], Mode.DISARMED, "arm refused: outside the geofence (x"),
-    (Mode.DISARMED, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
-    (Mode.DISARMED, GOOD, ["disarm"], Mode.DISARMED, None),
+    (Mode.DISARMED, GOOD, [ARM], Mode.ARMED, "arm command: checks passed"),
+    (Mode.DISARMED, STALE, [ARM], Mode.DISARMED, "arm refused: no fresh pose"),
+    (Mode.DISARMED, INVALID, [ARM], Mode.DISARMED, "arm refused: no fresh pose"),
+    (Mode.DISARMED, TILTED_ARM, [ARM], Mode.DISARMED, "arm refused: not level"),
+    (Mode.DISARMED, OUTSIDE, [ARM], Mode.DISARMED, "arm refused: outside the geofence (x"),
+    (Mode.DISARMED, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
+    (Mode.DISARMED, GOOD, [DISARM], Mode.DISARMED, None),
     (Mode.DISARMED, GOOD, [], Mode.DISARMED, None),
     (Mode.ARMED, GOOD, [], Mode.FLYING, "spin-up done"),
     (Mode.ARMED, STALE, [], Mode.FLYING, "spin-up done"),                # a lost frame is no loss
     (Mode.ARMED, LOST, [], Mode.DISARMED, "pose lost while armed"),
     (Mode.ARMED, INVALID, [], Mode.DISARMED, "pose lost while armed"),
     (Mode.ARMED, OUTSIDE, [], Mode.DISARMED, "outside the geofence"),
-    (Mode.ARMED, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
-    (Mode.ARMED, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
+    (Mode.ARMED, GOOD, [DISARM], Mode.DISARMED, "disarm command"),
+    (Mode.ARMED, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
     (Mode.ARMED, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
     (Mode.FLYING, GOOD, [], Mode.FLYING, None),
     (Mode.FLYING, STALE, [], Mode.FLYING, None),
@@ -84,22 +86,26 @@ TABLE = [
     (Mode.FLYING, {"position": (0.0, 0.0, -3.5)}, [], Mode.FAILSAFE, "outside the geofence (altitude"),
     (Mode.FLYING, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
     (Mode.FLYING, {**TILTED_FLY, **STALE}, [], Mode.FLYING, None),      # not judged on a prediction
-    (Mode.FLYING, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
-    (Mode.FLYING, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
-    (Mode.FLYING, GOOD, ["arm"], Mode.FLYING, None),
-    (Mode.FLYING, GOOD, ["takeoff", "", "ARM "], Mode.FLYING, None),
-    (Mode.FAILSAFE, GOOD, ["disarm"], Mode.DISARMED, "disarm command"),
-    (Mode.FAILSAFE, GOOD, ["terminate"], Mode.TERMINATED, "terminate command"),
+    (Mode.FLYING, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
+    (Mode.FLYING, GOOD, [DISARM], Mode.DISARMED, "disarm command"),
+    (Mode.FLYING, GOOD, [ARM], Mode.FLYING, None),
+    (Mode.FLYING, GOOD, ["takeoff", "", "arm"], Mode.FLYING, None),
+    (Mode.FAILSAFE, GOOD, [DISARM], Mode.DISARMED, "disarm command"),
+    (Mode.FAILSAFE, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
     (Mode.FAILSAFE, GOOD, [], Mode.FAILSAFE, None),                     # a good pose does not end it
     (Mode.FAILSAFE, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
-    (Mode.TERMINATED, GOOD, ["arm"], Mode.TERMINATED, "arm refused: terminated"),
-    (Mode.TERMINATED, GOOD, ["disarm"], Mode.TERMINATED, None),
+    (Mode.TERMINATED, GOOD, [ARM], Mode.TERMINATED, "arm refused: terminated"),
+    (Mode.TERMINATED, GOOD, [DISARM], Mode.TERMINATED, None),
     (Mode.TERMINATED, TILTED_FLY, [], Mode.TERMINATED, None),
 ]
 
 
+def words(commands) -> str:
+    return "+".join(c.value if isinstance(c, Command) else repr(c) for c in commands) or "none"
+
+
 @pytest.mark.parametrize("start, state, commands, expected, reason", TABLE,
-                         ids=[f"{r[0].name}-{r[2]}-{r[3].name}-{i}" for i, r in enumerate(TABLE)])
+                         ids=[f"{r[0].name}-{words(r[2])}-{r[3].name}-{i}" for i, r in enumerate(TABLE)])
 def test_each_transition_of_the_table(vehicle, start, state, commands, expected, reason):
     sup, t = supervisor_in(start, vehicle)
     decision = sup.update(t, estimate(t, **state), commands)
@@ -118,6 +124,80 @@ def test_unknown_commands_are_counted_and_change_nothing(vehicle):
     sup, t = supervisor_in(Mode.FLYING, vehicle)
     sup.update(t, estimate(t), ["takeoff", "", 7, None])
     assert sup.rejected_commands == 4 and sup.mode is Mode.FLYING
+
+
+def test_plain_words_are_not_commands_and_are_counted(vehicle):
+    sup = Supervisor(default_config(), vehicle, PERIOD)
+    decision = sup.update(0.0, estimate(), ["arm", "terminate"])
+    assert decision.mode is Mode.DISARMED and decision.transitions == () and sup.rejected_commands == 2
+
+
+C = Condition
+
+
+@pytest.mark.parametrize("state, config, now, expected", [
+    (GOOD, {}, 0.0, C.POSE_FRESH),
+    (STALE, {}, 0.0, C(0)),                                          # a prediction: neither fresh nor lost
+    (LOST, {}, 0.0, C.POSE_LOST),
+    (INVALID, {}, 0.0, C.POSE_LOST),
+    (TILTED_FLY, {}, 0.0, C.POSE_FRESH | C.TILTED),
+    ({"euler": (math.nan, 0.0, 0.0)}, {}, 0.0, C.POSE_FRESH | C.TILTED),
+    ({**TILTED_FLY, **STALE}, {}, 0.0, C(0)),                        # tilt is not judged on a prediction
+    (OUTSIDE, {}, 0.0, C.POSE_FRESH | C.OUTSIDE_GEOFENCE),
+    ({**OUTSIDE, **STALE}, {}, 0.0, C(0)),
+    (GOOD, {}, 0.02, C.POSE_FRESH | C.SPIN_UP_DONE),
+    (GOOD, {"spin_up_s": 0.1}, 0.08, C.POSE_FRESH),
+    (GOOD, {"failsafe": {"action": "descend", "thrust_fraction": 0.9, "seconds": 1.0}}, 1.0,
+     C.POSE_FRESH | C.SPIN_UP_DONE | C.DESCENT_DONE),
+    (GOOD, {"failsafe": {"action": "cut"}}, 0.0, C.POSE_FRESH | C.FAILSAFE_CUT),
+])
+def test_the_conditions_of_a_tick(vehicle, state, config, now, expected):
+    sup = Supervisor(default_config(**config), vehicle, PERIOD)
+    assert sup.conditions(now, estimate(now, **state)) == expected
+
+
+def test_the_pose_age_given_to_update_overrides_the_estimates_own(vehicle):
+    sup = Supervisor(default_config(), vehicle, PERIOD)
+    assert sup.conditions(0.0, estimate(), pose_age_s=0.6) == C.POSE_LOST
+
+
+def test_a_tick_without_a_transition_records_nothing_and_reuses_its_decision(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle)
+    since, count = sup.since_s, len(sup.transitions)
+    first = sup.update(t, estimate(t))
+    assert sup.update(t + PERIOD, estimate(t + PERIOD)) is first
+    assert first.transitions == () and sup.since_s == since and len(sup.transitions) == count
+
+
+def test_a_refused_arm_is_recorded_without_restarting_the_modes_clock(vehicle):
+    sup, t = supervisor_in(Mode.TERMINATED, vehicle)
+    since = sup.since_s
+    decision = sup.update(t + 1.0, estimate(t + 1.0), [ARM])
+    assert [(tr.from_mode, tr.to_mode) for tr in decision.transitions] == [(Mode.TERMINATED, Mode.TERMINATED)]
+    assert sup.since_s == since and sup.refusals == 1
+
+
+@pytest.mark.parametrize("start, state, reason", [
+    (Mode.ARMED, LOST, "pose lost while armed (age 0.600 s)"),
+    (Mode.FLYING, LOST, "pose lost for 0.600 s (limit 0.5 s)"),
+    (Mode.FLYING, OUTSIDE, "outside the geofence (x; at 3.50, 0.00, -1.00 m)"),
+    (Mode.FLYING, TILTED_FLY, "attitude beyond the limit: roll 0.000 rad, pitch -1.300 rad (limit 1.2 rad)"),
+    (Mode.DISARMED, STALE, "arm refused: no fresh pose (age 0.100 s, limit 0.040 s)"),
+    (Mode.DISARMED, TILTED_ARM, "arm refused: not level: roll 0.300 rad, pitch 0.000 rad (limit 0.2 rad)"),
+])
+def test_the_reason_of_a_transition_names_the_numbers(vehicle, start, state, reason):
+    sup, t = supervisor_in(start, vehicle)
+    decision = sup.update(t, estimate(t, **state), [ARM] if start is Mode.DISARMED else [])
+    assert decision.transitions[-1].reason == reason
+
+
+def test_a_descent_of_no_time_ends_on_the_tick_it_begins(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe={"action": "descend", "thrust_fraction": 0.9,
+                                                           "seconds": 0.0})
+    decision = sup.update(t, estimate(t, **OUTSIDE))
+    assert [(tr.to_mode, tr.reason) for tr in decision.transitions] == [
+        (Mode.FAILSAFE, "outside the geofence (x; at 3.50, 0.00, -1.00 m)"),
+        (Mode.DISARMED, "failsafe: descent of 0.0 s done")]
 
 
 def test_armed_idles_for_the_spin_up_then_flies_the_policy(vehicle):
@@ -196,12 +276,12 @@ def test_arming_refusals_name_the_reason_and_are_counted(vehicle):
     sup = Supervisor(default_config(), vehicle, PERIOD)
     assert sup.arming_refusal(estimate()) is None
     assert sup.arming_refusal(estimate(), driver_healthy=False) == "driver not healthy"
-    decision = sup.update(0.0, estimate(), ["arm"], driver_healthy=False)
+    decision = sup.update(0.0, estimate(), [ARM], driver_healthy=False)
     assert decision.mode is Mode.DISARMED
     assert decision.transitions[0].reason == "arm refused: driver not healthy"
     refusal = "policy: metadata vehicle_sha256 ..."
     mismatch = Supervisor(default_config(), vehicle, PERIOD, arm_refusal=refusal)
-    decision = mismatch.update(0.0, estimate(), ["arm"])
+    decision = mismatch.update(0.0, estimate(), [ARM])
     assert decision.transitions[0].reason == "arm refused: policy: metadata vehicle_sha256 ..."
     assert mismatch.refusals == 1 and mismatch.report()["last_refusal"].startswith("policy")
 
@@ -209,10 +289,10 @@ def test_arming_refusals_name_the_reason_and_are_counted(vehicle):
 def test_terminated_stays_until_an_explicit_reset(vehicle):
     sup, t = supervisor_in(Mode.TERMINATED, vehicle)
     for k in range(5):
-        assert sup.update(t + k * PERIOD, estimate(), ["disarm"]).mode is Mode.TERMINATED
+        assert sup.update(t + k * PERIOD, estimate(), [DISARM]).mode is Mode.TERMINATED
     sup.reset(t + 1.0)
     assert sup.mode is Mode.DISARMED and sup.transitions[-1].reason == "reset after termination"
-    assert sup.update(t + 1.02, estimate(), ["arm"]).mode is Mode.ARMED
+    assert sup.update(t + 1.02, estimate(), [ARM]).mode is Mode.ARMED
 
 
 def test_transitions_are_plain_data_for_logs_and_status(vehicle):

@@ -20,7 +20,7 @@ from firmware_py.zenoh_link import (
     open_session,
     zenoh_config,
 )
-from wire.messages import POSE, encode_setpoint
+from wire.messages import POSE, Command, encode_setpoint
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_commands_arrive_in_order_and_anything_else_is_rejected(sessions, link):
     deliver(ground, key, (b"arm", b" terminate\n", b"ARM", b"arm!", b"\xff\xfe", b"arm" * 1000, b"", b"fly"))
     wait_for(lambda: link.counters.commands_received == 3, "the valid commands")
     wait_for(lambda: link.counters.commands_rejected == 6, "the rejected commands")
-    assert link.take_commands() == ["arm", "terminate"]
+    assert link.take_commands() == [Command.ARM, Command.TERMINATE]
     assert link.take_commands() == []
 
 
@@ -138,7 +138,7 @@ def test_a_command_flood_never_pushes_out_a_terminate(sessions, request):
         deliver(ground, key, [b"arm"] * 10 + [b"terminate"] + [b"disarm"] * 10)
         wait_for(lambda: link.counters.commands_received == 22, "22 commands")
         taken = link.take_commands()
-        assert len(taken) == 4 and "terminate" in taken
+        assert len(taken) == 4 and Command.TERMINATE in taken
         assert link.counters.commands_dropped == 22 - 4
     finally:
         link.close()

@@ -1,0 +1,177 @@
+"""The supervisor's transition table (firmware_py.supervisor.next_rule) on its own: every mode
+against every condition, the conjunctions a rule needs and the priorities between rules, each
+against an expectation written out here."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from firmware_py.supervisor import Condition, Mode, Reason, next_rule
+
+C, R = Condition, Reason
+DISARMED, ARMED, FLYING, FAILSAFE, TERMINATED = (Mode.DISARMED, Mode.ARMED, Mode.FLYING, Mode.FAILSAFE,
+                                                 Mode.TERMINATED)
+STAY = None
+"""No rule fires: the mode stays."""
+
+SINGLE: dict[Mode, dict[Condition, tuple[Mode, Reason] | None]] = {
+    DISARMED: {
+        C(0): STAY,
+        C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
+        C.DISARM_COMMAND: STAY,
+        C.ARM_COMMAND: (ARMED, R.ARM_ACCEPTED),
+        C.ARMING_BLOCKED: STAY,
+        C.RESET_REQUEST: STAY,
+        C.POSE_FRESH: STAY,
+        C.POSE_LOST: STAY,
+        C.TILTED: STAY,
+        C.OUTSIDE_GEOFENCE: STAY,
+        C.SPIN_UP_DONE: STAY,
+        C.FAILSAFE_CUT: STAY,
+        C.DESCENT_DONE: STAY,
+    },
+    ARMED: {
+        C(0): STAY,
+        C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
+        C.DISARM_COMMAND: (DISARMED, R.DISARM_COMMAND),
+        C.ARM_COMMAND: STAY,
+        C.ARMING_BLOCKED: STAY,
+        C.RESET_REQUEST: STAY,
+        C.POSE_FRESH: STAY,
+        C.POSE_LOST: (DISARMED, R.POSE_LOST_WHILE_ARMED),
+        C.TILTED: STAY,
+        C.OUTSIDE_GEOFENCE: STAY,
+        C.SPIN_UP_DONE: (FLYING, R.SPIN_UP_DONE),
+        C.FAILSAFE_CUT: STAY,
+        C.DESCENT_DONE: STAY,
+    },
+    FLYING: {
+        C(0): STAY,
+        C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
+        C.DISARM_COMMAND: (DISARMED, R.DISARM_COMMAND),
+        C.ARM_COMMAND: STAY,
+        C.ARMING_BLOCKED: STAY,
+        C.RESET_REQUEST: STAY,
+        C.POSE_FRESH: STAY,
+        C.POSE_LOST: (FAILSAFE, R.POSE_LOST),
+        C.TILTED: STAY,
+        C.OUTSIDE_GEOFENCE: STAY,
+        C.SPIN_UP_DONE: STAY,
+        C.FAILSAFE_CUT: STAY,
+        C.DESCENT_DONE: STAY,
+    },
+    FAILSAFE: {
+        C(0): STAY,
+        C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
+        C.DISARM_COMMAND: (DISARMED, R.DISARM_COMMAND),
+        C.ARM_COMMAND: STAY,
+        C.ARMING_BLOCKED: STAY,
+        C.RESET_REQUEST: STAY,
+        C.POSE_FRESH: STAY,
+        C.POSE_LOST: STAY,                                    # the descent completes regardless
+        C.TILTED: STAY,
+        C.OUTSIDE_GEOFENCE: STAY,
+        C.SPIN_UP_DONE: STAY,
+        C.FAILSAFE_CUT: (DISARMED, R.MOTORS_CUT),
+        C.DESCENT_DONE: (DISARMED, R.DESCENT_DONE),
+    },
+    TERMINATED: {
+        C(0): STAY,
+        C.TERMINATE_COMMAND: STAY,
+        C.DISARM_COMMAND: STAY,
+        C.ARM_COMMAND: (TERMINATED, R.ARM_REFUSED),
+        C.ARMING_BLOCKED: STAY,
+        C.RESET_REQUEST: (DISARMED, R.RESET),
+        C.POSE_FRESH: STAY,
+        C.POSE_LOST: STAY,
+        C.TILTED: STAY,
+        C.OUTSIDE_GEOFENCE: STAY,
+        C.SPIN_UP_DONE: STAY,
+        C.FAILSAFE_CUT: STAY,
+        C.DESCENT_DONE: STAY,
+    },
+}
+"""Each condition alone (and none), in each mode. Tilt and geofence are judged on a fresh pose
+only, so alone they change nothing (COMBINED has them with POSE_FRESH)."""
+
+COMBINED: list[tuple[Condition, dict[Mode, tuple[Mode, Reason] | None]]] = [
+    # conditions a rule needs together
+    (C.ARM_COMMAND | C.ARMING_BLOCKED, {
+        DISARMED: (DISARMED, R.ARM_REFUSED), ARMED: STAY, FLYING: STAY, FAILSAFE: STAY,
+        TERMINATED: (TERMINATED, R.ARM_REFUSED)}),
+    (C.POSE_FRESH | C.TILTED, {
+        DISARMED: STAY, ARMED: (TERMINATED, R.TILTED), FLYING: (TERMINATED, R.TILTED),
+        FAILSAFE: (TERMINATED, R.TILTED), TERMINATED: STAY}),
+    (C.POSE_FRESH | C.OUTSIDE_GEOFENCE, {
+        DISARMED: STAY, ARMED: (DISARMED, R.OUTSIDE_GEOFENCE), FLYING: (FAILSAFE, R.OUTSIDE_GEOFENCE),
+        FAILSAFE: STAY, TERMINATED: STAY}),
+    # commands before the pose; terminate before disarm before arm
+    (C.DISARM_COMMAND | C.POSE_FRESH | C.TILTED, {
+        DISARMED: STAY, ARMED: (DISARMED, R.DISARM_COMMAND), FLYING: (DISARMED, R.DISARM_COMMAND),
+        FAILSAFE: (DISARMED, R.DISARM_COMMAND), TERMINATED: STAY}),
+    (C.TERMINATE_COMMAND | C.DISARM_COMMAND | C.ARM_COMMAND, {
+        DISARMED: (TERMINATED, R.TERMINATE_COMMAND), ARMED: (TERMINATED, R.TERMINATE_COMMAND),
+        FLYING: (TERMINATED, R.TERMINATE_COMMAND), FAILSAFE: (TERMINATED, R.TERMINATE_COMMAND),
+        TERMINATED: (TERMINATED, R.ARM_REFUSED)}),
+    # tilt before loss, loss before the geofence, the geofence before the spin-up
+    (C.POSE_FRESH | C.TILTED | C.POSE_LOST | C.OUTSIDE_GEOFENCE, {
+        DISARMED: STAY, ARMED: (TERMINATED, R.TILTED), FLYING: (TERMINATED, R.TILTED),
+        FAILSAFE: (TERMINATED, R.TILTED), TERMINATED: STAY}),
+    (C.POSE_LOST | C.POSE_FRESH | C.OUTSIDE_GEOFENCE | C.SPIN_UP_DONE, {
+        DISARMED: STAY, ARMED: (DISARMED, R.POSE_LOST_WHILE_ARMED), FLYING: (FAILSAFE, R.POSE_LOST),
+        FAILSAFE: STAY, TERMINATED: STAY}),
+    (C.POSE_FRESH | C.OUTSIDE_GEOFENCE | C.SPIN_UP_DONE, {
+        DISARMED: STAY, ARMED: (DISARMED, R.OUTSIDE_GEOFENCE), FLYING: (FAILSAFE, R.OUTSIDE_GEOFENCE),
+        FAILSAFE: STAY, TERMINATED: STAY}),
+    # the cut before the descent; a quiet tick with every clock condition
+    (C.FAILSAFE_CUT | C.DESCENT_DONE, {
+        DISARMED: STAY, ARMED: STAY, FLYING: STAY, FAILSAFE: (DISARMED, R.MOTORS_CUT), TERMINATED: STAY}),
+    (C.POSE_FRESH | C.SPIN_UP_DONE | C.FAILSAFE_CUT | C.DESCENT_DONE, {
+        DISARMED: STAY, ARMED: (FLYING, R.SPIN_UP_DONE), FLYING: STAY, FAILSAFE: (DISARMED, R.MOTORS_CUT),
+        TERMINATED: STAY}),
+]
+"""Conditions a rule needs together, and which rule wins when several could fire."""
+
+
+SINGLE_CASES = [pytest.param(mode, condition, outcome, id=f"{mode.name}-{condition!r}")
+                for mode, row in SINGLE.items() for condition, outcome in row.items()]
+COMBINED_CASES = [pytest.param(mode, conditions, outcome, id=f"{mode.name}-{conditions!r}")
+                  for conditions, row in COMBINED for mode, outcome in row.items()]
+
+
+def outcome_of(mode: Mode, conditions: Condition):
+    rule = next_rule(mode, conditions)
+    return None if rule is None else (rule.to, rule.reason)
+
+
+def test_the_expectations_cover_every_mode_and_every_condition():
+    assert list(SINGLE) == list(Mode)
+    assert all(list(row) == [C(0), *Condition] for row in SINGLE.values())
+    assert all(list(row) == list(Mode) for _, row in COMBINED)
+
+
+@pytest.mark.parametrize("mode, conditions, expected", SINGLE_CASES)
+def test_each_condition_alone_in_each_mode(mode, conditions, expected):
+    assert outcome_of(mode, conditions) == expected
+
+
+@pytest.mark.parametrize("mode, conditions, expected", COMBINED_CASES)
+def test_conditions_together_and_the_rule_that_wins(mode, conditions, expected):
+    assert outcome_of(mode, conditions) == expected
+
+
+@pytest.mark.parametrize("mode", [DISARMED, ARMED, FLYING, FAILSAFE])
+def test_terminate_wins_over_every_combination_of_the_other_conditions(mode):
+    others = [c for c in Condition if c is not C.TERMINATE_COMMAND]
+    for count in range(len(others) + 1):
+        for chosen in itertools.combinations(others, count):
+            conditions = C.TERMINATE_COMMAND
+            for condition in chosen:
+                conditions |= condition
+            assert outcome_of(mode, conditions) == (TERMINATED, R.TERMINATE_COMMAND), conditions
+
+
+def test_plain_ints_and_condition_flags_find_the_same_rule():
+    assert outcome_of(FLYING, int(C.POSE_LOST)) == outcome_of(FLYING, C.POSE_LOST) == (FAILSAFE, R.POSE_LOST)
