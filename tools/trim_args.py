@@ -1,17 +1,20 @@
-"""The set-point trim's flags, shared by `quad train` and `quad evaluate`."""
+"""The set-point trim's flags, shared by `quad train` and `quad evaluate`: RunOptions' trim fields."""
 
 from __future__ import annotations
 
 import argparse
 
+from schema.cli import add_arguments
+from training.run import RunOptions
+
+TRIM_FIELDS = ("trim", "trim_radius_m", "trim_limit_m")
+TRIM_HELP_TRAIN = ("; recorded in the policy's metadata (target_trim) and applied by --validate, quad "
+                   "evaluate and the runtime; the learner trains without it")
+"""The end of --trim's help in `quad train`."""
+
 
 def add_trim_arguments(parser: argparse.ArgumentParser, what: str) -> None:
-    """--trim KXY KZ, --trim-radius M, --trim-limit M; `what` ends the --trim help."""
-    parser.add_argument("--trim", type=float, nargs=2, metavar=("KXY", "KZ"),
-                        help="position: fly the policy with a set-point trim, a slow integrator that "
-                             "moves the target the policy is shown by ∫ k·(target − position) dt, "
-                             f"gains KXY (x, y) and KZ (z) in 1/s (the bundled policy: 0.4 2.0); {what}")
-    parser.add_argument("--trim-radius", type=float, metavar="M",
-                        help="the trim integrates only within M metres of the target (default: always)")
-    parser.add_argument("--trim-limit", type=float, metavar="M",
-                        help="the trim's largest offset per axis [m] (default: 0.3)")
+    """--trim KXY KZ, --trim-radius M, --trim-limit M (args.trim, args.trim_radius,
+    args.trim_limit); `what` ends the --trim help."""
+    add_arguments(parser, RunOptions, TRIM_FIELDS, suffix={"trim": f"; {what}"},
+                  dest={"trim_radius_m": "trim_radius", "trim_limit_m": "trim_limit"})

@@ -35,13 +35,15 @@ import shlex
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from policy.observation import TargetTrim
+from policy.observation import LAYOUTS, TargetTrim
+from schema import NON_NEGATIVE, POSITIVE, check_fields, param
+from schema.cli import command_args
 from training import td3
 from training.measurement import ObservationNoise
 from training.presets import PRESETS
@@ -88,139 +90,167 @@ STEP_WINDOW = 1000
 
 @dataclass(frozen=True)
 class RunOptions:
-    """One training run; None means "as the preset" (or as SPEC §6 for the task)."""
+    """One training run; None means "as the preset" (or as SPEC §6 for the task). Each field is
+    a `quad train` option (schema.cli: --field-name, or its older short name) and is written,
+    in this order, into the command that repeats the run."""
 
-    task: str = "hover"
-    """hover or position (SPEC §6)"""
-    reward: str | None = None
-    """type1 or type2, position only (default type2); hover has its own reward"""
-    algo: str = "td3"
-    """td3, or ddpg: the same preset with TD3's three tricks switched off"""
-    preset: str = "fast"
-    """a name in training.presets.PRESETS"""
-    vehicle: str | None = None
-    """vehicle.yaml path; None: the bundled thesis vehicle"""
-    seed: int = 0
-    """seeds torch, the sampling generator and the environments"""
-    steps: int | None = None
-    """environment steps, summed over vehicles (default: the preset's total_steps)"""
-    envs: int | None = None
-    """vehicles collected from at once (default: the preset's num_envs)"""
-    learning_starts: int | None = None
-    """steps of uniformly random actions before the first update (default: the preset's)"""
-    updates_per_step: float | None = None
-    """gradient updates per environment step (default: the preset's; at another control
-    period scaled with it)"""
-    learning_rate: float | None = None
-    """Adam learning rate of the actor and the critics (default: the preset's)"""
-    checkpoint_every: int = 100_000
-    """environment steps between checkpoints/step_N.pt; 0: only final.pt"""
-    layout: str = "spec15"
-    """observation layout (policy.observation.LAYOUTS)"""
-    randomise: bool | str = False
-    """randomise the vehicle per episode: True/"all" (RANDOMISE) or a comma-separated subset
-    of RANDOMISED, e.g. mass,thrust_gain"""
-    mocap_noise: bool = False
-    """motion-capture noise on the observed pose"""
-    latency_ticks: int = 0
-    """control periods between a measurement and the observation built from it"""
-    estimated_velocities: bool = False
-    """observe velocities and rates differenced from the poses instead of the true ones"""
-    runtime_estimator: bool = False
-    """observe the runtime's own estimate of the poses (TaskConfig.runtime_estimator)"""
-    control_period_s: float | None = None
-    """the policy's control period [s] (default SPEC's 0.02); the run is kept the same in
-    seconds: episode length, target period, the discount's horizon and the updates per
-    simulated second are scaled by 0.02 / period (`time_scale`)"""
-    validate: bool = False
-    """fly every checkpoint on validation flights (other than the evaluation's), keep the best
-    (training.validation)"""
-    until_target: bool = False
-    """with validate: stop at the first checkpoint whose validation meets issue 3's target
-    (the `target_met` of training.validation's results)"""
-    init_from: str | None = None
-    """fine-tune: start from this checkpoint's networks (training.td3.warm_start; same task,
-    layout and network sizes), recorded in the metadata as init_from and init_env_steps"""
-    shaping_m: float = 0.0
-    """potential-based shaping of the position reward for the learner (TaskConfig.shaping_m)"""
-    smoothness: float = 0.0
-    """action-change penalty outside the SPEC reward's clip, for the learner (TaskConfig.smoothness)"""
-    caps_temporal: float | None = None
-    """CAPS temporal smoothness weight of the actor (TD3Config.smooth_temporal; default: the preset's)"""
-    caps_spatial: float | None = None
-    """CAPS spatial smoothness weight of the actor (TD3Config.smooth_spatial; default: the preset's)"""
-    integral_limit_m_s: float | None = None
-    """clip of the position-error integral, layouts with int_err (TaskConfig.integral_limit_m_s)"""
-    integral_radius_m: float | None = None
-    """conditional integration: ‖Δ‖ above which the integral holds (TaskConfig.integral_radius_m)"""
-    delta_limit_m: float | None = None
-    """length limit of the observed Δ (TaskConfig.delta_limit_m; default off)"""
-    trim: tuple[float, float] | None = None
-    """position task: the set-point trim's gains (xy, z) [1/s] the policy is flown with
-    (policy.observation.TargetTrim): recorded as metadata target_trim, applied by the
+    task: str = param("hover", cli={"positional": True, "choices": [t.value for t in Task]},
+                      doc="SPEC §6 task")
+    reward: str | None = param(None, choices=REWARDS,
+                               doc="reward of the position task (default: type2); hover has its own")
+    algo: str = param("td3", choices=ALGOS, pinned=True,
+                      doc="td3, or ddpg: the preset with one critic, no delay, no target smoothing "
+                          "(default: td3)")
+    preset: str = param("fast", choices=tuple(PRESETS), pinned=True, doc="training recipe (default: fast)")
+    seed: int = param(0, low=0, pinned=True, doc="seed of everything random (default: 0)")
+    vehicle: str | None = param(None, cli={"metavar": "V.yaml"},
+                                doc="vehicle file (default: the bundled thesis vehicle)")
+    steps: int | None = param(None, **POSITIVE, cli={"metavar": "N"},
+                              doc="environment steps, summed over vehicles (default: the preset's)")
+    envs: int | None = param(None, low=1, cli={"metavar": "N"},
+                             doc="vehicles collected from at once (default: the preset's)")
+    learning_starts: int | None = param(None, low=0, cli={"metavar": "N"},
+                                        doc="steps of random actions before the first update (default: "
+                                            "the preset's)")
+    updates_per_step: float | None = param(None, **POSITIVE, cli={"metavar": "U"},
+                                           doc="gradient updates per environment step (default: the "
+                                               "preset's, 0.25 for fast, 1 for thesis)")
+    """At another control period scaled with it (`time_scale`)."""
+    learning_rate: float | None = param(None, **POSITIVE, cli={"metavar": "LR"},
+                                        doc="Adam learning rate of the actor and the critics (default: the "
+                                            "preset's, 1e-3 for fast, 7e-4 for thesis; lower to fine-tune "
+                                            "with --init-from)")
+    caps_temporal: float | None = param(None, **NON_NEGATIVE, cli={"metavar": "W"},
+                                        doc="CAPS (Mysore et al. 2021): the actor also pays "
+                                            "W·mean|Q|·‖π(s) − π(s')‖ over consecutive states, against "
+                                            "motor chatter; the reward stays SPEC's (default: the preset's, "
+                                            "0 for both)")
+    """TD3Config.smooth_temporal."""
+    caps_spatial: float | None = param(None, **NON_NEGATIVE, cli={"metavar": "W"},
+                                       doc="CAPS: the actor also pays W·mean|Q|·‖π(s) − π(s + ε)‖, "
+                                           "ε ~ N(0, 0.05²) per observation value (a lower-gain policy; "
+                                           "default: the preset's)")
+    """TD3Config.smooth_spatial."""
+    integral_limit_m_s: float | None = param(None, **POSITIVE, unit="m s", flag="integral-limit",
+                                             cli={"metavar": "M_S"},
+                                             doc="layouts with int_err: clip of each component of the "
+                                                 "position-error integral [m s] (default: 2)")
+    integral_radius_m: float | None = param(None, **NON_NEGATIVE, unit="m", flag="integral-radius",
+                                            cli={"metavar": "M"},
+                                            doc="layouts with int_err: integrate only while the vehicle is "
+                                                "within M metres of its target (conditional integration: a "
+                                                "transit does not wind the integral up; default: always "
+                                                "integrate)")
+    delta_limit_m: float | None = param(None, **POSITIVE, unit="m", flag="delta-limit", cli={"metavar": "M"},
+                                        doc="the policy sees Δ = target − position shortened to at most M "
+                                            "metres (direction kept; the reward sees the true distance), so "
+                                            "a far waypoint asks for no more than a near one (default: off)")
+    """TaskConfig.delta_limit_m, which spells "off" 0 where this spells it None."""
+    control_period_s: float | None = param(None, low=0.0005, high=0.1, unit="s", flag="control-period",
+                                           cli={"metavar": "S"},
+                                           doc="the policy's control period in seconds (default 0.02, SPEC's "
+                                               "50 Hz); the episode, the target period, the discount's "
+                                               "horizon and the updates per simulated second stay what they "
+                                               "are in seconds (e.g. 0.004 for 250 Hz)")
+    """Steps are scaled by 0.02 / period (`time_scale`)."""
+    trim: tuple[float, float] | None = param(None, unit="1/s", cli={"metavar": ("KXY", "KZ")},
+                                             doc="position: fly the policy with a set-point trim, a slow "
+                                                 "integrator that moves the target the policy is shown by "
+                                                 "∫ k·(target − position) dt, gains KXY (x, y) and KZ (z) in "
+                                                 "1/s (the bundled policy: 0.4 2.0)")
+    """policy.observation.TargetTrim: recorded as metadata target_trim and applied by the
     validation, the evaluation and the runtime; the learner trains without it unless
-    trim_in_training"""
-    trim_radius_m: float | None = None
-    """the trim integrates only within this distance of the target (default: always)"""
-    trim_limit_m: float | None = None
-    """the trim's largest offset per axis [m] (default: TargetTrim's 0.3)"""
-    trim_in_training: bool = False
-    """the learner's episodes are trimmed too"""
-    start_z_m: float | None = None
-    """position task: where training episodes start [m, NED] (TaskConfig.start_z_m; default
-    SPEC's −0.02, on the floor); the evaluation always starts on the floor"""
-    target_z_m: tuple[float, float] | None = None
-    """position task: target z range [m, NED] (TaskConfig.target_z_m; default SPEC's −2 to −1)"""
-    floor: str | None = None
-    """terminate or carry: what touching the floor does in training (TaskConfig.floor)"""
-    progress: bool | None = None
-    """progress bar: True, False, or None (only on a terminal)"""
-    extra: dict[str, Any] = field(default_factory=dict)
+    trim_in_training."""
+    trim_radius_m: float | None = param(None, unit="m", flag="trim-radius", cli={"metavar": "M"},
+                                        doc="the trim integrates only within M metres of the target "
+                                            "(default: always)")
+    trim_limit_m: float | None = param(None, unit="m", flag="trim-limit", cli={"metavar": "M"},
+                                       doc="the trim's largest offset per axis [m] (default: 0.3)")
+    start_z_m: float | None = param(None, low=-TaskConfig.altitude_limit_m, low_open=True, high=0,
+                                    high_open=True, unit="m", flag="start-z", cli={"metavar": "Z"},
+                                    doc="position task: training episodes start at altitude Z m, NED (e.g. "
+                                        "-1.0: in the air, level within ±8°, at rest; default SPEC's -0.02, "
+                                        "on the floor); the evaluation still starts on the floor")
+    target_z_m: tuple[float, float] | None = param(None, unit="m", flag="target-z",
+                                                   cli={"metavar": ("LOW", "HIGH")},
+                                                   doc="position task: training targets' z uniform in [LOW, "
+                                                       "HIGH] m, NED (default: SPEC's -2 -1, i.e. 1–2 m up; "
+                                                       "the evaluation trajectories reach from the floor to "
+                                                       "2.5 m)")
+    floor: str | None = param(None, choices=FLOORS,
+                              doc="what touching the floor does in training: terminate (SPEC §6, the "
+                                  "default) or carry (the vehicle rests on it, as in evaluation)")
+    init_from: str | None = param(None, cli={"metavar": "CKPT"},
+                                  doc="fine-tune: start from this checkpoint's actor, critics and targets "
+                                      "(same task, layout and network sizes; fresh optimisers and replay; "
+                                      "the first --learning-starts steps are flown by its actor, not at "
+                                      "random)")
+    """training.td3.warm_start; recorded in the metadata as init_from and init_env_steps."""
+    checkpoint_every: int = param(100_000, low=0, pinned=True, cli={"metavar": "N"},
+                                  doc="environment steps between checkpoints; 0: final.pt only "
+                                      "(default: 100000)")
+    layout: str = param("spec15", cli={"choices": list(LAYOUTS)},
+                        doc="observation layout (default: spec15, SPEC §6)")
+    latency_ticks: int = param(0, low=0, cli={"metavar": "N"},
+                               doc="observe the measurement of N control periods ago (default: 0)")
+    shaping_m: float = param(0.0, **NON_NEGATIVE, unit="1/m", flag="shaping", cli={"metavar": "K"},
+                             doc="position task: potential-based shaping Φ = −K·distance to the target "
+                                 "[1/m] for the learner (Ng et al. 1999; leaves the optimal policy of the "
+                                 "SPEC reward unchanged); default 0: off")
+    smoothness: float = param(0.0, **NON_NEGATIVE, cli={"metavar": "W"},
+                              doc="the learner also pays W·mean(Δa²) outside the SPEC reward's max(0, ·), "
+                                  "against min–max motor chatter (changes the objective); default 0: off")
+    randomise: bool | str = param(False, cli={"nargs": "?", "const": "all", "metavar": "WHAT"},
+                                  doc=f"randomise the vehicle per episode: mass "
+                                      f"±{RANDOMISE.mass_rel * 100:g} %, thrust gain "
+                                      f"±{RANDOMISE.thrust_gain_rel * 100:g} %, inertia "
+                                      f"±{RANDOMISE.inertia_rel * 100:g} %, motor lag "
+                                      f"{RANDOMISE.motor_lag_tau_s[0] * 1e3:g}–"
+                                      f"{RANDOMISE.motor_lag_tau_s[1] * 1e3:g} ms; WHAT picks some of "
+                                      f"{','.join(RANDOMISED)} (default: all)")
+    """True/"all" (RANDOMISE) or a comma-separated subset of RANDOMISED, e.g. mass,thrust_gain."""
+    mocap_noise: bool = param(False, doc="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
+    estimated_velocities: bool = param(False, doc="observe velocities and rates differenced from the "
+                                                  "poses, as the runtime does")
+    runtime_estimator: bool = param(False, doc="observe what the flight runtime's own estimator makes of "
+                                               "the poses (position, attitude, velocities, rates; with "
+                                               "--mocap-noise, of noisy ones): the policy trains on the "
+                                               "estimate it will fly on")
+    """TaskConfig.runtime_estimator."""
+    trim_in_training: bool = param(False, doc="with --trim: the learner's episodes are trimmed too")
+    validate: bool = param(False, doc="fly every checkpoint and the final state on validation flights "
+                                      "(position: six random waypoint sequences, not SPEC's four; hover: "
+                                      "100 episodes from seeds the evaluation does not use) and keep the "
+                                      "best as best.pt / best.onnx, with the scores in validation.csv")
+    """training.validation."""
+    until_target: bool = param(False, doc="stop at the first checkpoint whose validation meets issue 3's "
+                                          "target (hover: success >= 99 % and mean rise <= 1.0 s; position: "
+                                          "every validation waypoint within 2 cm, motors steady, with both "
+                                          "sensings); implies --validate, so use a short --checkpoint-every "
+                                          "(e.g. 12500) to stop close to it")
+    """The `target_met` of training.validation's results; needs validate."""
+    progress: bool | None = param(None, cli={"record": False, "no_help": "never show it"},
+                                  doc="always show the progress bar (default: only on a terminal)")
+    extra: dict[str, Any] = param(default_factory=dict, cli=False)
     """further TaskConfig fields (Python use; recorded in config.json)"""
 
     def __post_init__(self):
         Task(self.task)
         if isinstance(self.randomise, str):
             randomisation(self.randomise)        # a ValueError names the bad value
+        if self.task == Task.HOVER.value and self.reward is not None:
+            raise ValueError(f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
+                             f"type1/type2 are for position")
+        check_fields(self)
         checks = [
-            (self.algo in ALGOS, f"algo {self.algo!r}: must be one of {', '.join(ALGOS)}"),
-            (self.preset in PRESETS, f"preset {self.preset!r}: must be one of {', '.join(PRESETS)}"),
-            (self.steps is None or self.steps > 0, f"steps must be positive, got {self.steps}"),
-            (self.envs is None or self.envs >= 1, f"envs must be at least 1, got {self.envs}"),
-            (self.seed >= 0, f"seed must be >= 0, got {self.seed}"),
-            (self.learning_starts is None or self.learning_starts >= 0,
-             f"learning_starts must be >= 0, got {self.learning_starts}"),
-            (self.updates_per_step is None or self.updates_per_step > 0,
-             f"updates_per_step must be > 0, got {self.updates_per_step}"),
-            (self.learning_rate is None or self.learning_rate > 0,
-             f"learning_rate must be > 0, got {self.learning_rate}"),
-            (self.checkpoint_every >= 0, f"checkpoint_every must be >= 0, got {self.checkpoint_every}"),
-            (self.latency_ticks >= 0, f"latency_ticks must be >= 0, got {self.latency_ticks}"),
-            (self.shaping_m >= 0, f"shaping must be >= 0, got {self.shaping_m}"),
-            (self.smoothness >= 0, f"smoothness must be >= 0, got {self.smoothness}"),
-            (self.caps_temporal is None or self.caps_temporal >= 0,
-             f"caps_temporal must be >= 0, got {self.caps_temporal}"),
-            (self.caps_spatial is None or self.caps_spatial >= 0,
-             f"caps_spatial must be >= 0, got {self.caps_spatial}"),
             (self.target_z_m is None or (len(self.target_z_m) == 2
                                          and -TaskConfig.altitude_limit_m < self.target_z_m[0]
                                          <= self.target_z_m[1] <= 0),
              f"target_z_m must be LOW <= HIGH within [-3, 0] m (NED), got {self.target_z_m}"),
-            (self.start_z_m is None or (self.task == Task.POSITION.value
-                                        and -TaskConfig.altitude_limit_m < self.start_z_m < 0),
+            (self.start_z_m is None or self.task == Task.POSITION.value,
              f"start_z_m must be within (-3, 0) m (NED), position task only, got {self.start_z_m}"),
-            (self.floor is None or self.floor in FLOORS,
-             f"floor {self.floor!r}: must be one of {', '.join(FLOORS)}"),
-            (self.delta_limit_m is None or self.delta_limit_m > 0,
-             f"delta_limit_m must be > 0, got {self.delta_limit_m}"),
-            (self.integral_limit_m_s is None or self.integral_limit_m_s > 0,
-             f"integral_limit_m_s must be > 0, got {self.integral_limit_m_s}"),
-            (self.integral_radius_m is None or self.integral_radius_m >= 0,
-             f"integral_radius_m must be >= 0, got {self.integral_radius_m}"),
             (self.shaping_m == 0 or self.task == Task.POSITION.value,
              "shaping is for the position task (the hover reward has no target distance)"),
-            (self.control_period_s is None or 0.0005 <= self.control_period_s <= 0.1,
-             f"control_period_s must be within 0.0005–0.1 s, got {self.control_period_s}"),
             (self.trim is None or self.task == Task.POSITION.value,
              "trim is for the position task (the hover rig has no target to trim)"),
             ((self.trim is not None) or (self.trim_radius_m is None and self.trim_limit_m is None
@@ -231,12 +261,6 @@ class RunOptions:
             (self.init_from is None or Path(self.init_from).is_file(),
              f"init_from {self.init_from!r}: no such checkpoint file"),
         ]
-        if self.task == Task.HOVER.value and self.reward is not None:
-            checks.append((False, f"reward {self.reward!r}: the hover task has its own reward (SPEC §6); "
-                                  f"type1/type2 are for position"))
-        elif self.reward is not None:
-            checks.append((self.reward in REWARDS, f"reward {self.reward!r}: must be one of "
-                                                   f"{', '.join(REWARDS)}"))
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
@@ -370,55 +394,10 @@ def mirror_maps(config: td3.TD3Config, metadata: dict[str, Any]) -> tuple[np.nda
     return mirror_group(metadata["obs_layout"].split(","))
 
 
-UNITLESS_FLAGS = {"integral_limit_m_s": "integral_limit", "integral_radius_m": "integral_radius",
-                  "delta_limit_m": "delta_limit", "control_period_s": "control_period",
-                  "trim_radius_m": "trim_radius", "trim_limit_m": "trim_limit", "start_z_m": "start_z"}
-"""RunOptions fields whose `quad train` flag drops the unit."""
-
-
 def command_line(options: RunOptions, out: str | Path) -> str:
-    """The `quad train` command that repeats this run."""
-    parts = ["quad", "train", options.task]
-    if options.reward is not None:
-        parts += ["--reward", options.reward]
-    parts += ["--algo", options.algo, "--preset", options.preset, "--seed", str(options.seed)]
-    for name in ("vehicle", "steps", "envs", "learning_starts", "updates_per_step", "learning_rate",
-                 "caps_temporal", "caps_spatial", "integral_limit_m_s", "integral_radius_m", "delta_limit_m",
-                 "control_period_s"):
-        if getattr(options, name) is not None:
-            flag = UNITLESS_FLAGS.get(name, name).replace('_', '-')
-            parts += [f"--{flag}", str(getattr(options, name))]
-    if options.trim is not None:
-        parts += ["--trim", *(str(k) for k in options.trim)]
-        for name in ("trim_radius_m", "trim_limit_m"):
-            if getattr(options, name) is not None:
-                parts += [f"--{UNITLESS_FLAGS[name].replace('_', '-')}", str(getattr(options, name))]
-    if options.start_z_m is not None:
-        parts += ["--start-z", str(options.start_z_m)]
-    if options.target_z_m is not None:
-        parts += ["--target-z", *(str(z) for z in options.target_z_m)]
-    if options.floor is not None:
-        parts += ["--floor", options.floor]
-    if options.init_from is not None:
-        parts += ["--init-from", options.init_from]
-    parts += ["--checkpoint-every", str(options.checkpoint_every)]
-    if options.layout != "spec15":
-        parts += ["--layout", options.layout]
-    if options.latency_ticks:
-        parts += ["--latency-ticks", str(options.latency_ticks)]
-    if options.shaping_m:
-        parts += ["--shaping", repr(options.shaping_m)]
-    if options.smoothness:
-        parts += ["--smoothness", repr(options.smoothness)]
-    if options.randomise:
-        parts.append("--randomise")
-        if options.randomise not in (True, "all"):
-            parts.append(str(options.randomise))
-    for name in ("mocap_noise", "estimated_velocities", "runtime_estimator", "trim_in_training", "validate",
-                 "until_target"):
-        if getattr(options, name):
-            parts.append(f"--{name.replace('_', '-')}")
-    return shlex.join([*parts, "--out", str(out)])
+    """The `quad train` command that repeats this run (schema.cli.command_args: the options
+    off their defaults, in RunOptions' field order)."""
+    return shlex.join(["quad", "train", *command_args(options), "--out", str(out)])
 
 
 def versions() -> dict[str, str]:

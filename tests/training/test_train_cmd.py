@@ -297,3 +297,62 @@ def test_a_control_period_keeps_the_run_the_same_in_seconds(tmp_path):
     assert "--updates-per-step 0.5 " in command and "--control-period 0.004 " in command
     assert quad("hover", *TINY, "--control-period", 0.5, "--out", tmp_path / "x") == 2
     assert quad("hover", *TINY, "--updates-per-step", 0, "--out", tmp_path / "y") == 2
+
+
+def train_parser():
+    import argparse
+
+    from tools import train_cmd
+
+    parser = argparse.ArgumentParser()
+    train_cmd.add_arguments(parser)
+    return parser
+
+
+def options_of(argv) -> RunOptions:
+    from schema.cli import values
+
+    return RunOptions(**values(train_parser().parse_args([*map(str, argv), "--out", "x"]), RunOptions))
+
+
+def test_every_run_option_is_a_quad_train_option_under_its_field_name_and_the_older_names_still_work():
+    from dataclasses import fields
+
+    text = train_parser().format_help()
+    names = [f.name for f in fields(RunOptions) if f.name not in ("task", "extra")]
+    assert all(f"--{name.replace('_', '-')}" in text for name in names)
+    old = ["position", "--integral-limit", 0.3, "--integral-radius", 0.2, "--delta-limit", 0.5,
+           "--control-period", 0.01, "--shaping", 0.1, "--start-z", -1, "--target-z", -2, -1,
+           "--trim", 0.1, 1, "--trim-radius", 0.5, "--trim-limit", 0.2]
+    new = ["position", "--integral-limit-m-s", 0.3, "--integral-radius-m", 0.2, "--delta-limit-m", 0.5,
+           "--control-period-s", 0.01, "--shaping-m", 0.1, "--start-z-m", -1, "--target-z-m", -2, -1,
+           "--trim", 0.1, 1, "--trim-radius-m", 0.5, "--trim-limit-m", 0.2]
+    assert options_of(old) == options_of(new)
+    assert options_of(old).integral_limit_m_s == 0.3 and options_of(old).target_z_m == (-2.0, -1.0)
+
+
+def test_the_recorded_command_parses_back_to_the_same_options():
+    options = RunOptions(task="position", reward="type1", algo="ddpg", preset="thesis", seed=4, steps=400,
+                         envs=2, learning_starts=10, updates_per_step=0.5, learning_rate=3e-4,
+                         caps_temporal=0.1, caps_spatial=0.02, integral_limit_m_s=0.3, integral_radius_m=0.2,
+                         delta_limit_m=0.5, control_period_s=0.004, trim=(0.1, 2.0), trim_radius_m=0.5,
+                         trim_limit_m=0.2, start_z_m=-1.0, target_z_m=(-2.7, -0.3), floor="carry",
+                         checkpoint_every=0, layout="spec15+int_err", latency_ticks=1, shaping_m=0.5,
+                         smoothness=0.1, randomise="mass,thrust_gain", mocap_noise=True,
+                         estimated_velocities=True, runtime_estimator=True, trim_in_training=True,
+                         validate=True, until_target=True)
+    argv = train_run.command_line(options, "runs/x").split()[2:-2]
+    assert options_of(argv) == options
+
+
+def test_a_delta_limit_is_above_zero_and_off_is_spelt_none_here_and_zero_in_the_task_config():
+    """RunOptions refused 0 (> 0) where TaskConfig accepted it (>= 0): both keep their rule, as
+    0 is TaskConfig's "off" and RunOptions says off with None (no --delta-limit)."""
+    from training.task_config import TaskConfig
+
+    assert RunOptions(task="position", delta_limit_m=1e-3).delta_limit_m == 1e-3
+    with pytest.raises(ValueError, match="delta_limit_m must be > 0, got 0.0"):
+        RunOptions(task="position", delta_limit_m=0.0)
+    assert TaskConfig(delta_limit_m=0.0).delta_limit_m == 0.0 and TaskConfig(delta_limit_m=0.5)
+    with pytest.raises(ValueError, match="delta_limit_m must be >= 0, got -0.1"):
+        TaskConfig(delta_limit_m=-0.1)
