@@ -12,8 +12,8 @@ three parts, after the Crazyflie firmware's supervisor:
    every mode it applies to). No rule: the mode stays.
 3. **Effects, only when a rule fires:** the transition is recorded with its reason and, if
    the mode changed, the mode's clock restarts. A refused `arm` is the one rule that keeps
-   the mode (DISARMED → DISARMED, reason "arm refused: …"): recorded, so that the loop logs
-   and publishes it like any other, and counted, the clock left alone.
+   the mode (DISARMED or TERMINATED, reason "arm refused: …"): recorded, so that the loop
+   logs and publishes it like any other, and counted, the clock left alone.
 
 A tick has two phases. Each command (a `wire.messages.Command`; anything else is counted in
 `rejected_commands`) is a step of its own, in arrival order, on its own conditions. Then the

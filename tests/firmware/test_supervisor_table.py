@@ -16,84 +16,35 @@ DISARMED, ARMED, FLYING, FAILSAFE, TERMINATED = (Mode.DISARMED, Mode.ARMED, Mode
 STAY = None
 """No rule fires: the mode stays."""
 
-SINGLE: dict[Mode, dict[Condition, tuple[Mode, Reason] | None]] = {
+SINGLE: dict[Mode, dict[Condition, tuple[Mode, Reason]]] = {
     DISARMED: {
-        C(0): STAY,
         C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
-        C.DISARM_COMMAND: STAY,
         C.ARM_COMMAND: (ARMED, R.ARM_ACCEPTED),
-        C.ARMING_BLOCKED: STAY,
-        C.RESET_REQUEST: STAY,
-        C.POSE_FRESH: STAY,
-        C.POSE_LOST: STAY,
-        C.TILTED: STAY,
-        C.OUTSIDE_GEOFENCE: STAY,
-        C.SPIN_UP_DONE: STAY,
-        C.FAILSAFE_CUT: STAY,
-        C.DESCENT_DONE: STAY,
     },
     ARMED: {
-        C(0): STAY,
         C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
         C.DISARM_COMMAND: (DISARMED, R.DISARM_COMMAND),
-        C.ARM_COMMAND: STAY,
-        C.ARMING_BLOCKED: STAY,
-        C.RESET_REQUEST: STAY,
-        C.POSE_FRESH: STAY,
         C.POSE_LOST: (DISARMED, R.POSE_LOST_WHILE_ARMED),
-        C.TILTED: STAY,
-        C.OUTSIDE_GEOFENCE: STAY,
         C.SPIN_UP_DONE: (FLYING, R.SPIN_UP_DONE),
-        C.FAILSAFE_CUT: STAY,
-        C.DESCENT_DONE: STAY,
     },
     FLYING: {
-        C(0): STAY,
         C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
         C.DISARM_COMMAND: (DISARMED, R.DISARM_COMMAND),
-        C.ARM_COMMAND: STAY,
-        C.ARMING_BLOCKED: STAY,
-        C.RESET_REQUEST: STAY,
-        C.POSE_FRESH: STAY,
         C.POSE_LOST: (FAILSAFE, R.POSE_LOST),
-        C.TILTED: STAY,
-        C.OUTSIDE_GEOFENCE: STAY,
-        C.SPIN_UP_DONE: STAY,
-        C.FAILSAFE_CUT: STAY,
-        C.DESCENT_DONE: STAY,
     },
-    FAILSAFE: {
-        C(0): STAY,
+    FAILSAFE: {                                           # a lost pose changes nothing: the descent completes
         C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
         C.DISARM_COMMAND: (DISARMED, R.DISARM_COMMAND),
-        C.ARM_COMMAND: STAY,
-        C.ARMING_BLOCKED: STAY,
-        C.RESET_REQUEST: STAY,
-        C.POSE_FRESH: STAY,
-        C.POSE_LOST: STAY,                                    # the descent completes regardless
-        C.TILTED: STAY,
-        C.OUTSIDE_GEOFENCE: STAY,
-        C.SPIN_UP_DONE: STAY,
         C.FAILSAFE_CUT: (DISARMED, R.MOTORS_CUT),
         C.DESCENT_DONE: (DISARMED, R.DESCENT_DONE),
     },
     TERMINATED: {
-        C(0): STAY,
-        C.TERMINATE_COMMAND: STAY,
-        C.DISARM_COMMAND: STAY,
         C.ARM_COMMAND: (TERMINATED, R.ARM_REFUSED),
-        C.ARMING_BLOCKED: STAY,
         C.RESET_REQUEST: (DISARMED, R.RESET),
-        C.POSE_FRESH: STAY,
-        C.POSE_LOST: STAY,
-        C.TILTED: STAY,
-        C.OUTSIDE_GEOFENCE: STAY,
-        C.SPIN_UP_DONE: STAY,
-        C.FAILSAFE_CUT: STAY,
-        C.DESCENT_DONE: STAY,
     },
 }
-"""Each condition alone (and none), in each mode. Tilt and geofence are judged on a fresh pose
+"""What each condition alone does in each mode; a condition not listed for a mode (and no
+condition at all) leaves the mode as it is. Tilt and geofence are judged on a fresh pose
 only, so alone they change nothing (COMBINED has them with POSE_FRESH)."""
 
 COMBINED: list[tuple[Condition, dict[Mode, tuple[Mode, Reason] | None]]] = [
@@ -135,8 +86,9 @@ COMBINED: list[tuple[Condition, dict[Mode, tuple[Mode, Reason] | None]]] = [
 """Conditions a rule needs together, and which rule wins when several could fire."""
 
 
-SINGLE_CASES = [pytest.param(mode, condition, outcome, id=f"{mode.name}-{condition!r}")
-                for mode, row in SINGLE.items() for condition, outcome in row.items()]
+SINGLE_CASES = [pytest.param(mode, condition, SINGLE[mode].get(condition, STAY),
+                             id=f"{mode.name}-{condition!r}")
+                for mode in Mode for condition in (C(0), *Condition)]
 COMBINED_CASES = [pytest.param(mode, conditions, outcome, id=f"{mode.name}-{conditions!r}")
                   for conditions, row in COMBINED for mode, outcome in row.items()]
 
@@ -146,9 +98,7 @@ def outcome_of(mode: Mode, conditions: Condition):
     return None if rule is None else (rule.to, rule.reason)
 
 
-def test_the_expectations_cover_every_mode_and_every_condition():
-    assert list(SINGLE) == list(Mode)
-    assert all(list(row) == [C(0), *Condition] for row in SINGLE.values())
+def test_the_combined_expectations_name_every_mode():
     assert all(list(row) == list(Mode) for _, row in COMBINED)
 
 
