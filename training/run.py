@@ -32,10 +32,7 @@ import json
 import math
 import platform
 import shlex
-import signal
-import threading
-import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,12 +43,12 @@ from schema import NON_NEGATIVE, POSITIVE, check_fields, param
 from schema.cli import command_args
 from training import td3
 from training.measurement import ObservationNoise
+from training.monitor import RETURN_WINDOW, Monitor, stop_on_interrupt
 from training.presets import PRESETS
 from training.randomisation import Randomisation
 from training.symmetry import mirror_group
 from training.task_config import FloorContact, Task, TaskConfig
 from training.tasks import QuadEnv
-from training.validation import Validations
 from training.vector import QuadVectorEnv
 
 ALGOS = ("td3", "ddpg")
@@ -82,8 +79,6 @@ MOCAP_POSITION_SIGMA_M = 0.0005
 MOCAP_ATTITUDE_SIGMA_RAD = math.radians(0.2)
 """`mocap_noise=True`: the motion-capture noise of `quad simulate --mocap-noise` (σ 0.5 mm, 0.2°)."""
 
-RETURN_WINDOW = 100
-"""Episodes in the running mean of the return (progress bar, episodes.png, summary)."""
 STEP_WINDOW = 1000
 """Time steps in the moving mean of steps.png."""
 
@@ -282,38 +277,28 @@ def time_scale(options: RunOptions) -> float:
     return 1.0 if options.control_period_s is None else SPEC_PERIOD_S / options.control_period_s
 
 
+SHARED_WITH_TASK = tuple(f.name for f in fields(RunOptions)
+                         if f.name != "task" and f.name in {t.name for t in fields(TaskConfig)})
+"""RunOptions fields that are TaskConfig fields too: passed on under their name when given."""
+
+
 def task_config(options: RunOptions) -> TaskConfig:
-    """SPEC §6's task with the run's options over it."""
-    overrides: dict[str, Any] = dict(layout=options.layout, vehicle=options.vehicle,
-                                     estimated_velocities=options.estimated_velocities,
-                                     runtime_estimator=options.runtime_estimator)
+    """SPEC §6's task with the run's options over it: the shared fields as they are, the rest
+    translated (randomise, mocap_noise, latency_ticks, trim_in_training; a control period
+    scales the step counts)."""
+    overrides: dict[str, Any] = {name: getattr(options, name) for name in SHARED_WITH_TASK
+                                 if getattr(options, name) is not None}
     if options.control_period_s is not None:
         spec, scale = TaskConfig.for_task(options.task), time_scale(options)
-        overrides.update(control_period_s=options.control_period_s,
-                         episode_steps=round(spec.episode_steps * scale),
+        overrides.update(episode_steps=round(spec.episode_steps * scale),
                          target_period_steps=round(spec.target_period_steps * scale))
-    if options.reward is not None:
-        overrides["reward"] = options.reward
     if options.randomise:
         overrides["randomisation"] = randomisation(options.randomise)
-    if options.smoothness:
-        overrides["smoothness"] = options.smoothness
     if options.target_z_m is not None:
         overrides["target_z_m"] = tuple(float(z) for z in options.target_z_m)
-    if options.floor is not None:
-        overrides["floor"] = options.floor
-    if options.start_z_m is not None:
-        overrides["start_z_m"] = options.start_z_m
-    if options.delta_limit_m is not None:
-        overrides["delta_limit_m"] = options.delta_limit_m
-    if options.integral_limit_m_s is not None:
-        overrides["integral_limit_m_s"] = options.integral_limit_m_s
-    if options.integral_radius_m is not None:
-        overrides["integral_radius_m"] = options.integral_radius_m
     if options.trim_in_training:
         overrides["target_trim"] = options.target_trim()
     if options.shaping_m:
-        overrides["shaping_m"] = options.shaping_m
         overrides["shaping_gamma"] = train_config(options).gamma
     if options.mocap_noise or options.latency_ticks:
         sigmas = (MOCAP_POSITION_SIGMA_M, MOCAP_ATTITUDE_SIGMA_RAD) if options.mocap_noise else (0.0, 0.0)
@@ -405,74 +390,6 @@ def versions() -> dict[str, str]:
     import torch
     return {"python": platform.python_version(), "numpy": np.__version__,
             "torch": torch.__version__, "gymnasium": gymnasium.__version__}
-
-
-# --- during training -------------------------------------------------------------------------------
-
-
-class Monitor:
-    """The train() callback: progress bar (steps/s, the live mean return), periodic
-    checkpoints, and a stop request (Ctrl-C, or a validation that meets the target when
-    `until_target`) honoured at the next step."""
-
-    def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
-                 show: bool | None, validate: bool = False, until_target: bool = False):
-        from tqdm import tqdm
-
-        self.out, self.metadata, self.every = out, metadata, every
-        self.next_checkpoint = every if every else math.inf
-        self.checkpoints: list[Path] = []
-        self.validation = Validations(out) if validate else None       # training.validation
-        self.until_target = until_target
-        self.stop = False
-        self.last_postfix, self.shown = 0.0, 0
-        self.bar = tqdm(total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True,
-                        disable=None if show is None else not show, mininterval=0.5)
-
-    def __call__(self, progress: td3.Progress) -> bool:
-        self.bar.update(progress.env_steps - self.shown)
-        self.shown = progress.env_steps
-        now = time.perf_counter()
-        if now - self.last_postfix > 0.5:
-            self.last_postfix = now
-            recent = progress.episode_returns[-RETURN_WINDOW:]
-            mean = f"{np.mean(recent):.1f}" if recent else "-"
-            episodes = len(progress.episode_returns)
-            self.bar.set_postfix_str(f"return{RETURN_WINDOW} {mean}, episodes {episodes}", refresh=False)
-        if progress.env_steps >= self.next_checkpoint:
-            path = self.out / "checkpoints" / f"step_{progress.env_steps}.pt"
-            # the running observation statistics are not in Progress; the networks' buffers hold them
-            td3.save_checkpoint(path, progress.state, env_steps=progress.env_steps, metadata=self.metadata)
-            self.checkpoints.append(path)
-            if self.validation is not None:
-                self.bar.write(self.validation.add(path, progress.env_steps))
-                if self.until_target and self.validation.rows[-1]["target_met"]:
-                    self.bar.write(f"target met at {progress.env_steps} steps: stopping (--until-target)")
-                    self.stop = True
-            while self.next_checkpoint <= progress.env_steps:
-                self.next_checkpoint += self.every
-        return self.stop
-
-    def close(self) -> None:
-        self.bar.close()
-
-
-class stop_on_interrupt:
-    """Within the block, Ctrl-C sets monitor.stop instead of raising (main thread only)."""
-
-    def __init__(self, monitor: Monitor):
-        self.monitor, self.previous = monitor, None
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            def handler(signum, frame):
-                self.monitor.stop = True
-            self.previous = signal.signal(signal.SIGINT, handler)
-        return self
-
-    def __exit__(self, *exc):
-        if self.previous is not None:
-            signal.signal(signal.SIGINT, self.previous)
 
 
 # --- after training -------------------------------------------------------------------------------
