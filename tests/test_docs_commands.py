@@ -287,6 +287,19 @@ def test_no_doc_links_outside_the_repository_or_narrates_history():
     assert not problems, "\n".join(problems)
 
 
+PACKAGE_PATH = re.compile(r"(?<![\w./<-])((?:sim|wire|estimation|policy|training|firmware_py|drivers|sitl|"
+                          r"sysid|discrepancy|tools|bench|tests|schema|systemd)/[\w/.-]*"
+                          r"\.(?:py|yaml|onnx|json|md|service))")
+
+
+def test_every_repository_file_the_docs_name_exists():
+    problems = [f"{path.relative_to(ROOT)}:{number}: no such file: {name}"
+                for path in doc_files()
+                for number, line in enumerate(path.read_text().splitlines(), start=1)
+                for name in PACKAGE_PATH.findall(line) if not (ROOT / name).exists()]
+    assert not problems, "\n".join(problems)
+
+
 def _slug(heading: str) -> str:
     """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
     return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
