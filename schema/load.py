@@ -21,7 +21,7 @@ import enum
 import math
 import os
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,9 +29,12 @@ from schema.errors import ConfigError, check_keys
 from schema.fields import Invalid, Param, choices_text, hints, spec, without_none
 
 
-def load(cls: type, data: Any, source: str, prefix: str = "") -> Any:
+def load(cls: type, data: Any, source: str, prefix: str = "",
+         readers: Mapping[str, Callable[[Any, str], Any]] | None = None) -> Any:
     """An instance of dataclass `cls` from the mapping `data` of file `source`; keys under
-    `prefix` in messages (e.g. "mocap.")."""
+    `prefix` in messages (e.g. "mocap."). `readers` read the named keys' values themselves,
+    as `reader(value, source)` (a union of sections, another module's format)."""
+    readers = readers or {}
     if not isinstance(data, Mapping):
         raise ConfigError(source, prefix.rstrip(".") or "<top level>", data, "must be a mapping")
     keyed = [f for f in dataclasses.fields(cls) if f.init and spec(f).from_file]
@@ -41,7 +44,9 @@ def load(cls: type, data: Any, source: str, prefix: str = "") -> Any:
     types = hints(cls)
     values = {}
     for f in keyed:
-        if f.name in data:
+        if f.name in readers:
+            values[f.name] = readers[f.name](data.get(f.name), source)
+        elif f.name in data:
             values[f.name] = _field(types[f.name], spec(f), data[f.name], source, prefix + f.name)
     return cls(**values)
 

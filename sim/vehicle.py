@@ -1,7 +1,8 @@
 """vehicle.yaml: the one file format for a vehicle (SPEC §3), loaded and validated.
 
 Every tool reads a vehicle through `load_vehicle`; a bad file fails here, naming the
-key and the file, rather than as a strange flight later.
+key and the file, rather than as a strange flight later. The fields carry their bounds
+and units (schema.param); `schema.load` reads them, the actuator by its `kind:`.
 """
 
 from __future__ import annotations
@@ -9,31 +10,57 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from schema.errors import ConfigError, check_keys, positive, read_yaml, real
+from schema import POSITIVE, ConfigError, Invalid, load, param, read_yaml
 from sim.effects import Effects, parse_effects
 
-VEHICLE_KEYS = ("name", "mass_kg", "arm_m", "inertia_kgm2", "gravity_mps2", "spin", "actuator")
+
+def _named(value: str) -> None:
+    if not value:
+        raise Invalid("must be a non-empty string")
+
+
+def _rotor_speed(value: float) -> None:
+    if value < 0:
+        raise Invalid("a rotor speed cannot be negative", value)
+
+
+def _thrust_poly(value: Any) -> tuple[float, float, float]:
+    if (not isinstance(value, (list, tuple)) or len(value) != 3
+            or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in value)):
+        raise Invalid("must be three finite numbers [c0, c1, c2]")
+    return tuple(float(c) for c in value)
+
+
+def _inertia(value: Any) -> tuple[float, float, float]:
+    if (not isinstance(value, (list, tuple)) or len(value) != 3
+            or not all(isinstance(i, (int, float)) and math.isfinite(i) and i > 0 for i in value)):
+        raise Invalid("must be three positive numbers [Ixx, Iyy, Izz]")
+    return tuple(float(i) for i in value)
+
+
+def _spin(value: Any) -> tuple[int, int, int, int]:
+    if not isinstance(value, (list, tuple)) or len(value) != 4 or any(s not in (1, -1) for s in value):
+        raise Invalid("must be four values, each +1 or -1")
+    if sum(value) != 0:
+        raise Invalid("two rotors must spin each way")
+    return tuple(int(s) for s in value)
 
 
 @dataclass(frozen=True)
 class RadSActuator:
     """Commands are rotor speeds [rad/s]: T_i = ct Ω_i², Q_i = cτ Ω_i²."""
 
-    thrust_coeff: float
-    """ct [N/(rad/s)²]."""
-    torque_coeff: float
-    """cτ [N m/(rad/s)²]."""
-    min: float
-    """Lowest command the motor accepts [rad/s]."""
-    max: float
-    """Highest command the motor accepts [rad/s]."""
+    thrust_coeff: float = param(**POSITIVE, unit="N/(rad/s)²", doc="ct")
+    torque_coeff: float = param(**POSITIVE, unit="N m/(rad/s)²", doc="cτ")
+    min: float = param(check=_rotor_speed, unit="rad/s", doc="lowest command the motor accepts")
+    max: float = param(unit="rad/s", doc="highest command the motor accepts")
     kind: str = "rad_s"
 
     def thrust(self, cmd: np.ndarray) -> np.ndarray:
@@ -52,14 +79,12 @@ class RadSActuator:
 class ThrustPolyActuator:
     """Normalised or PWM commands m: T_i = c0 + c1 m + c2 m², Q_i = k T_i."""
 
-    thrust_poly: tuple[float, float, float]
-    """(c0 [N], c1 [N/unit], c2 [N/unit²])."""
-    torque_per_thrust_m: float
-    """k [m]: yaw reaction torque per newton of thrust."""
-    min: float
-    """Lowest command [actuator unit]."""
-    max: float
-    """Highest command [actuator unit]."""
+    thrust_poly: tuple[float, float, float] = param(parse=_thrust_poly, unit="N, N/unit, N/unit²",
+                                                    doc="(c0, c1, c2)")
+    torque_per_thrust_m: float = param(**POSITIVE, unit="m",
+                                       doc="k: yaw reaction torque per newton of thrust")
+    min: float = param(unit="actuator unit", doc="lowest command")
+    max: float = param(unit="actuator unit", doc="highest command")
     kind: str = "thrust_poly"
 
     def thrust(self, cmd: np.ndarray) -> np.ndarray:
@@ -87,21 +112,18 @@ Actuator = RadSActuator | ThrustPolyActuator
 class Vehicle:
     """The parameters of one quadcopter, as in vehicle.yaml (SPEC §3)."""
 
-    name: str
-    mass_kg: float
-    """Total take-off mass."""
-    arm_m: float
-    """Distance of each rotor to the body x and y axes."""
-    inertia_kgm2: tuple[float, float, float]
-    """Diagonal Ixx, Iyy, Izz of the nominal model."""
-    gravity_mps2: float
-    spin: tuple[int, int, int, int]
-    """Spin seen from above per motor, +1 counter-clockwise (SPEC §2 motor order)."""
-    actuator: Actuator
+    name: str = param(allow_empty=True, check=_named, doc="the vehicle's name")
+    mass_kg: float = param(**POSITIVE, unit="kg", doc="total take-off mass")
+    arm_m: float = param(**POSITIVE, unit="m", doc="distance of each rotor to the body x and y axes")
+    inertia_kgm2: tuple[float, float, float] = param(parse=_inertia, unit="kg m²",
+                                                     doc="diagonal Ixx, Iyy, Izz of the nominal model")
+    gravity_mps2: float = param(**POSITIVE, unit="m/s²", doc="gravitational acceleration")
+    spin: tuple[int, int, int, int] = param(parse=_spin, doc="spin seen from above per motor, +1 "
+                                                             "counter-clockwise (SPEC §2 motor order)")
+    actuator: Actuator = param(doc="how commands become thrust and torque (rad_s or thrust_poly)")
     effects: Effects = field(default_factory=Effects)
     """Extensions of the nominal model (SPEC §5); empty = nominal."""
-    source: str = "<memory>"
-    """Where the vehicle was read from, for error messages."""
+    source: str = param("<memory>", from_file=False, doc="where the vehicle was read from, for messages")
 
     def hover_command(self) -> float:
         """The per-motor command whose thrust carries the vehicle's weight."""
@@ -135,43 +157,23 @@ class Vehicle:
         return hashlib.sha256(self.canonical_yaml().encode()).hexdigest()
 
 
+ACTUATORS = {"rad_s": RadSActuator, "thrust_poly": ThrustPolyActuator}
+"""The actuator models by their `kind:`."""
+
+
 def _parse_actuator(data: Any, source: str) -> Actuator:
     if not isinstance(data, Mapping):
         raise ConfigError(source, "actuator", data, "must be a mapping")
     kind = data.get("kind")
-    common = ("kind", "min", "max")
-    if kind == "rad_s":
-        keys = common + ("thrust_coeff", "torque_coeff")
-        check_keys(data, keys, keys, source, "actuator.")
-        actuator: Actuator = RadSActuator(
-            thrust_coeff=positive(data, "thrust_coeff", source, "actuator."),
-            torque_coeff=positive(data, "torque_coeff", source, "actuator."),
-            min=real(data, "min", source, "actuator."),
-            max=real(data, "max", source, "actuator."),
-        )
-        if actuator.min < 0:
-            raise ConfigError(source, "actuator.min", actuator.min, "a rotor speed cannot be negative")
-    elif kind == "thrust_poly":
-        keys = common + ("thrust_poly", "torque_per_thrust_m")
-        check_keys(data, keys, keys, source, "actuator.")
-        poly = data["thrust_poly"]
-        if (not isinstance(poly, (list, tuple)) or len(poly) != 3
-                or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in poly)):
-            raise ConfigError(source, "actuator.thrust_poly", poly,
-                              "must be three finite numbers [c0, c1, c2]")
-        actuator = ThrustPolyActuator(
-            thrust_poly=tuple(float(c) for c in poly),
-            torque_per_thrust_m=positive(data, "torque_per_thrust_m", source, "actuator."),
-            min=real(data, "min", source, "actuator."),
-            max=real(data, "max", source, "actuator."),
-        )
+    if not isinstance(kind, str) or kind not in ACTUATORS:
+        raise ConfigError(source, "actuator.kind", kind, "must be 'rad_s' or 'thrust_poly'")
+    actuator = load(ACTUATORS[kind], data, source, "actuator.")
+    if isinstance(actuator, ThrustPolyActuator):
         c0, c1, c2 = actuator.thrust_poly
         slopes = (c1 + 2 * c2 * actuator.min, c1 + 2 * c2 * actuator.max)
         if min(slopes) < 0 or max(slopes) <= 0:
-            raise ConfigError(source, "actuator.thrust_poly", list(poly),
+            raise ConfigError(source, "actuator.thrust_poly", list(data["thrust_poly"]),
                               "thrust must increase with the command over [min, max]")
-    else:
-        raise ConfigError(source, "actuator.kind", kind, "must be 'rad_s' or 'thrust_poly'")
     if actuator.min >= actuator.max:
         raise ConfigError(source, "actuator.min", actuator.min,
                           f"must be below actuator.max ({actuator.max})")
@@ -182,30 +184,8 @@ def parse_vehicle(data: Any, source: str = "<memory>") -> Vehicle:
     """Validate plain YAML data as a vehicle; errors name the key and `source`."""
     if not isinstance(data, Mapping):
         raise ConfigError(source, "<top level>", type(data).__name__, "a vehicle file must be a mapping")
-    check_keys(data, VEHICLE_KEYS + ("effects",), VEHICLE_KEYS, source)
-    name = data["name"]
-    if not isinstance(name, str) or not name:
-        raise ConfigError(source, "name", name, "must be a non-empty string")
-    inertia = data["inertia_kgm2"]
-    if (not isinstance(inertia, (list, tuple)) or len(inertia) != 3
-            or not all(isinstance(i, (int, float)) and math.isfinite(i) and i > 0 for i in inertia)):
-        raise ConfigError(source, "inertia_kgm2", inertia, "must be three positive numbers [Ixx, Iyy, Izz]")
-    spin = data["spin"]
-    if not isinstance(spin, (list, tuple)) or len(spin) != 4 or any(s not in (1, -1) for s in spin):
-        raise ConfigError(source, "spin", spin, "must be four values, each +1 or -1")
-    if sum(spin) != 0:
-        raise ConfigError(source, "spin", spin, "two rotors must spin each way")
-    return Vehicle(
-        name=name,
-        mass_kg=positive(data, "mass_kg", source),
-        arm_m=positive(data, "arm_m", source),
-        inertia_kgm2=tuple(float(i) for i in inertia),
-        gravity_mps2=positive(data, "gravity_mps2", source),
-        spin=tuple(int(s) for s in spin),
-        actuator=_parse_actuator(data["actuator"], source),
-        effects=parse_effects(data.get("effects") or {}, source),
-        source=source,
-    )
+    readers = {"actuator": _parse_actuator, "effects": lambda raw, src: parse_effects(raw or {}, src)}
+    return replace(load(Vehicle, data, source, readers=readers), source=source)
 
 
 def load_vehicle(path: str | Path) -> Vehicle:

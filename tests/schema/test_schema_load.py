@@ -122,3 +122,16 @@ def test_the_bounds_are_inclusive_unless_open():
     assert load(Outer, {"name": "n", "share": 0.1, "margin_m": 0, "limit": 2.0}, "f").share == 0.1
     with pytest.raises(ConfigError, match="must be positive"):
         load(Outer, {"name": "n", "limit": 0.0}, "f")
+
+
+def test_a_reader_reads_its_key_itself_with_the_file_s_name():
+    seen = []
+
+    def reader(raw, source):
+        seen.append((raw, source))
+        return Inner(rate_hz=float(raw["hz"]))
+
+    got = load(Outer, {"name": "n", "inner": {"hz": 5}}, "f.yaml", readers={"inner": reader})
+    assert got.inner == Inner(rate_hz=5.0) and seen == [({"hz": 5}, "f.yaml")]
+    with pytest.raises(ConfigError, match="inner.hz = 1: unknown key"):
+        load(Outer, {"name": "n", "inner": {"hz": 1}}, "f.yaml")
