@@ -425,3 +425,13 @@ def test_the_documented_hover_evaluation_runs_on_two_episodes(tmp_path):
 def test_the_documented_inertia_command_runs(tmp_path):
     command = _doc_command("quad", "sysid", "inertia")
     assert "Izz" in _run(_into(command.argv, tmp_path)).stdout or list(tmp_path.iterdir())
+
+
+def test_the_documented_testbench_commands_run_one_after_the_other(tmp_path):
+    make = _doc_command("quad", "sysid", "make-testbench")
+    fit = _doc_command("quad", "sysid", "testbench")
+    _run(_into(make.argv, tmp_path))
+    written = Path(make.argv[make.argv.index("--out") + 1]).name
+    argv = [str(tmp_path / written) if a == make.argv[make.argv.index("--out") + 1] else a
+            for a in _into(fit.argv, tmp_path)]
+    assert "ct" in _run(argv).stdout
