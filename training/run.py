@@ -32,14 +32,14 @@ import json
 import math
 import platform
 import shlex
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from policy.observation import LAYOUTS, TargetTrim
-from schema import NON_NEGATIVE, POSITIVE, check_fields, param
+from schema import NON_NEGATIVE, POSITIVE, check_fields, param, to_plain
 from schema.cli import command_args
 from training import td3
 from training.measurement import ObservationNoise
@@ -344,7 +344,7 @@ def task_metadata(config: TaskConfig, env) -> dict[str, Any]:
     if config.runtime_estimator:        # the tuning it learned on, for the runtime to compare
         from estimation.estimator import EstimatorConfig
 
-        out["estimator_config"] = asdict(EstimatorConfig())
+        out["estimator_config"] = to_plain(EstimatorConfig())
     return out
 
 
@@ -483,8 +483,8 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     out = Path(out)
     env, config, metadata = build(options)
     prepare_out(out, overwrite)
-    record = {"command": command_line(options, out), "options": asdict(options),
-              "task_config": metadata["task_config"], "train_config": asdict(config),
+    record = {"command": command_line(options, out), "options": to_plain(options),
+              "task_config": metadata["task_config"], "train_config": to_plain(config),
               "metadata": {k: v for k, v in metadata.items() if k != "task_config"}, "versions": versions()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
 
