@@ -63,8 +63,9 @@ class Param:
     from_file: bool = True
     """False: not a key of the file (set by the program, e.g. the file's name)."""
     flag: str | None = None
-    """The command-line option's name where it is not --field-name (kept as an alias)."""
-    cli: Mapping[str, Any] | None = None
+    """An older option name (without dashes), kept beside --field-name and written into
+    recorded commands (schema.cli)."""
+    cli: Mapping[str, Any] | bool | None = None
     """Extra argparse keywords (metavar, nargs, const, …); `False` leaves the field off the command line."""
     pinned: bool = False
     """Always written into a recorded command line, even at its default."""
@@ -121,7 +122,7 @@ def param(default: Any = MISSING, *, default_factory: Callable[[], Any] | Any = 
           high_open: bool = False,
           unit: str = "", doc: str = "", choices: tuple[Any, ...] | None = None, allow_empty: bool = False,
           check: Callable[[Any], None] | None = None, parse: Callable[[Any], Any] | None = None,
-          from_file: bool = True, flag: str | None = None, cli: Mapping[str, Any] | None = None,
+          from_file: bool = True, flag: str | None = None, cli: Mapping[str, Any] | bool | None = None,
           pinned: bool = False) -> Any:
     """A dataclass field with a default (or none: required) and what it accepts (`Param`)."""
     meta = {KEY: Param(low, high, low_open, high_open, unit, doc, None if choices is None else tuple(choices),
