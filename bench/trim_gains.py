@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,7 @@ from _common import cpu_name  # noqa: E402
 from _common import parser as bench_parser  # noqa: E402
 
 from policy.observation import TargetTrim  # noqa: E402
-from training.evaluate import open_setup, run_position_policy, trajectory_report  # noqa: E402
+from training.evaluate import open_setup, run_position_policy, trajectory_report, with_trim  # noqa: E402
 from training.validation import Validation, flight_score, validation_trajectories  # noqa: E402
 
 SEED = 8_000_003
@@ -74,7 +73,7 @@ def main() -> int:
     figures: dict[str, float] = {}
     for text in args.gains:
         kxy, kz = gain_pair(text)
-        setup = replace(base, target_trim=TargetTrim(kxy, kz, radius, limit))
+        setup = with_trim(base, TargetTrim(kxy, kz, radius, limit))
         for sensing in ("ideal", "trained"):
             flights = run_position_policy(setup, trajectories, sensing=sensing)
             row = summarise(np.array([flight_score(trajectory_report(f)) for f in flights]))

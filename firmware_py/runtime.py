@@ -42,6 +42,7 @@ from firmware_py.pose import PoseValidator
 from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler
 from firmware_py.supervisor import Mode, Supervisor, check_policy_matches
 from firmware_py.zenoh_link import ZenohLink, open_session
+from policy.metadata import PolicyMetadataError, left_to_consumer
 from policy.observation import ObservationBuilder
 from sim.errors import ConfigError, read_yaml
 from sim.vehicle import Vehicle, load_vehicle
@@ -64,31 +65,46 @@ estimator, σ 0.5 mm and 0.2°)."""
 # --- the controller slot ---------------------------------------------------------------------
 
 class PolicyController:
-    """The ONNX actor: observation in the layout its metadata names → action → rotor speeds."""
+    """The ONNX actor (SPEC §8 v2): SPEC §6's observation and the graph's state in → action →
+    rotor speeds. The graph builds the rest of its observation itself; an artifact that
+    leaves part of it to its consumer is refused (PolicyMetadataError naming what)."""
 
     def __init__(self, policy, control_period_s: float):
+        missing = left_to_consumer(policy.metadata)
+        if missing:
+            raise PolicyMetadataError(
+                f"{policy.path}: the graph leaves {'; '.join(missing)} to the code that flies it; "
+                f"`quad export-policy --upgrade {policy.path} --out NEW.onnx` writes its self-contained "
+                f"form (SPEC §8 v2)")
         self.policy = policy
         self.name = f"policy {policy.path}"
         self.observer = ObservationBuilder.from_metadata(policy.metadata, control_period_s)
+        self.state = policy.initial_state(1)
         self.action = np.zeros(4, np.float32)
         self._obs = None
+        self._trim = slice(policy.state_layout.index("trim_x"), policy.state_layout.index("trim_x") + 3) \
+            if "trim_x" in policy.state_layout else None
 
     def reset(self) -> None:
         self.observer.reset()
         self.action[:] = 0.0
+        self.state[:] = self.policy.state_init
 
     def observe(self, estimate: StateEstimate, target: np.ndarray) -> None:
         self._obs = self.observer.update(estimate, target, self.action)
 
     def act(self) -> np.ndarray:
-        self.action[:] = self.policy.act(self._obs)[0]
+        action, state = self.policy.step(self._obs, self.state if self.policy.state_dim else None)
+        self.action[:] = action[0]
+        if state is not None:
+            self.state[:] = state
         return self.policy.rotor_speeds(self.action)
 
     @property
     def trim_offset(self) -> list[float] | None:
         """How far the policy's set-point trim has moved the target [m] (None: not trimmed):
         the steady error the policy alone would leave, a sim-to-real figure worth watching."""
-        return self.observer.trim_offset[0].tolist() if self.observer.target_trim.enabled else None
+        return None if self._trim is None else self.state[0, self._trim].tolist()
 
 
 class PidController:
@@ -362,16 +378,15 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
         controller = PidController(vehicle, period)
     else:
         from policy.loader import load_policy
-        from policy.metadata import PolicyMetadataError
 
         try:
             policy = load_policy(config.policy)
+            metadata = policy.metadata
+            period = config.control_period_s or policy.control_period_s
+            controller = PolicyController(policy, period)
         except PolicyMetadataError as exc:
             raise ConfigError(config.source, "policy", str(config.policy), str(exc)) from None
-        metadata = policy.metadata
-        period = config.control_period_s or policy.control_period_s
         refusal = check_policy_matches(metadata, vehicle, config)
-        controller = PolicyController(policy, period)
     session = open_session(config.zenoh)
     resources: list = [session]
     try:

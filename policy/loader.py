@@ -1,9 +1,12 @@
 """Load an exported actor (SPEC §8) and run it: numpy and onnxruntime only.
 
-    policy = load_policy("policy/models/hover.onnx",
+    policy = load_policy("policy/models/position.onnx",
                          expected={"vehicle_sha256": sha, "control_period_s": 0.02})
-    action = policy.act(obs)             # [N, 4] in [-1, 1]
-    omega = policy.rotor_speeds(action)  # rad/s, the metadata's range
+    state = policy.initial_state(n)          # [N, S]; S = 0 for a stateless policy
+    action, state = policy.step(obs, state)  # obs [N, 15] (SPEC §6) → action [N, 4] in [-1, 1]
+    omega = policy.rotor_speeds(action)      # rad/s, the metadata's range
+
+`act(obs)` is `step` for a policy without state.
 """
 
 from __future__ import annotations
@@ -29,10 +32,38 @@ class Policy:
         self.action_low_rad_s: float = metadata["action_low_rad_s"]
         self.action_high_rad_s: float = metadata["action_high_rad_s"]
         self.control_period_s: float = metadata["control_period_s"]
+        self.state_layout: tuple[str, ...] = metadata["state_layout"]
+        self.state_dim = len(self.state_layout)
+        self.state_init = np.asarray(metadata["state_init"], np.float32)
         self._one = np.zeros((1, self.obs_dim), np.float32)   # the per-tick input, reused
+        self._outputs = ("action", "state_next") if self.state_dim else ("action",)
+
+    def initial_state(self, n: int = 1) -> np.ndarray:
+        """The state at arming [n, state_dim] (metadata state_init)."""
+        return np.tile(self.state_init, (n, 1))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions [N, 4] in [-1, 1] for observations [N, obs_dim] or one [obs_dim]."""
+        """Actions [N, 4] in [-1, 1] for observations [N, obs_dim] or one [obs_dim] (a policy
+        without state; one with state runs through `step`)."""
+        if self.state_dim:
+            raise ValueError(f"{self.path}: the policy carries state ({','.join(self.state_layout)}): "
+                             f"run it with step(obs, state)")
+        return self.step(obs, None)[0]
+
+    def step(self, obs: np.ndarray, state: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(action [N, 4], state_next [N, state_dim]) for observations [N, obs_dim] and the state
+        the previous step returned (`initial_state` at arming); state is None without state."""
+        feed = {"obs": self._observations(obs)}
+        if self.state_dim:
+            state = np.asarray(state, np.float32)
+            if state.shape != (feed["obs"].shape[0], self.state_dim):
+                raise ValueError(f"state shape {state.shape}: the policy carries [N, {self.state_dim}] "
+                                 f"({','.join(self.state_layout)})")
+            feed["state"] = state
+        out = self.session.run(self._outputs, feed)
+        return out[0], (out[1] if self.state_dim else None)
+
+    def _observations(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)
         if obs.ndim == 1:
             obs = obs[None]
@@ -41,10 +72,8 @@ class Policy:
                              f"({','.join(self.obs_layout)})")
         if obs.shape[0] == 1:
             np.copyto(self._one, obs)
-            feed = self._one
-        else:
-            feed = np.ascontiguousarray(obs, np.float32)
-        return self.session.run(("action",), {"obs": feed})[0]
+            return self._one
+        return np.ascontiguousarray(obs, np.float32)
 
     def rotor_speeds(self, action: np.ndarray) -> np.ndarray:
         """Ω = low + (a + 1)/2 · (high − low), a clipped to [-1, 1] (NaN stays NaN)."""
@@ -61,16 +90,19 @@ def session_options() -> ort.SessionOptions:
     return options
 
 
-def load_policy(path: str | Path, expected: dict[str, Any] | None = None) -> Policy:
+def load_policy(path: str | Path, expected: dict[str, Any] | None = None,
+                model: bytes | None = None) -> Policy:
     """Open `path`, check its graph and metadata (PolicyMetadataError names the key) and,
     given the runtime's `expected` values (e.g. vehicle_sha256, control_period_s,
-    obs_layout), refuse a mismatch (PolicyMismatchError names key, expected and actual)."""
+    obs_layout), refuse a mismatch (PolicyMismatchError names key, expected and actual).
+    model: the serialised graph itself (then `path` only names it in messages)."""
     path = Path(path)
     source = str(path)
-    if not path.is_file():
+    if model is None and not path.is_file():
         raise PolicyFileError(f"{source}: no such policy file")
     try:
-        session = ort.InferenceSession(source, session_options(), providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(source if model is None else model, session_options(),
+                                       providers=["CPUExecutionProvider"])
     except Exception as exc:     # onnxruntime's own classes (InvalidProtobuf, Fail, …), not RuntimeError
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise PolicyFileError(f"{source}: not an ONNX model onnxruntime can load ({reason})") from None
@@ -79,12 +111,21 @@ def load_policy(path: str | Path, expected: dict[str, Any] | None = None) -> Pol
     except PolicyMetadataError as exc:
         raise PolicyMetadataError(f"{source}: {exc}") from None
     inputs, outputs = session.get_inputs(), session.get_outputs()
-    if [i.name for i in inputs] != ["obs"] or [o.name for o in outputs] != ["action"]:
-        raise PolicyMetadataError(f"{source}: the graph must take 'obs' and give 'action' (it takes "
-                                  f"{[i.name for i in inputs]}, gives {[o.name for o in outputs]})")
-    if inputs[0].type != "tensor(float)" or outputs[0].type != "tensor(float)":
-        raise PolicyMetadataError(f"{source}: obs and action must be float32 "
-                                  f"({inputs[0].type}, {outputs[0].type})")
+    stateful = bool(metadata["state_layout"])
+    want_in, want_out = (["obs", "state"], ["action", "state_next"]) if stateful else (["obs"], ["action"])
+    if [i.name for i in inputs] != want_in or [o.name for o in outputs] != want_out:
+        why = " (metadata state_layout names its state)" if stateful else ""
+        raise PolicyMetadataError(f"{source}: the graph must take {want_in} and give {want_out}{why}; "
+                                  f"it takes {[i.name for i in inputs]}, gives {[o.name for o in outputs]}")
+    if any(t.type != "tensor(float)" for t in (*inputs, *outputs)):
+        raise PolicyMetadataError(f"{source}: every input and output must be float32 "
+                                  f"({[t.type for t in (*inputs, *outputs)]})")
+    if stateful:
+        size = len(metadata["state_layout"])
+        shapes = (inputs[1].shape, outputs[1].shape)
+        if any(len(shape) != 2 or shape[1] != size for shape in shapes):
+            raise PolicyMetadataError(f"{source}: metadata state_layout has {size} names but the graph's "
+                                      f"state and state_next are {shapes[0]}, {shapes[1]}")
     obs_shape, action_shape = inputs[0].shape, outputs[0].shape
     if len(obs_shape) != 2 or obs_shape[1] != len(metadata["obs_layout"]):
         raise PolicyMetadataError(f"{source}: metadata obs_layout has {len(metadata['obs_layout'])} names "

@@ -3,15 +3,25 @@
 No onnxruntime and no training library, so the exporter checks what it writes with the
 same code that the runtime uses to check what it loads. The observation names come from
 the one observation spec, `policy.observation` (numpy only).
+
+A self-contained artifact (SPEC §8 v2) takes SPEC §6's observation and builds the rest in
+its graph; `in_graph` names what it builds, `state_layout` and `state_init` the state it
+carries from tick to tick. `left_to_consumer` says what an artifact without them would
+leave to the code that flies it.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from typing import Any
 
-from policy.observation import GROUPS, TargetTrim
+from policy.observation import GROUPS, TargetTrim, layout, task_config_of
+
+SPEC15_NAMES = layout("spec15").names
+IN_GRAPH = ("layout", "delta_limit", "target_trim", "int_err", "prev_action")
+"""What metadata `in_graph` may name: the parts of the observation a graph builds itself."""
 
 REQUIRED_KEYS = ("obs_layout", "action_low_rad_s", "action_high_rad_s", "control_period_s", "task",
                  "reward", "vehicle_sha256", "train_steps", "seed", "producer_version")
@@ -85,9 +95,50 @@ def parse_metadata(meta: dict[str, str]) -> dict[str, Any]:
             TargetTrim.from_value(meta["target_trim"])
         except (TypeError, ValueError) as error:
             raise PolicyMetadataError(f"metadata target_trim: {error}") from None
+    out |= _state(meta)
+    in_graph = tuple(part.strip() for part in meta.get("in_graph", "").split(",") if part.strip())
+    unknown = [part for part in in_graph if part not in IN_GRAPH]
+    if unknown:
+        raise PolicyMetadataError(f"metadata in_graph names {unknown} (known: {', '.join(IN_GRAPH)})")
+    out["in_graph"] = in_graph
     if not re.fullmatch(r"[0-9a-f]{64}", meta["vehicle_sha256"]):
         raise PolicyMetadataError(f"metadata vehicle_sha256 = {meta['vehicle_sha256']!r} is not a "
                                   f"lower-case hex SHA-256")
+    return out
+
+
+def _state(meta: dict[str, str]) -> dict[str, Any]:
+    """state_layout as a tuple of names and state_init as floats (zeros unless given)."""
+    names = tuple(n.strip() for n in meta.get("state_layout", "").split(",") if n.strip())
+    if len(set(names)) != len(names):
+        raise PolicyMetadataError(f"metadata state_layout repeats a name: {meta['state_layout']!r}")
+    init: Any = [0.0] * len(names)
+    if "state_init" in meta:
+        try:
+            init = json.loads(meta["state_init"])
+        except ValueError:
+            raise PolicyMetadataError(f"metadata state_init = {meta['state_init']!r} is not JSON") from None
+        if not (isinstance(init, list) and len(init) == len(names)
+                and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                        for v in init)):
+            raise PolicyMetadataError(f"metadata state_init = {meta['state_init']!r}: must be a list of "
+                                      f"{len(names)} finite numbers (one per state_layout name)")
+    return {"state_layout": names, "state_init": tuple(float(v) for v in init)}
+
+
+def left_to_consumer(meta: dict[str, Any]) -> list[str]:
+    """What of the policy's observation the graph leaves to the code that flies it (parsed
+    metadata): [] for a self-contained artifact (SPEC §8 v2), which takes SPEC §6's 15
+    values alone."""
+    in_graph = set(meta.get("in_graph", ()))
+    out = []
+    if tuple(meta["obs_layout"]) != SPEC15_NAMES:
+        out.append(f"the observation layout {','.join(meta['obs_layout'])} (SPEC §6 is "
+                   f"{','.join(SPEC15_NAMES)})")
+    if float(task_config_of(meta).get("delta_limit_m", 0.0) or 0.0) > 0 and "delta_limit" not in in_graph:
+        out.append("the Δ length limit (task_config delta_limit_m)")
+    if TargetTrim.from_value(meta.get("target_trim")).enabled and "target_trim" not in in_graph:
+        out.append("the set-point trim (target_trim)")
     return out
 
 

@@ -282,7 +282,8 @@ def resolve_layout(spec: str | Sequence[str] | Layout) -> Layout:
     return layout(spec)
 
 
-def _task_config(metadata: dict[str, Any]) -> dict[str, Any]:
+def task_config_of(metadata: dict[str, Any]) -> dict[str, Any]:
+    """A policy metadata's task_config as a mapping ({} if absent or not a JSON object)."""
     raw = metadata.get("task_config")
     if isinstance(raw, dict):
         return raw
@@ -348,17 +349,23 @@ class ObservationBuilder:
     def from_metadata(cls, metadata: dict[str, Any], control_period_s: float | None = None,
                       n: int = 1) -> ObservationBuilder:
         """The builder a policy's metadata asks for: its obs_layout, its period (unless the
-        runtime runs another), its integral, Δ limit and trim and, for the hover task, the rig."""
-        task_config = _task_config(metadata)
+        runtime runs another), its integral, Δ limit and trim unless its graph applies them
+        (metadata in_graph) and, for the hover task, the rig."""
+        task_config = task_config_of(metadata)
+        in_graph = metadata.get("in_graph", ())
+        if isinstance(in_graph, str):
+            in_graph = tuple(part.strip() for part in in_graph.split(","))
         period = control_period_s if control_period_s is not None else float(metadata["control_period_s"])
         rig = None
         if str(metadata.get("task", "")) == "hover":
             rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
         limit = float(task_config.get("integral_limit_m_s", DEFAULT_INTEGRAL_LIMIT_M_S))
+        cap = float(task_config.get("delta_limit_m", 0.0))
+        trim = TargetTrim.from_value(metadata.get("target_trim"))
         return cls(metadata["obs_layout"], period, n, integral_limit_m_s=limit,
                    integral_radius_m=float(task_config.get("integral_radius_m", 0.0)),
-                   delta_limit_m=float(task_config.get("delta_limit_m", 0.0)),
-                   target_trim=TargetTrim.from_value(metadata.get("target_trim")), rig_position=rig)
+                   delta_limit_m=0.0 if "delta_limit" in in_graph else cap,
+                   target_trim=None if "target_trim" in in_graph else trim, rig_position=rig)
 
     def reset(self, index=None) -> None:
         """Vehicles `index` (None: all) start as a training episode starts: no integral, no trim."""

@@ -25,7 +25,6 @@ import argparse
 import json
 import math
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from policy.observation import TargetTrim
@@ -96,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         if pid or args.task != "position":
             raise ValueError("--trim trims a position policy's target")
         trim = TargetTrim.from_gains(args.trim, args.trim_radius, args.trim_limit)
-        setup = replace(setup, target_trim=trim)
+        setup = evaluate.with_trim(setup, trim)
     for warning in setup.warnings:
         print(f"warning: {warning}")
     clock = time.perf_counter()

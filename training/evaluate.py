@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -107,6 +107,21 @@ def open_setup(task: str, policy_path: str | Path | None, vehicle_path: str | Pa
                  meta["vehicle_sha256"] == vehicle.sha256(), trim)
 
 
+def with_trim(setup: Setup, trim: TargetTrim) -> Setup:
+    """The setup flying its policy with `trim` instead of its own target_trim: a self-contained
+    policy's graph rebuilt around the same actor (training.export.rewrapped)."""
+    policy = setup.policy
+    if policy.metadata.get("in_graph"):                 # the trim is part of the graph
+        import onnx
+
+        from training.export import rewrapped, set_metadata
+
+        model, meta = rewrapped(onnx.load(str(policy.path)), trim)
+        set_metadata(model, meta)
+        policy = load_policy(policy.path, model=model.SerializeToString())
+    return replace(setup, policy=policy, target_trim=trim)
+
+
 def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: Any) -> TaskConfig:
     """The task as the policy was trained on it (layout, period, integral clip), on the
     evaluation vehicle, no randomisation; the training's measurement chain if `sensing` is
@@ -114,13 +129,14 @@ def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: An
     if sensing not in SENSING:
         raise ValueError(f"sensing {sensing!r}: must be one of {', '.join(SENSING)}")
     env, policy = setup.trained_config, setup.policy
+    in_graph = policy.metadata.get("in_graph", ())
     kw: dict[str, Any] = dict(vehicle=setup.vehicle_path,
                               layout=layout_from_names(",".join(policy.obs_layout)).name,
                               control_period_s=policy.control_period_s)
     for key in ("integral_limit_m_s", "integral_radius_m", "delta_limit_m", "substeps"):
-        if key in env:
+        if key in env and not (key == "delta_limit_m" and "delta_limit" in in_graph):
             kw[key] = env[key]
-    kw["target_trim"] = setup.target_trim
+    kw["target_trim"] = TargetTrim() if "target_trim" in in_graph else setup.target_trim
     if sensing == "trained":
         for key in ("noise", "estimated_velocities", "velocity_filter_tau_s", "runtime_estimator"):
             if key in env:
@@ -172,13 +188,15 @@ def run_hover(setup: Setup, episodes: int = 100, seed: int = 0, steps: int | Non
     fleet = Fleet(config, episodes)
     seeds = seed + np.arange(episodes)
     fleet.reset(np.arange(episodes), [vehicle_rngs(int(s)) for s in seeds])
+    policy_state = setup.policy.initial_state(episodes)
     euler = np.full((episodes, steps + 1, 3), np.nan)
     euler[:, 0] = rotations.to_euler(fleet.state[:, QUAT])
     ended = np.full(episodes, -1)
     clock = time.perf_counter()
     with np.errstate(all="ignore"):     # a terminated vehicle keeps tumbling, unobserved
         for k in range(1, steps + 1):
-            _, terminated, _ = fleet.step(setup.policy.act(fleet.observe()))
+            action, policy_state = setup.policy.step(fleet.observe(), policy_state)
+            _, terminated, _ = fleet.step(action)
             alive = ended < 0
             euler[alive, k] = rotations.to_euler(fleet.state[alive][:, QUAT])
             ended[alive & terminated] = k
@@ -261,6 +279,7 @@ def run_position_policy(setup: Setup, trajectories: list[Trajectory], seed: int 
     meas = np.zeros((ticks, n, 7))
     commands, targets = np.zeros((ticks, n, 4)), np.zeros((ticks, n, 3))
     completed = np.ones(n, bool)
+    policy_state = setup.policy.initial_state(n)
     clock = time.perf_counter()
     with np.errstate(all="ignore"):
         for k in range(ticks):
@@ -271,7 +290,7 @@ def run_position_policy(setup: Setup, trajectories: list[Trajectory], seed: int 
                 fleet.target[i] = trajectory.target(t[k])
             state = fleet.state
             out = fleet.terminated(state, rotations.to_euler(state[:, QUAT])) & active
-            action = setup.policy.act(fleet.observe())
+            action, policy_state = setup.policy.step(fleet.observe(), policy_state)
             states[k], meas[k], targets[k] = state, fleet.sensing.delayed()[:, :7], fleet.target
             commands[k] = action_to_command(action, fleet.cmd_low, fleet.cmd_high)
             completed[out] = False

@@ -1,20 +1,17 @@
 """Export a TD3 checkpoint's actor as the policy artifact of SPEC §8.
 
-The graph is written node by node from the actor's weights (no tracing): `obs` float32
+The actor's graph is written node by node from its weights (no tracing): `obs` float32
 [N, obs_dim] → (obs − mean) / std, clipped (only if the checkpoint normalises) → Gemm/ReLU
 layers → tanh → action scale and bias → `action` float32 [N, 4]. A mirror-symmetric actor
 (training.symmetry) runs its layers on the stacked mirror images and averages the answers. The batch axis is
 dynamic. `metadata_props` carry the keys of SPEC §8, checked with the runtime's own
 `policy.metadata.parse_metadata` before anything is written, plus the training config.
 
-example:
-  export-policy runs/hover/checkpoint.pt --out actor.onnx
-  export-policy CKPT --out actor.onnx --meta task=hover --meta control_period_s=0.02
+`tools.export_policy_cmd` is its command line.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 from dataclasses import asdict
 from importlib import metadata as importlib_metadata
@@ -26,8 +23,9 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from policy.metadata import parse_metadata
-from policy.observation import Layout, artifact_layout, layout_from_names
+from policy.observation import Layout, TargetTrim, artifact_layout, layout_from_names
 from sim.flightlog import same_file
+from training.artifact_graph import ObservationStage, inner_actor, self_contained
 from training.td3 import OBS_CLIP, Actor, load_checkpoint
 
 OPSET = 17          # onnxruntime ≥ 1.13 runs it (the Raspberry Pi's wheel included)
@@ -128,9 +126,10 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     """Write the checkpoint's actor (its Polyak-averaged target actor if `averaged`) to
     `out_path`. Metadata: the checkpoint's own, then `metadata` over it; train_steps, seed,
     producer_version, the training config and which actor (`exported_actor`) are added.
-    A policy trained on a layout without SPEC §6's absolute position (`relative…`) takes the
-    SPEC observation all the same (policy.observation.artifact_layout; its own layout in
-    `trained_obs_layout`), unless `native_layout`.
+    The artifact is self-contained (SPEC §8 v2, training.artifact_graph): it takes SPEC §6's
+    observation and builds its trained layout (`trained_obs_layout`) in the graph, with its
+    Δ limit, set-point trim and integral, unless `native_layout`: then the graph takes the
+    trained layout's values as they are.
     Raises ValueError (naming the key) if the result misses or breaks a SPEC §8 key,
     or if the actor's actions are not the [-1, 1] the artifact promises."""
     if same_file(out_path, checkpoint_path):
@@ -154,53 +153,53 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     if len(parsed["obs_layout"]) != obs_dim:
         raise ValueError(f"metadata obs_layout has {len(parsed['obs_layout'])} names but the actor "
                          f"takes {obs_dim} observations")
-    picks = None
     trained = known_layout(strings["obs_layout"])
-    if trained is not None and not native_layout:
+    if trained is None or native_layout:
+        model = actor_to_onnx(ckpt.actor)
+    else:
         widened, columns = artifact_layout(trained)
-        if widened != trained:
-            picks = columns
-            strings |= {"obs_layout": widened.obs_layout(), "trained_obs_layout": trained.obs_layout()}
-    model = actor_to_onnx(ckpt.actor, picks, len(strings["obs_layout"].split(",")))
-    set_metadata(model, strings)
+        model = actor_to_onnx(ckpt.actor, columns if widened != trained else None, widened.dim)
+        stage = ObservationStage.from_metadata(strings)
+        model = self_contained(model, stage)
+        strings |= stage.metadata()
+    return save_artifact(model, strings, out_path)
+
+
+def save_artifact(model: onnx.ModelProto, metadata: dict[str, str], out_path: str | Path) -> Path:
+    """Check `metadata` as the runtime will (policy.metadata.parse_metadata), set it, write."""
+    parse_metadata(metadata)
+    set_metadata(model, metadata)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     onnx.save(model, str(out_path))
     return out_path
 
 
-def parse_meta_args(items: list[str]) -> dict[str, str]:
-    meta = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--meta {item!r}: expected KEY=VALUE")
-        meta[key.strip()] = value
-    return meta
+def rewrapped(model: onnx.ModelProto,
+              trim: TargetTrim | None = None) -> tuple[onnx.ModelProto, dict[str, str]]:
+    """The self-contained artifact (SPEC §8 v2) of an artifact's actor, and its metadata: the
+    actor of a self-contained one, or the whole graph of one that leaves its observation to
+    the consumer, wrapped in the observation stage its metadata describes — with `trim`
+    instead of its own target_trim if given (an evaluation of other trim gains)."""
+    meta = {p.key: p.value for p in model.metadata_props}
+    meta.setdefault("trained_obs_layout", meta["obs_layout"])
+    stage = ObservationStage.from_metadata(meta, trim)
+    out = self_contained(inner_actor(model), stage)
+    for key in ("state_layout", "state_init", "in_graph"):
+        meta.pop(key, None)
+    meta |= stage.metadata()
+    if trim is not None:
+        meta["target_trim"] = as_text(trim.to_dict())
+    return out, meta
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", metavar="CKPT", help="checkpoint written by training (torch .pt)")
-    parser.add_argument("--out", required=True, metavar="ACTOR.onnx", help="the ONNX file to write")
-    parser.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE",
-                        help="set or override one metadata entry (repeatable), e.g. --meta task=hover")
-    parser.add_argument("--averaged", action="store_true",
-                        help="export the target actor (the Polyak average of the trained actor over "
-                             "its last ≈1/τ updates: smoother motor commands) instead of the actor")
-    parser.add_argument("--native-layout", action="store_true",
-                        help="take the training layout's values as they are; by default a policy "
-                             "trained without the absolute position (layout relative...) takes SPEC "
-                             "§6's 15 values and picks its own inside the graph")
-
-
-def run(args: argparse.Namespace) -> int:
-    path = export_policy(args.checkpoint, args.out, parse_meta_args(args.meta), averaged=args.averaged,
-                         native_layout=args.native_layout)
-    from policy.loader import load_policy
-    policy = load_policy(path)
-    meta = policy.metadata
-    print(f"{path}: obs [N, {policy.obs_dim}] ({','.join(policy.obs_layout)}) → action [N, 4], "
-          f"{meta['action_low_rad_s']:g}…{meta['action_high_rad_s']:g} rad/s every "
-          f"{meta['control_period_s']:g} s; task {meta['task']}, reward {meta['reward']}, "
-          f"{meta['train_steps']} steps, seed {meta['seed']}")
-    return 0
+def upgrade_policy(path: str | Path, out_path: str | Path) -> Path:
+    """Write the self-contained form of the artifact at `path` to `out_path` (same actor,
+    same metadata, the observation stage in the graph)."""
+    if same_file(out_path, path):
+        raise ValueError(f"--out {out_path}: is the policy itself; write the upgrade beside it")
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:        # onnx's DecodeError and friends
+        raise ValueError(f"{path}: not an ONNX model ({type(exc).__name__})") from None
+    return save_artifact(*rewrapped(model), out_path)

@@ -187,10 +187,13 @@ class Recorder:
         self.control_period_s, self.path, self.metadata = 0.02, "recorder", {}
         self.action, self.climb, self.seen = np.asarray(action, np.float32), climb, []
 
-    def act(self, obs):
+    def initial_state(self, n):
+        return None                  # no state: the evaluation builds the whole layout
+
+    def step(self, obs, state):
         self.seen.append(np.array(obs))
         action = self.action if len(self.seen) > self.climb else np.ones(4, np.float32)
-        return np.tile(action, (len(obs), 1))
+        return np.tile(action, (len(obs), 1)), state
 
 
 def recorder_setup(policy) -> evaluate.Setup:

@@ -57,24 +57,29 @@ def test_torch_and_onnxruntime_agree_within_1e_5_on_random_observations(tmp_path
                                      "u,v,w,phi,theta,psi,p,q,r,dx,dy,dz,z,ix,iy,iz"],
                          ids=["relative", "relative+alt+int_err"])
 def test_a_relative_policy_takes_the_spec_observation_and_picks_its_own_values(tmp_path, trained):
-    """SPEC §6's 15 values (then ix iy iz), the trained layout's picked inside the graph."""
+    """SPEC §6's 15 values; the trained layout's built (ix iy iz: zero on the first tick after
+    arming) and picked inside the graph."""
     path, actor = checkpoint(tmp_path, metadata=TASK_META | {"obs_layout": trained})
     policy = load_policy(export_policy(path, tmp_path / "actor.onnx", {}))
-    spec = LAYOUT + (",ix,iy,iz" if "ix" in trained else "")
-    assert policy.obs_layout == tuple(spec.split(",")) and policy.obs_dim == len(policy.obs_layout)
+    assert policy.obs_layout == tuple(LAYOUT.split(",")) and policy.obs_dim == 15
     assert policy.metadata["trained_obs_layout"] == trained
-    obs = np.random.default_rng(2).normal(0.0, 3.0, (500, policy.obs_dim)).astype(np.float32)
-    columns = [spec.split(",").index(name) for name in trained.split(",")]
+    integral = "ix" in trained
+    assert policy.state_layout == (("ix", "iy", "iz", "started") if integral else ())
+    obs = np.random.default_rng(2).normal(0.0, 3.0, (500, 15)).astype(np.float32)
+    widened = LAYOUT.split(",") + (["ix", "iy", "iz"] if integral else [])
+    full = np.concatenate([obs, np.zeros((500, 3), np.float32)], axis=1) if integral else obs
+    columns = [widened.index(name) for name in trained.split(",")]
     with torch.no_grad():
-        expected = actor(torch.from_numpy(obs[:, columns])).numpy()
-    assert np.abs(policy.act(obs) - expected).max() < 1e-5
-    ignored = np.setdiff1d(np.arange(policy.obs_dim), columns)
+        expected = actor(torch.from_numpy(full[:, columns])).numpy()
+    action, state = policy.step(obs, policy.initial_state(500))
+    assert np.abs(action - expected).max() < 1e-5
+    ignored = np.setdiff1d(np.arange(15), [c for c in columns if c < 15])
     moved = obs.copy()
     moved[:, ignored] += 100.0                                   # x, y (and z) do not matter
-    assert np.array_equal(policy.act(moved), policy.act(obs))
+    assert np.array_equal(policy.step(moved, policy.initial_state(500))[0], action)
     native = load_policy(export_policy(path, tmp_path / "native.onnx", {}, native_layout=True))
     assert native.obs_layout == tuple(trained.split(",")) and "trained_obs_layout" not in native.metadata
-    assert np.abs(native.act(obs[:, columns]) - expected).max() < 1e-5
+    assert native.state_dim == 0 and np.abs(native.act(full[:, columns]) - expected).max() < 1e-5
 
 
 def test_normalisation_is_in_the_graph_only_when_the_checkpoint_normalises(tmp_path):

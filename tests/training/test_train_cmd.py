@@ -135,7 +135,8 @@ def test_the_python_api_trains_a_single_env_with_robustness_options_and_records_
     done = run_training(options, tmp_path)
     assert done.result.env_steps == 400 and done.result.step_rewards.shape == (400, 1)
     meta = load_policy(done.actor).metadata
-    assert meta["reward"] == "type1" and meta["obs_layout"][-3:] == ("ix", "iy", "iz")
+    assert meta["reward"] == "type1" and meta["trained_obs_layout"].split(",")[-3:] == ["ix", "iy", "iz"]
+    assert meta["state_layout"] == ("ix", "iy", "iz", "started")      # the integral lives in the graph
     task = json.loads(meta["task_config"])
     assert task["estimated_velocities"] and task["noise"]["latency_ticks"] == 1
     assert task["randomisation"]["mass_rel"] == 0.1 and task["noise"]["position_sigma_m"] == 0.0005
