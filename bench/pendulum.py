@@ -1,6 +1,6 @@
 """External check: our TD3 on Gymnasium's Pendulum-v1 within 2·10⁴ environment steps.
 
-Issue 3 asks for a mean return ≥ −200 within 2·10⁴ steps; the RL Zoo's TD3 reference is
+The target is a mean return ≥ −200 within 2·10⁴ steps; the RL Zoo's TD3 reference is
 −152 ± 90 at 2·10⁴ steps (rl-baselines3-zoo, benchmark.md). The recipe is `PENDULUM`
 below, our own `training.td3` code with a configuration for this task (written out in
 full, so that tuning the quadcopter presets does not move it); `--preset NAME` runs a
@@ -37,7 +37,7 @@ from training.td3 import Actor, TD3Config, train
 
 ENV_ID = "Pendulum-v1"
 TARGET_RETURN = -200.0
-"""Issue 3: mean evaluation return at least this within STEPS."""
+"""The target: mean evaluation return at least this within STEPS."""
 STEPS = 20_000
 EVAL_SEED_BASE = 10_000
 

@@ -14,7 +14,7 @@ weights are zero but for a hover bias, so it flies open loop at hover and the ru
 short by a crash (an ONNX graph's cost does not depend on its weights). `--policy pid` times
 the PID baseline instead. `spin_jitter_p99_ms` / `sleep_jitter_p99_ms`: the scheduler alone,
 with and without its final 0.2 ms spin, 2000 ticks at 5 ms each — whether the spin helps.
-Targets (issue 4): compute p50 ≤ 0.2 ms, p99 ≤ 0.5 ms, jitter p99 ≤ 1 ms, no missed deadline.
+Targets: compute p50 ≤ 0.2 ms, p99 ≤ 0.5 ms, jitter p99 ≤ 1 ms, no missed deadline.
 Run with no arguments; `--json OUT` also writes the figures as one flat JSON object.
 """
 

@@ -1,6 +1,6 @@
 """External check: our TD3 and Stable-Baselines3's side by side, steps and wall-clock to the hover target.
 
-Issue 3: on `QuadHover-v0`, same machine, same seeds. Three implementations, one after
+On `QuadHover-v0`, same machine, same seeds. Three implementations, one after
 the other, one torch thread each:
 
 - `ours`: `training.td3.train` on the environment and configuration of
@@ -264,7 +264,7 @@ def main() -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default="fast",
                         help="our preset, for ours, ours-as-sb3 and sb3-ours (default: fast)")
     parser.add_argument("--cap-steps", type=int, default=150_000,
-                        help="environment steps at most per run (default: 150000, issue 3's hover budget)")
+                        help="environment steps at most per run (default: 150000, the hover training budget)")
     parser.add_argument("--cap-seconds", type=float, default=30.0,
                         help="training CPU seconds at most per run, evaluations excluded (default: 30)")
     parser.add_argument("--eval-every", type=int, default=10_000,

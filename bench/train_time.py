@@ -5,8 +5,8 @@ Hover: the environment and configuration of the bundled hover command, `quad tra
 --preset fast --seed S --updates-per-step 0.5` (training.run.build), trained by
 `training.td3.train` and evaluated every `--eval-every` environment steps through the
 artifact path (checkpoint → ONNX → onnxruntime) with the hover protocol of
-training/evaluate.py (100 episodes of 1200 steps from ±80°); the clock stops at the target
-of issue 3 (success ≥ 99 %, mean rise time ≤ 1.0 s). Seconds are training only, evaluations
+training/evaluate.py (100 episodes of 1200 steps from ±80°); the clock stops at the
+training target (success ≥ 99 %, mean rise time ≤ 1.0 s). Seconds are training only, evaluations
 excluded (the race harness of bench/sb3_hover.py). Several seeds, one after the other; the
 median is the figure.
 
@@ -57,7 +57,7 @@ def main() -> None:
     parser = bench_parser(__doc__)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="hover seeds (default: 0)")
     parser.add_argument("--cap-steps", type=int, default=150_000,
-                        help="hover: environment steps at most (default: 150000, issue 3's budget)")
+                        help="hover: environment steps at most (default: 150000, the hover training budget)")
     parser.add_argument("--eval-every", type=int, default=12_500,
                         help="hover: environment steps between evaluations (default: 12500)")
     parser.add_argument("--episodes", type=int, default=100, help="hover: evaluation episodes (default: 100)")

@@ -1,6 +1,6 @@
 """Stable-Baselines3's TD3 beside ours: the same recipe in SB3's terms, and its networks as our checkpoint.
 
-The external check of issue 3 trains SB3's TD3 (a dev dependency) on the same tasks as
+The external check trains SB3's TD3 (a dev dependency) on the same tasks as
 `training.td3`, and scores both with the same export and evaluation code. Two pieces:
 
 - `sb3_kwargs(config, num_envs)`: a `TD3Config` as SB3 TD3 constructor arguments. What

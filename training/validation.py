@@ -17,7 +17,7 @@ protocol is the test, so choosing on it would fit the test: validation flies its
   evaluation uses. Score [s]: the mean rise time, an episode that tips over or never
   settles counting as the whole episode.
 
-Each validation also says whether it meets issue 3's target (`target_met`: hover success
+Each validation also says whether it meets the training target (`target_met`: hover success
 ≥ 99 % and mean rise ≤ 1.0 s; position every validation flight's every waypoint within
 2 cm with steady motors, with both sensings), which `quad train --until-target` stops at.
 Steady: no motor's standard deviation over a waypoint's last second above
@@ -46,7 +46,7 @@ CRASH_PENALTY_M = 1.0
 HOVER_TARGET_SUCCESS = 0.99
 HOVER_TARGET_RISE_S = 1.0
 POSITION_TARGET_M = 0.02
-"""Issue 3's targets (beating SPEC §7's thesis figures): hover success ≥ 99 % with a mean
+"""The training targets (beating SPEC §7's thesis figures): hover success ≥ 99 % with a mean
 rise time ≤ 1.0 s; position steady-state error ≤ 2 cm on every waypoint."""
 POSITION_MOTOR_STD_RAD_S = 10.0
 """Steady motors: the largest std over a waypoint's last second. Min–max chatter is 160–290
@@ -107,7 +107,7 @@ def position_score(error_score_m: float, motor_std_max_rad_s: float | None) -> f
 
 
 def position_target_met(worst_m: float, motor_std_max_rad_s: float | None) -> bool:
-    """Issue 3's position target on a sensing's flights: every waypoint within
+    """The position target on a sensing's flights: every waypoint within
     POSITION_TARGET_M, motors steady."""
     return worst_m <= POSITION_TARGET_M and motors_steady(motor_std_max_rad_s)
 

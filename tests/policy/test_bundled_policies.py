@@ -1,4 +1,4 @@
-"""The bundled policies meet the targets of issue 3 (a reduced episode count; bench/ has the full
+"""The bundled policies meet the training targets (a reduced episode count; bench/ has the full
 protocol) and carry metadata the runtime accepts for the bundled thesis vehicle."""
 
 import json
@@ -65,7 +65,7 @@ def test_the_position_policy_is_for_the_bundled_vehicle_sees_what_it_was_trained
 
 @pytest.mark.parametrize("sensing", ["ideal", "trained"])
 def test_the_position_policy_flies_every_trajectory_within_2_cm_with_steady_motors(sensing):
-    """Issue 3's target on every waypoint of SPEC §7's four trajectories. Measured when
+    """The 2 cm target on every waypoint of SPEC §7's four trajectories. Measured when
     bundled (docs/results.md): ideal sensing 0.00–0.17 cm, on the runtime's estimator it was
     trained on 0.00–0.11 cm; the largest motor std over a waypoint's last second 2.7 rad/s
     (min–max chatter is 160–290)."""

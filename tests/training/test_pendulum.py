@@ -1,4 +1,4 @@
-"""External check in CI: our TD3 learns Gymnasium's Pendulum-v1 within 2·10⁴ steps (issue 3).
+"""External check in CI: our TD3 learns Gymnasium's Pendulum-v1 within 2·10⁴ steps.
 
 One seed of bench/pendulum.py's recipe, trained and evaluated by the bench's own
 functions (the bench runs five seeds and times them).
