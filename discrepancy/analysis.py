@@ -19,10 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from discrepancy.candidates import Candidate, candidates, with_vbat_range
+from discrepancy.candidates import Candidate, bound_limited, candidates, with_vbat_range
 from discrepancy.equation import EquationConfig
 from discrepancy.fitting import EquationStage, equation_stage, fit_all_data, output_stage
 from discrepancy.holdout import HoldoutResult
+from discrepancy.progress import bar
 from discrepancy.residuals import Kinematics, SmoothingConfig, kinematics
 from discrepancy.selection import (
     HeldOut,
@@ -77,6 +78,40 @@ class CandidateResult:
     params: dict = field(default_factory=dict)
     """Parameters to report: mean over groups (the winner: refitted on all data)."""
     standard_errors: dict = field(default_factory=dict)
+    """Per parameter; None for a parameter at its bound (the curvature there measures nothing)."""
+    at_bound: list[str] = field(default_factory=list)
+    """Parameters that ended at a search bound (`candidates.bound_limited`)."""
+
+    @property
+    def proxy(self) -> bool:
+        """A cause with a bound-limited parameter stands for something the vocabulary cannot say."""
+        return bool(self.at_bound)
+
+
+def standard_errors(candidate: Candidate, information_inverse: np.ndarray, variance: float,
+                    at_bound: list[str]) -> dict[str, float | None]:
+    """Standard errors of the free parameters with the bound-limited ones held where they are.
+
+    Holding parameters b fixed leaves the free ones f the covariance (I_ff)⁻¹ = C_ff − C_fb C_bb⁻¹ C_bf
+    (C = I⁻¹); a parameter at its bound gets None: the fit would have gone on.
+    """
+    names = candidate.names
+    free = [i for i, n in enumerate(names) if n not in at_bound]
+    held = [i for i, n in enumerate(names) if n in at_bound]
+    cov = np.asarray(information_inverse, dtype=float)
+    out: dict[str, float | None] = {n: None for n in names}
+    if not free:
+        return out
+    c_ff = cov[np.ix_(free, free)]
+    if held:
+        try:
+            c_fb = cov[np.ix_(free, held)]
+            c_ff = c_ff - c_fb @ np.linalg.solve(cov[np.ix_(held, held)], c_fb.T)
+        except np.linalg.LinAlgError:
+            c_ff = np.full_like(c_ff, np.inf)
+    se = np.sqrt(np.maximum(np.diag(c_ff) * variance, 0.0)) * candidate.scale()[free]
+    out.update({names[i]: float(e) for i, e in zip(free, se)})
+    return out
 
 
 @dataclass
@@ -157,18 +192,25 @@ def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = An
     if has_vbat:
         vbat = np.concatenate([t.vbat for t in tracks])
         pool = [with_vbat_range(c, vbat) if c.effect == "battery_sag" else c for c in pool]
-    stages = [equation_stage(c, vehicle, data, blocks, groups, config.equation) for c in pool]
+    stages = []
+    for i, c in enumerate(pool):
+        progress(f"equation error {bar(i, len(pool))}: {c.label}")
+        stages.append(equation_stage(c, vehicle, data, blocks, groups, config.equation))
     families = _families(stages)
     progress("equation error: " + ", ".join(f"{s.candidate.label} {s.score:.0f}" for s in families))
 
+    progress(f"held-out score of the nominal model on {score_windows.count} windows")
     nominal = held_out(vehicle, None, None, score_windows, config.shooting)
     results = []
     for rank, stage in enumerate(families):
         cand = stage.candidate
         theta = stage.theta
         refined = rank < config.refine and stage.score < 0
+        progress(f"held-out score {bar(rank, len(families))}: {cand.label}"
+                 + (" (output-error fit first)" if refined else ""))
         if refined:
-            theta = output_stage(cand, vehicle, fit_windows, groups, theta, config.shooting).theta
+            theta = output_stage(cand, vehicle, fit_windows, groups, theta, config.shooting,
+                                 progress=progress).theta
         held = held_out(vehicle, cand, theta, score_windows, config.shooting, reference=nominal)
         verdict = judge(nominal, held, len(cand.params))
         params = cand.report_params(theta.mean(axis=0))
@@ -187,13 +229,18 @@ def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = An
             notes.append(f"{', '.join(dropped)} of {winner.candidate.effect} carried less than "
                          f"{config.min_share:.0%} of its held-out gain and stay at no effect")
             progress(notes[-1])
-        fit = fit_all_data(reduced, vehicle, fit_windows, theta0, config.shooting)
+        progress(f"refit of {reduced.effect} on all {fit_windows.count} fit windows")
+        fit = fit_all_data(reduced, vehicle, fit_windows, theta0, config.shooting, progress=progress)
         theta = fit.theta[0]
         winner.params = reduced.report_params(theta)
+        winner.at_bound = bound_limited(reduced, theta)
+        if winner.at_bound:
+            notes.append(f"{', '.join(winner.at_bound)} of {winner.candidate.effect} ended at the search "
+                         "bound: a proxy for an effect outside the vocabulary, not a measurement")
+            progress(notes[-1])
         dof = max(int(fit_windows.mask.sum()) * 6 - fit.nuisances.size - len(theta), 1)
-        variance = np.diag(fit.information_inverse) * (2.0 * fit.cost / dof)
-        se = np.sqrt(np.maximum(variance, 0.0)) * reduced.scale()
-        winner.standard_errors = {p.name: float(e) for p, e in zip(reduced.params, se)}
+        winner.standard_errors = standard_errors(reduced, fit.information_inverse, 2.0 * fit.cost / dof,
+                                                 winner.at_bound)
         extended = reduced.validated(vehicle, theta)
         confused = confused_with((winner.candidate.effect, winner.held),
                                  [(r.candidate.effect, r.held, r.verdict) for r in results],

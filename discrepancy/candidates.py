@@ -16,7 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from sim.effects import CATALOGUE, Effects
+from sim.effects import (
+    CATALOGUE,
+    MISALIGNMENT_MAX_RAD,
+    MOTOR_DELAY_MAX_S,
+    MOTOR_GAIN_RANGE,
+    Effects,
+    torque_authority_nm,
+)
 from sim.vehicle import Vehicle
 
 
@@ -45,6 +52,8 @@ class Candidate:
     """Which form of the effect, where it has several (e.g. `linear` drag, motor `3`)."""
     grid: tuple[tuple[float, ...], ...] = ()
     """Start values to try for a nonlinear parameter (one tuple per grid point)."""
+    packed: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """Scalar parameters that form one vector parameter of the effect (`k` = (k1, k2, k3, k4))."""
 
     @property
     def label(self) -> str:
@@ -67,8 +76,19 @@ class Candidate:
         return np.array([p.scale for p in self.params])
 
     def values(self, theta) -> dict[str, Any]:
-        """The effect's parameters: the fixed ones, then theta by name."""
-        return dict(self.fixed) | {p.name: v for p, v in zip(self.params, theta)}
+        """The effect's parameters: the fixed ones, then theta by name, vectors packed."""
+        values = dict(self.fixed) | {p.name: v for p, v in zip(self.params, theta)}
+        for name, parts in self.packed.items():
+            values[name] = tuple(values.pop(n) for n in parts)
+        return values
+
+    def neutral(self, name: str) -> float | None:
+        """The "no effect" value of parameter `name` (None where the effect has none, e.g. inertia)."""
+        defaults = dataclasses.asdict(CATALOGUE[self.effect]())
+        for vector, parts in self.packed.items():
+            if name in parts:
+                return defaults[vector][parts.index(name)]
+        return defaults.get(name)
 
     def effects(self, base: Effects, theta) -> Effects:
         """base with this effect set to theta (no validation: theta may be arrays)."""
@@ -79,13 +99,22 @@ class Candidate:
 
     def validated(self, vehicle: Vehicle, theta) -> Vehicle:
         """The vehicle with the effect at theta, checked as a vehicle file would be."""
-        values = {k: (int(v) if k == "motor" else float(v)) for k, v in self.values(theta).items()}
+        values = {k: _plain(k, v) for k, v in self.values(theta).items()}
         return dataclasses.replace(vehicle, effects=vehicle.effects.with_effect(self.effect, **values))
 
     def report_params(self, theta) -> dict[str, Any]:
         """All of the effect's parameters as they would be written (no effect where not free)."""
         full = dataclasses.asdict(CATALOGUE[self.effect]()) | self.values(theta)
-        return {k: (int(v) if k == "motor" else float(v)) for k, v in full.items() if v is not None}
+        return {k: _plain(k, v) for k, v in full.items() if v is not None}
+
+
+def _plain(key: str, value):
+    """A parameter as plain Python: the motor number an int, a vector a list of floats."""
+    if key == "motor":
+        return int(value)
+    if isinstance(value, (tuple, list)):
+        return [float(v) for v in value]
+    return float(value)
 
 
 def candidates(vehicle: Vehicle, has_vbat: bool) -> list[Candidate]:
@@ -127,6 +156,57 @@ def candidates(vehicle: Vehicle, has_vbat: bool) -> list[Candidate]:
         out.append(Candidate("battery_sag", (Param("v_ref", 0.0, 0.0, 0.0, 0.0),), variant="vbat"))
     else:
         out.append(Candidate("battery_sag", (Param("s_per_s", 0.0, 0.0, 0.05, 2e-4),), variant="time"))
+    return out + new_candidates(vehicle)
+
+
+def new_candidates(vehicle: Vehicle) -> list[Candidate]:
+    """motor_gains, torque_bias, motor_delay and mocap_misalignment, searched within their
+    physical ranges (`sim.effects`): gains 0.5–1.5, delay 0–0.1 s, misalignment ±10°, and a
+    torque bias no larger than the motors can cancel at hover (`torque_authority_nm`)."""
+    act = vehicle.actuator
+    lo, hi = MOTOR_GAIN_RANGE
+    gains = tuple(Param(f"k{i}", 1.0, lo, hi, 0.02) for i in (1, 2, 3, 4))
+    authority = torque_authority_nm(
+        vehicle.arm_m, act.torque_per_thrust(), vehicle.mass_kg * vehicle.gravity_mps2 / 4,
+        float(act.thrust(np.array(act.min))), float(act.thrust(np.array(act.max))))
+    bias = tuple(Param(n, 0.0, -a, a, 0.02 * a) for n, a in zip(("tx_nm", "ty_nm", "tz_nm"), authority))
+    turn = tuple(Param(n, 0.0, -MISALIGNMENT_MAX_RAD, MISALIGNMENT_MAX_RAD, 0.002)
+                 for n in ("roll_rad", "pitch_rad", "yaw_rad"))
+    return [
+        Candidate("motor_gains", gains, packed={"k": tuple(p.name for p in gains)}),
+        Candidate("torque_bias", bias),
+        Candidate("motor_delay", (Param("delay_s", 0.02, 0.0, MOTOR_DELAY_MAX_S, 0.002),),
+                  grid=tuple((d,) for d in (0.005, 0.01, 0.02, 0.04, 0.07))),
+        Candidate("mocap_misalignment", turn),
+    ]
+
+
+def bound_limited(candidate: Candidate, theta, tolerance: float = 1e-3) -> list[str]:
+    """Names of the parameters that ended at a search bound: not findings but proxies.
+
+    A parameter counts when it lies within `tolerance` of its search range from a bound;
+    a bound that is the parameter's start or its "no effect" value (drag ≥ 0, delay ≥ 0)
+    does not count: resting there says the effect is absent, not that physics stopped the fit.
+    """
+    names = []
+    for p, value in zip(candidate.params, np.asarray(theta, dtype=float)):
+        near = tolerance * (p.upper - p.lower)
+        neutral = (p.start, candidate.neutral(p.name))
+        hit = [b for b in (p.lower, p.upper) if abs(value - b) <= near and b not in neutral]
+        if hit:
+            names.append(p.name)
+    return names
+
+
+def flat_params(params: dict) -> dict[str, float]:
+    """Reported parameters as scalars for comparing fits: a vector (motor_gains' k) as one
+    entry per motor (k1…k4) holding its deviation from 1, the others as they are."""
+    out = {}
+    for key, value in params.items():
+        if isinstance(value, (list, tuple)):
+            out.update({f"{key}{i + 1}": v - 1.0 for i, v in enumerate(value)})
+        else:
+            out[key] = value
     return out
 
 
@@ -136,4 +216,5 @@ def with_vbat_range(candidate: Candidate, vbat: np.ndarray) -> Candidate:
     return dataclasses.replace(candidate, params=(Param("v_ref", mid, 0.5 * lo, 2.0 * hi, 0.01 * mid),))
 
 
-__all__ = ["Candidate", "Param", "candidates", "with_vbat_range"]
+__all__ = ["Candidate", "Param", "bound_limited", "candidates", "flat_params", "new_candidates",
+           "with_vbat_range"]

@@ -17,6 +17,7 @@ import numpy as np
 
 from discrepancy.candidates import Candidate
 from discrepancy.equation import EquationConfig, EquationFit, equation_fits, heldout_costs
+from discrepancy.progress import silent
 from discrepancy.residuals import Kinematics
 from discrepancy.shooting import Block, OutputFit, Problem, ShootingConfig, Windows, fit_parameters
 from discrepancy.tracks import Track
@@ -74,16 +75,16 @@ def training_pairs(windows: Windows, groups: int) -> tuple[np.ndarray, np.ndarra
 
 
 def output_stage(candidate: Candidate, vehicle: Vehicle, windows: Windows, groups: int, theta0: np.ndarray,
-                 config: ShootingConfig | None = None) -> OutputFit:
+                 config: ShootingConfig | None = None, progress=silent) -> OutputFit:
     """Output-error fit of one parameter set per held-out group, started at theta0 [groups, P]."""
     idx, sets = training_pairs(windows, groups)
     problem = Problem(vehicle, candidate, windows.take(idx), sets, config or ShootingConfig())
-    return fit_parameters(problem, theta0)
+    return fit_parameters(problem, theta0, progress=progress)
 
 
 def fit_all_data(candidate: Candidate, vehicle: Vehicle, windows: Windows, theta0: np.ndarray,
-                 config: ShootingConfig | None = None) -> OutputFit:
+                 config: ShootingConfig | None = None, progress=silent) -> OutputFit:
     """One parameter set from every window: the parameters that are reported and written."""
     sets = np.zeros(windows.count, dtype=int)
     problem = Problem(vehicle, candidate, windows, sets, config or ShootingConfig())
-    return fit_parameters(problem, theta0[None, :])
+    return fit_parameters(problem, theta0[None, :], progress=progress)

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
+from collections.abc import Iterable
 from pathlib import Path
+
+import yaml
 
 from discrepancy.analysis import Analysis
 from sim.effects import NO_EFFECT
-from sim.vehicle import save_vehicle
+from sim.flightlog import check_not_overwriting
 
 METRIC = "held-out 1 s open-loop prediction error (see 'nominal', 'extended')"
 
@@ -22,7 +27,27 @@ REVEALS = {
     "inertia": "angular accelerations that differ from torque / inertia",
     "external_force": "a constant push in the world frame",
     "battery_sag": "thrust that falls as the battery drains",
+    "motor_gains": "motors that each give a little more or less thrust than the model",
+    "torque_bias": "a constant torque that the motor commands do not explain",
+    "motor_delay": "a response to the motor commands that starts late",
+    "mocap_misalignment": "a measured attitude turned by a fixed rotation from the one that flies",
 }
+
+PROXY_FOR = {
+    "inertia": "a roll, pitch or yaw response weaker or later than the model's (a motor delay or lag, "
+               "thrust that falls short in fast manoeuvres), which no physical inertia reproduces",
+    "motor_lag": "a response later than any motor time constant within the bounds (dead time, an "
+                 "estimator or radio delay)",
+    "thrust_gain": "a thrust error larger than a calibration error: a wrong actuator map or a wrong mass",
+    "motor_imbalance": "a torque larger than one weak motor gives: a torque bias or a frame defect",
+    "motor_gains": "a torque larger than unequal motors give: a torque bias or a wrong mixer",
+    "com_offset": "a torque larger than a centre-of-mass shift within the frame gives",
+    "external_force": "a push larger than the vehicle's weight: a wrong model, not a force",
+    "torque_bias": "a torque the motors could not cancel: a wrong mixer or motor order",
+    "motor_delay": "a response later than any latency of a flyable vehicle",
+    "mocap_misalignment": "an attitude error larger than a mislabelled marker set: a wrong frame convention",
+}
+"""What a bound-limited value of each effect most likely stands for."""
 
 
 def _clean(value):
@@ -41,15 +66,22 @@ def report(analysis: Analysis) -> dict:
     a, w = analysis, analysis.winner
     nominal = a.nominal.rmse()
     extended = w.held.rmse() if w else nominal
+    gain = w.verdict.gain if w else 0.0
+    causes = [] if w is None else [{"effect": a.cause, "params": w.params, "gain": gain,
+                                    "at_bound": list(w.at_bound), "proxy": w.proxy}]
     out = {
         "cause": a.cause,
         "params": w.params if w else {},
-        "gain": w.verdict.gain if w else 0.0,
+        "gain": gain,
         "metric": METRIC,
         "nominal": nominal,
         "extended": extended,
         "candidates": [{"effect": r.candidate.effect, "params": r.params, "gain": r.verdict.gain,
                         "score": r.verdict.score} for r in a.results],
+        "causes": causes,
+        "at_bound": list(w.at_bound) if w else [],
+        "proxy": w.proxy if w else False,
+        "unexplained": 1.0 - gain,
         "confused_with": a.confused,
         "standard_errors": w.standard_errors if w else {},
         "consistency_z": w.verdict.z if w else None,
@@ -72,7 +104,42 @@ def report(analysis: Analysis) -> dict:
 
 
 def _params_text(params: dict) -> str:
-    return ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in params.items())
+    def text(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(text(x) for x in v) + "]"
+        return str(v)
+    return ", ".join(f"{k} = {text(v)}" for k, v in params.items())
+
+
+def _names(names: list[str]) -> str:
+    quoted = [f"`{n}`" for n in names]
+    return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " and " + quoted[-1]
+
+
+def vehicle_text(analysis: Analysis) -> str:
+    """vehicle_extended.yaml: the extended vehicle; a bound-limited value carries a comment saying so."""
+    text = yaml.safe_dump(analysis.extended.to_mapping(), sort_keys=False)
+    w = analysis.winner
+    if w is None or not w.proxy:
+        return text
+    lines, inside = [], None
+    for line in text.splitlines():
+        if line.startswith("  ") and not line.startswith("   ") and line.strip().endswith(":"):
+            inside = line.strip()[:-1]
+        key = line.strip().split(":")[0]
+        if inside == analysis.cause and line.startswith("    ") and _base_name(key, w.at_bound):
+            line += "   # BOUND-LIMITED: at the search bound, a proxy (see summary.md), not a measurement"
+        lines.append(line)
+    header = [f"# {analysis.cause}: {', '.join(w.at_bound)} ended at the search bound. These values are",
+              "# bound-limited proxies for an effect outside the vocabulary (summary.md), not measurements."]
+    return "\n".join(header + lines) + "\n"
+
+
+def _base_name(key: str, at_bound: list[str]) -> bool:
+    """Whether a YAML key holds a bound-limited parameter (k holds k1…k4 of motor_gains)."""
+    return key in at_bound or any(n.rstrip("1234") == key and n != key for n in at_bound)
 
 
 def summary(analysis: Analysis) -> str:
@@ -113,9 +180,19 @@ def summary(analysis: Analysis) -> str:
         lines.append("Next best: " + "; ".join(f"{r.candidate.effect} (gain {r.verdict.gain:.1%}, score "
                                                f"{r.verdict.score:.0f})" for r in others) + ".")
         lines.append("")
+    if w.proxy:
+        their = "its" if len(w.at_bound) == 1 else "their"
+        stands_for = PROXY_FOR.get(a.cause, "one it cannot name")
+        lines += ["## A bound-limited value, not a measurement", "",
+                  f"{_names(w.at_bound)} of `{a.cause}` ended at {their} search bound, the edge of what is "
+                  "physically plausible: the fit wanted to go further. The value is bound-limited: "
+                  f"`{a.cause}` here is a proxy, not a finding — it stands for an effect outside the "
+                  f"vocabulary, most likely {stands_for}. Do not read the number as a property of the "
+                  "vehicle.", ""]
     lines += ["## How confident", ""]
     if w.standard_errors:
-        errors = ", ".join(f"{k} ± {v:.2g}" for k, v in w.standard_errors.items())
+        errors = ", ".join(f"{k} ± {v:.2g}" if v is not None else f"{k}: none (at its bound, the fit "
+                           "measures nothing there)" for k, v in w.standard_errors.items())
         lines.append(f"Standard errors: {errors}.")
     if a.confused:
         lines.append(f"Confused with: {', '.join(a.confused)} — it explains the held-out data within "
@@ -127,7 +204,8 @@ def summary(analysis: Analysis) -> str:
                      "of its held-out error.")
     lines += ["", "## What changed", "",
               "vehicle_extended.yaml is the input vehicle with "
-              f"`effects: {a.cause}: {{{_params_text(w.params)}}}`."]
+              f"`effects: {a.cause}: {{{_params_text(w.params)}}}`"
+              + (f"; the file marks {_names(w.at_bound)} as bound-limited." if w.proxy else ".")]
     return "\n".join(lines + _holdout_lines(a)) + "\n"
 
 
@@ -145,6 +223,37 @@ def _holdout_lines(analysis: Analysis) -> list[str]:
             f"a gain of {h.verdict.gain:.1%} (z = {h.verdict.z:.1f})."]
 
 
+OUTPUT_FILES = ("report.json", "summary.md", "vehicle_extended.yaml")
+
+
+def check_out(out: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
+    """Refuse, before any work, an --out folder that cannot be written or would overwrite an input.
+
+    The folder may not exist yet; then its nearest existing ancestor must be a writable folder
+    (a path under a file fails here, not after the fit). Probed by creating a file there.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a folder")
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"--out {out}: {probe} is a file, so no folder can be made under it")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+        if not os.access(probe, os.W_OK | os.X_OK):
+            raise PermissionError("no write permission")
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot write in {probe} ({exc.strerror or exc})") from exc
+    for name in OUTPUT_FILES:
+        if (out / name).is_dir():
+            raise ValueError(f"--out {out}: {out / name} is a folder; the report file cannot be written")
+    check_not_overwriting([out / name for name in OUTPUT_FILES], inputs)
+    return out
+
+
 def write(analysis: Analysis, out: str | Path) -> dict[str, Path]:
     """report.json, summary.md and vehicle_extended.yaml in `out`."""
     out = Path(out)
@@ -153,8 +262,8 @@ def write(analysis: Analysis, out: str | Path) -> dict[str, Path]:
              "vehicle": out / "vehicle_extended.yaml"}
     paths["report"].write_text(json.dumps(report(analysis), indent=2) + "\n")
     paths["summary"].write_text(summary(analysis))
-    save_vehicle(analysis.extended, paths["vehicle"])
+    paths["vehicle"].write_text(vehicle_text(analysis))
     return paths
 
 
-__all__ = ["METRIC", "NO_EFFECT", "report", "summary", "write"]
+__all__ = ["METRIC", "NO_EFFECT", "OUTPUT_FILES", "check_out", "report", "summary", "vehicle_text", "write"]

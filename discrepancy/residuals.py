@@ -20,8 +20,9 @@ import numpy as np
 from discrepancy.smoothing import LocalFit, local_fit
 from discrepancy.tracks import Track
 from sim import rotations
-from sim.dynamics import Model, applied_accelerations, rigid_body_derivative
-from sim.state import LAGGED_DIM, MOTOR, POS, QUAT, RATE, VEL
+from sim.dynamics import Model, applied_accelerations, delay_split, rigid_body_derivative
+from sim.effects import MocapMisalignment
+from sim.state import MOTOR, POS, QUAT, RATE, VEL
 
 
 @dataclass(frozen=True)
@@ -108,13 +109,41 @@ def _fill(quat: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(quat), ref, quat)
 
 
+def effective_commands(model: Model, track: Track) -> np.ndarray:
+    """[G, 4] the command the motors act on over each tick: the held one, or with `motor_delay`
+    the mean of the two delayed commands the tick sees (`sim.dynamics.delay_split`), weighted
+    by how long each acts (before the log's first row: its first command)."""
+    cmd = np.clip(track.command, model.cmd_min, model.cmd_max)
+    fx = model.vehicle.effects.motor_delay
+    if fx is None:
+        return cmd
+    d = float(fx.delay_s)
+    m, f = delay_split(d, track.dt, math.floor(d / track.dt) + 2)
+    ticks = np.arange(track.ticks)
+    before, after = cmd[np.maximum(ticks - m - 1, 0)], cmd[np.maximum(ticks - m, 0)]
+    w = float(f) / track.dt
+    return w * before + (1.0 - w) * after
+
+
+def measured_to_true(misalignment: MocapMisalignment, state: np.ndarray) -> np.ndarray:
+    """A [N, 13] state from the measured body frame to the vehicle's: q_m undone on the attitude,
+    body velocity and rates turned by R_m (v_true = R_m v_measured), the angles scalars or [N]."""
+    r_m = rotations.rotation_matrix(misalignment.quaternion())
+    out = np.array(state, dtype=float, copy=True)
+    out[:, QUAT] = misalignment.true(state[:, QUAT])
+    out[:, VEL] = np.einsum("...ij,...j->...i", r_m, state[:, VEL])
+    out[:, RATE] = np.einsum("...ij,...j->...i", r_m, state[:, RATE])
+    return out
+
+
 def lagged_commands(track: Track, model: Model, tau_s: float) -> np.ndarray:
     """[G, 4] rotor state in the middle of each tick under a first-order lag of τ.
 
-    The exact response to the held commands, started at the actuator minimum where the
-    log begins on the floor (motors idle), else at the first command.
+    The exact response to the held (or delayed, `effective_commands`) commands, started at
+    the actuator minimum where the log begins on the floor (motors idle), else at the first
+    command.
     """
-    cmd = np.clip(track.command, model.cmd_min, model.cmd_max)
+    cmd = effective_commands(model, track)
     full = math.exp(-track.dt / tau_s)
     half = math.exp(-0.5 * track.dt / tau_s)
     omega = np.full(4, model.cmd_min) if not track.airborne[0] else cmd[0].copy()
@@ -130,10 +159,13 @@ def predicted_accelerations(model: Model, track: Track, kin: Kinematics,
                             motor_state: np.ndarray | None = None) -> np.ndarray:
     """[G, 6] the model's world and angular accelerations per tick, smoothed like the measurement."""
     state = kin.mid_state
-    if model.dim == LAGGED_DIM:
+    misaligned = model.vehicle.effects.mocap_misalignment
+    if misaligned is not None:
+        state = measured_to_true(misaligned, state)
+    if model.vehicle.effects.motor_lag is not None:
         state = np.concatenate([state, motor_state], axis=1)
     rows = list(np.ascontiguousarray(state.T))
-    cmd = np.clip(track.command, model.cmd_min, model.cmd_max)
+    cmd = effective_commands(model, track)
     cmd_rows = list(np.ascontiguousarray(cmd.T))
     t_mid = track.time_s + 0.5 * track.dt
     acc = applied_accelerations(model, rows, cmd_rows, t_mid, track.vbat)
@@ -143,6 +175,9 @@ def predicted_accelerations(model: Model, track: Track, kin: Kinematics,
     world = np.einsum("gij,gj->gi", rot, force)
     world[:, 2] += model.vehicle.gravity_mps2
     angular = np.stack([np.broadcast_to(d, (track.ticks,)) for d in deriv[10:13]], axis=1)
+    if misaligned is not None:   # measured in the measured body frame: R_mᵀ ω̇
+        r_m = rotations.rotation_matrix(misaligned.quaternion())
+        angular = np.einsum("...ji,...j->...i", r_m, angular)
     return kin.fit.smooth_ticks(np.concatenate([world, angular], axis=1))
 
 
@@ -153,11 +188,11 @@ def measured_accelerations(kin: Kinematics) -> np.ndarray:
 def equation_residuals(model: Model, track: Track, kin: Kinematics,
                        motor_state: np.ndarray | None = None) -> np.ndarray:
     """[G, 6] measured minus predicted accelerations (zero where not usable)."""
-    if model.dim == LAGGED_DIM and motor_state is None:
+    if model.vehicle.effects.motor_lag is not None and motor_state is None:
         motor_state = lagged_commands(track, model, float(model.vehicle.effects.motor_lag.tau_s))
     res = measured_accelerations(kin) - predicted_accelerations(model, track, kin, motor_state)
     return np.where(kin.usable[:, None], res, 0.0)
 
 
-__all__ = ["MOTOR", "Kinematics", "SmoothingConfig", "equation_residuals", "kinematics",
-           "lagged_commands", "measured_accelerations", "predicted_accelerations"]
+__all__ = ["MOTOR", "Kinematics", "SmoothingConfig", "effective_commands", "equation_residuals", "kinematics",
+           "lagged_commands", "measured_to_true", "measured_accelerations", "predicted_accelerations"]

@@ -6,7 +6,10 @@ is the pose difference at every measured tick after the start. As in `sysid.fit`
 window has twelve nuisance unknowns (start position and attitude corrections, velocity
 and rate corrections), because a start state differentiated from noisy poses would
 otherwise dominate the error. With the `motor_lag` effect the rotor speeds at the start
-are the lagged response to the commands before it.
+are the lagged response to the commands before it; with `motor_delay` the state's
+command history is filled from the commands before the start; with `mocap_misalignment`
+the measured start state is turned into the vehicle's frame and the flown attitude back
+into the measured one before it is compared.
 
 All windows, and all perturbed copies of them that a Jacobian needs, fly side by side
 in one batch: a candidate's parameters are arrays with one value per row, so the copies
@@ -22,7 +25,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from discrepancy.candidates import Candidate
-from discrepancy.residuals import Kinematics
+from discrepancy.residuals import Kinematics, measured_to_true
 from discrepancy.tracks import Track
 from sim import rotations
 from sim.dynamics import Model, step
@@ -151,18 +154,29 @@ def cut_windows(tracks: list[Track], kins: list[Kinematics], blocks: list[Block]
     return Windows(dt=dt, vbat=np.array(rows["vbat"]) if with_vbat else None, **arrays)
 
 
-def _model_rows(vehicle: Vehicle, candidate: Candidate | None, theta: np.ndarray | None) -> Model:
+def _model_rows(vehicle: Vehicle, candidate: Candidate | None, theta: np.ndarray | None, dt: float) -> Model:
     if candidate is None:
-        return Model.from_vehicle(vehicle)
-    return Model.from_vehicle(candidate.vehicle(vehicle, [theta[:, i] for i in range(theta.shape[1])]))
+        return Model.from_vehicle(vehicle, period_s=dt)
+    return Model.from_vehicle(candidate.vehicle(vehicle, [theta[:, i] for i in range(theta.shape[1])]),
+                              period_s=dt)
+
+
+def _delayed_history(model: Model, history: np.ndarray, dt: float) -> np.ndarray:
+    """The commands before the start as the motors saw them: shifted by the delay in whole ticks."""
+    fx = model.vehicle.effects.motor_delay
+    if fx is None:
+        return history
+    shift = np.rint(np.broadcast_to(np.asarray(fx.delay_s, dtype=float), history.shape[:1]) / dt)
+    idx = np.maximum(np.arange(history.shape[1])[None, :] - shift[:, None].astype(int), 0)
+    return np.take_along_axis(history, idx[:, :, None], axis=1)
 
 
 def _motor_start(model: Model, history: np.ndarray, dt: float) -> np.ndarray:
-    """Rotor state at the start: the lag filter run over the commands before it."""
+    """Rotor state at the start: the lag filter run over the (delayed) commands before it."""
     tau = model.vehicle.effects.motor_lag.tau_s
     decay = np.exp(-dt / np.asarray(tau, dtype=float))
     decay = decay[:, None] if np.ndim(decay) else decay
-    hist = np.clip(history, model.cmd_min, model.cmd_max)
+    hist = np.clip(_delayed_history(model, history, dt), model.cmd_min, model.cmd_max)
     omega = hist[:, 0].copy()
     for k in range(hist.shape[1]):
         omega = hist[:, k] + (omega - hist[:, k]) * decay
@@ -185,7 +199,7 @@ def fly(vehicle: Vehicle, candidate: Candidate | None, theta: np.ndarray | None,
         if len(idx) == 1:   # the simulator's single-vehicle path wants plain floats
             idx = np.array([lo, lo])
         rows = windows.take(idx)
-        model = _model_rows(vehicle, candidate, None if theta is None else theta[idx])
+        model = _model_rows(vehicle, candidate, None if theta is None else theta[idx], windows.dt)
         p, q = _fly_rows(model, rows, starts[idx])
         pos[lo:hi], quat[lo:hi] = p[:hi - lo], q[:hi - lo]
     return pos, quat
@@ -194,14 +208,20 @@ def fly(vehicle: Vehicle, candidate: Candidate | None, theta: np.ndarray | None,
 def _fly_rows(model: Model, windows: Windows, starts: np.ndarray):
     n = windows.count
     x0 = windows.start_state
+    misaligned = model.vehicle.effects.mocap_misalignment
+    if misaligned is not None:   # the windows start from measured poses: the vehicle's own frame
+        x0 = measured_to_true(misaligned, x0)
     x = np.zeros((n, model.dim))
     x[:, POS] = x0[:, POS] + starts[:, 0:3]
     turn = np.concatenate([np.ones((n, 1)), 0.5 * starts[:, 3:6]], axis=1)
     x[:, QUAT] = rotations.normalize(rotations.multiply(x0[:, QUAT], turn))
     x[:, VEL] = x0[:, VEL] + starts[:, 6:9]
     x[:, RATE] = x0[:, RATE] + starts[:, 9:12]
-    if model.dim > 13:
+    if model.vehicle.effects.motor_lag is not None:
         x[:, MOTOR] = _motor_start(model, windows.history, windows.dt)
+    if model.delay_slots:   # newest first: the command of the tick before the start is slot 0
+        recent = np.clip(windows.history[:, ::-1][:, :model.delay_slots], model.cmd_min, model.cmd_max)
+        x[:, model.history] = recent.reshape(n, -1)
     pos = np.empty((n, windows.steps, 3))
     quat = np.empty((n, windows.steps, 4))
     substeps = 1
@@ -214,6 +234,9 @@ def _fly_rows(model: Model, windows: Windows, starts: np.ndarray):
                 x = step(model, x, windows.commands[:, s], windows.dt, t=windows.start_time + s * windows.dt,
                      vbat=vbat, substeps=substeps)
         pos[:, s], quat[:, s] = x[:, POS], x[:, QUAT]
+    if misaligned is not None:
+        q_m = misaligned.quaternion()
+        quat = rotations.multiply(quat, q_m[:, None, :] if q_m.ndim == 2 else q_m)
     return pos, quat
 
 
@@ -372,7 +395,7 @@ class OutputFit:
     """[F·P, F·P] parameter covariance up to σ² (nuisances eliminated)."""
 
 
-def fit_parameters(problem: Problem, theta0: np.ndarray) -> OutputFit:
+def fit_parameters(problem: Problem, theta0: np.ndarray, progress=lambda message: None) -> OutputFit:
     """Levenberg–Marquardt over every set's parameters and every window's nuisances.
 
     The nuisances are eliminated window by window (Schur complement, `sysid.fit`); the
@@ -424,6 +447,8 @@ def fit_parameters(problem: Problem, theta0: np.ndarray) -> OutputFit:
         if trial_cost >= cost:
             break
         improvement = cost - trial_cost
+        progress(f"  output error, iteration {iteration}/{cfg.max_iterations}: cost {trial_cost:.4g} "
+                 f"({improvement / max(cost, 1e-300):.1%} lower)")
         moved = np.abs(trial_theta - theta) / scale
         theta, nuis, damping = trial_theta, trial_nuis, max(damping / 10.0, 1e-9)
         (r, jac_a, jac_b), cost = trial, trial_cost

@@ -52,6 +52,9 @@ PLANS: dict[str, Plan] = {
 """Flight plans by name."""
 
 
+PERIOD_S = 0.02
+"""Control period of the synthetic flights (SPEC §3: 50 Hz)."""
+
 MOCAP = MocapNoise()
 """Motion-capture noise of the issue: σ 0.5 mm, 0.2°."""
 
@@ -67,8 +70,8 @@ def synthetic_flight(truth: Vehicle, nominal: Vehicle, plan: Plan | str, *, seed
                      noise: MocapNoise | None = MOCAP, drop_frames: float = 0.05) -> Flight:
     """`truth` flown by the PID baseline designed for `nominal` through `plan`."""
     plan = PLANS[plan] if isinstance(plan, str) else plan
-    return fly(Model.from_vehicle(truth), PIDController(nominal), plan.trajectory, seed=seed,
-               mocap_noise=noise,
+    return fly(Model.from_vehicle(truth, period_s=PERIOD_S), PIDController(nominal), plan.trajectory,
+               period_s=PERIOD_S, seed=seed, mocap_noise=noise,
                drop_frames=drop_frames, start=plan.start)
 
 

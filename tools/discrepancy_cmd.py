@@ -14,6 +14,10 @@ the floor and are left out; lost frames are gaps, never interpolated. A --test f
 kept out of all of that: only the nominal and the extended vehicle fly it, which measures
 the written vehicle on data it has never seen (fit on four flights, test on the fifth).
 
+Every argument is checked before any work: numbers, the vehicle, every log and --test log
+(read and put on the analysis' grid), and --out (writable, not an input); progress goes to
+stderr as timed lines with a bar per stage, the result to stdout.
+
 Writes DIR/report.json (cause, params, gain = 1 - E_extended / E_nominal on held-out 1 s
 windows, the nominal and extended pose RMSE, every candidate's params, gain and score),
 DIR/summary.md (the same in words), DIR/vehicle_extended.yaml (the input vehicle with the
@@ -29,12 +33,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from pathlib import Path
 
 from discrepancy.analysis import AnalysisConfig, analyse
 from discrepancy.holdout import score_holdout
-from discrepancy.report import write
-from sim.flightlog import read_log
+from discrepancy.progress import Progress
+from discrepancy.report import check_out, write
+from discrepancy.tracks import make_tracks
+from sim.dynamics import Model
+from sim.flightlog import read_log, same_file, sidecar_path
 from sim.vehicle import load_vehicle
 
 
@@ -61,30 +69,57 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"effects refined by output error (default: {defaults.refine})")
 
 
+def check_numbers(args: argparse.Namespace) -> None:
+    """Every numeric option finite and in range, naming the first that is not."""
+    for flag, value, ok, rule in (("--block", args.block, args.block > 0, "a positive number of seconds"),
+                                  ("--min-gain", args.min_gain, 0 <= args.min_gain < 1, "in [0, 1)"),
+                                  ("--floor-clearance", args.floor_clearance, args.floor_clearance >= 0,
+                                   "a height in metres, not negative"),
+                                  ("--refine", args.refine, args.refine >= 0, "not negative")):
+        if not (math.isfinite(value) and ok):
+            raise ValueError(f"{flag} {value}: must be {rule}")
+
+
+def check_logs(logs: list[str], tests: list[str]) -> None:
+    """No log given twice, and no log both fitted and tested."""
+    given = [(p, "a log") for p in logs] + [(p, "a --test") for p in tests]
+    for i, (a, kind_a) in enumerate(given):
+        for b, kind_b in given[i + 1:]:
+            if same_file(a, b):
+                if kind_a != kind_b:
+                    raise ValueError(f"{a}: is both fitted and tested (a log and a --test); "
+                                     "a test flight must be a new one")
+                raise ValueError(f"{a}: given twice as {kind_a}; each flight counts once")
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.block <= 0 or args.min_gain < 0 or args.floor_clearance < 0 or args.refine < 0:
-        raise ValueError(f"--block must be positive and --min-gain, --floor-clearance, --refine not negative "
-                         f"(got {args.block}, {args.min_gain}, {args.floor_clearance}, {args.refine})")
-    both = {str(Path(p).resolve()) for p in args.logs} & {str(Path(p).resolve()) for p in args.test}
-    if both:
-        raise ValueError(f"{', '.join(sorted(both))}: is both fitted and tested (a log and a --test); "
-                         "a test flight must be a new one")
+    check_numbers(args)
+    check_logs(args.logs, args.test)
+    inputs = [args.vehicle] + [q for p in args.logs + args.test for q in (p, sidecar_path(p))]
+    check_out(args.out, inputs)
     vehicle = load_vehicle(args.vehicle)
     logs = [read_log(path) for path in args.logs]
+    tests = [read_log(path) for path in args.test]
     base = AnalysisConfig()
     config = dataclasses.replace(
         base, block_s=args.block, refine=args.refine,
         tracks=dataclasses.replace(base.tracks, floor_clearance_m=args.floor_clearance),
         selection=dataclasses.replace(base.selection, min_gain=args.min_gain))
-    analysis = analyse(logs, vehicle, config, progress=print)
-    if args.test:
-        analysis.holdout = score_holdout(analysis, [read_log(path) for path in args.test])
+    make_tracks(logs + tests, Model.from_vehicle(vehicle), config.tracks)   # units, rates, airborne time
+    progress = Progress()
+    analysis = analyse(logs, vehicle, config, progress=progress)
+    if tests:
+        progress(f"scoring the extended vehicle on the {len(tests)} test flight(s)")
+        analysis.holdout = score_holdout(analysis, tests)
     paths = write(analysis, args.out)
     if not args.no_plots:
         from discrepancy.plots import plot
+        progress("plots")
         paths.update({p.stem: p for p in plot(analysis, Path(args.out))})
     w = analysis.winner
-    print(f"cause: {analysis.cause}" + (f" {w.params}, held-out gain {w.verdict.gain:.1%}" if w else ""))
+    print(f"cause: {analysis.cause}" + (f" {w.params}, held-out gain {w.verdict.gain:.1%}" if w else "")
+          + (f" — {', '.join(w.at_bound)} at the search bound: a proxy, not a measurement"
+             if w and w.proxy else ""))
     if analysis.confused:
         print(f"confused with: {', '.join(analysis.confused)}")
     if analysis.holdout is not None:

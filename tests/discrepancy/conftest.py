@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from discrepancy.synthetic import hidden, write_synthetic_log
@@ -22,7 +24,7 @@ def synthetic_log(tmp_path_factory, nominal):
     folder = tmp_path_factory.mktemp("synthetic")
 
     def make(effect, params=None, plan="square_z_30s", seed=1, **options):
-        key = (effect, tuple(sorted((params or {}).items())), plan, seed, tuple(sorted(options.items())))
+        key = (effect, json.dumps(params or {}, sort_keys=True), plan, seed, tuple(sorted(options.items())))
         if key not in cache:
             path = folder / f"log{len(cache)}.csv"
             truth = hidden(nominal, effect, **(params or {}))

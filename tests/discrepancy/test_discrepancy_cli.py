@@ -8,6 +8,7 @@ import json
 
 import pytest
 
+from sim.effects import CATALOGUE
 from sim.flightlog import FlightLogError
 from sim.vehicle import bundled_vehicle, load_vehicle
 from tools.discrepancy_cmd import add_arguments, run
@@ -39,7 +40,7 @@ def test_it_writes_the_spec_report_the_summary_the_extended_vehicle_and_the_plot
     assert set(report["nominal"]) == {"pos_rmse_m", "att_rmse_rad"}
     for candidate in report["candidates"]:
         assert set(candidate) == {"effect", "params", "gain", "score"}
-    assert len({c["effect"] for c in report["candidates"]}) == 9
+    assert {c["effect"] for c in report["candidates"]} == set(CATALOGUE)   # the whole vocabulary
     vehicle = load_vehicle(written / "vehicle_extended.yaml")
     assert vehicle.effects.motor_lag.tau_s == pytest.approx(report["params"]["tau_s"])
     summary = (written / "summary.md").read_text()
