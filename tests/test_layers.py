@@ -1,14 +1,13 @@
 """The layers of the code base, kept by a test: who may import whom.
 
-    sim ─┬─ wire ─────────────────────────────┐
-         ├─ estimation                        │
-         ├─ policy (the training ↔ drone contract)
-         ├─ drivers ← wire                    │
-         ├─ sysid ← discrepancy               │
-         ├─ training ← sim, estimation, policy, sysid
-         └─ firmware_py ← sim, wire, estimation, policy, drivers
-              sitl ← firmware_py and what it stands on
-                  tools ← everything (the command line)
+    schema (configuration fields and their loader), wire (SPEC §9's messages): import nothing of ours
+    sim ← schema
+     ├─ estimation, policy (the training ↔ drone contract), sysid ← sim
+     ├─ drivers ← sim, wire;  discrepancy ← sysid
+     ├─ training ← estimation, policy, sysid
+     └─ firmware_py ← wire, estimation, policy, drivers
+          sitl ← firmware_py and what it stands on
+              tools ← everything (the command line)
 
 Every import of the project's own packages is read from the source (module level and inside
 functions alike), so a lazy import cannot hide a forbidden edge. The onboard packages also
@@ -41,7 +40,7 @@ ALLOWED: dict[str, frozenset[str]] = {
 }
 """Each package of the project and the other packages of the project it may import."""
 
-ONBOARD = ("wire", "estimation", "policy", "drivers", "firmware_py")
+ONBOARD = ("schema", "wire", "estimation", "policy", "drivers", "firmware_py")
 """What runs on the drone."""
 OFFLINE_LIBRARIES = frozenset({"torch", "scipy", "gymnasium", "matplotlib", "ray", "tqdm", "onnx",
                                "stable_baselines3", "tensorboard", "pyulog", "rotorpy", "training", "tools"})
