@@ -25,15 +25,28 @@ The rules, in the order they are tried:
   DISARMED    terminate → TERMINATED; arm, an arming check failing → refused; arm → ARMED
   ARMED       terminate; disarm → DISARMED; tilted → TERMINATED; pose lost → DISARMED;
               outside the geofence → DISARMED; spin_up_s at idle done → FLYING
-  FLYING      terminate; disarm; tilted; pose lost → FAILSAFE; outside → FAILSAFE
-  FAILSAFE    terminate; disarm; tilted; cut → DISARMED; descent of failsafe.seconds done → DISARMED
+  FLYING      terminate; disarm, landed → DISARMED; disarm → FAILSAFE (a landing); tilted;
+              pose lost → FAILSAFE; outside → FAILSAFE
+  FAILSAFE    terminate; disarm, landed → DISARMED; disarm → FAILSAFE (recorded, the descent goes
+              on); tilted; a commanded landing, landed → DISARMED; cut → DISARMED;
+              descent of failsafe.seconds done → DISARMED
   TERMINATED  arm → refused; `reset()` → DISARMED (otherwise it stays until the runtime restarts)
+
+Only `terminate` stops the motors in the air. A `disarm` in flight is PX4's rule: Commander
+refuses to disarm a vehicle its land detector does not call landed unless the command is
+forced (MAV_CMD_COMPONENT_ARM_DISARM param2 = 21196, "Disarming denied: not landed"); here it
+starts the failsafe descent instead of being refused, so that the operator's intent (motors
+off) is reached on the ground: the descent ends DISARMED on touchdown or after
+failsafe.seconds, and never cuts, whatever failsafe.action says. Landed (`LANDED`) is a fresh
+pose within LANDED_ALTITUDE_M of the altitude the vehicle was armed at, moving slower than
+LANDED_SPEED_MPS. An `arm` in a tick that also carried a `disarm` or `terminate` is refused,
+so that a stop and a start arriving together never leave the motors running.
 
 Between the pose timeout (default two control periods) and failsafe_timeout_s the policy
 flies on the estimator's prediction (`Decision.predicted`); a pose returning in that window
 recovers without a transition. Attitude and geofence are judged only on a pose no older
 than the pose timeout, never on a long prediction. A FAILSAFE does not end by itself when
-the pose returns: the descent completes (the operator may `disarm` sooner).
+the pose returns: the descent completes (a `disarm` ends it only once landed).
 
 Arming checks, in order: policy metadata matches vehicle and configuration
 (`check_policy_matches`), not TERMINATED, a fresh pose, level (|roll|, |pitch| ≤
@@ -94,6 +107,10 @@ class Condition(enum.IntFlag):
     """The configured failsafe cuts the motors instead of descending."""
     DESCENT_DONE = enum.auto()
     """failsafe.seconds have passed since the mode began."""
+    LANDED = enum.auto()
+    """A fresh pose within LANDED_ALTITUDE_M of the altitude armed at, slower than LANDED_SPEED_MPS."""
+    COMMANDED_LANDING = enum.auto()
+    """This FAILSAFE is the landing a `disarm` in flight asked for."""
 
 
 class Reason(enum.Enum):
@@ -101,6 +118,8 @@ class Reason(enum.Enum):
 
     TERMINATE_COMMAND = "terminate command"
     DISARM_COMMAND = "disarm command"
+    DISARM_IN_FLIGHT = "disarm command in flight: landing, motors off on the ground"
+    LANDED = "landed: motors off"
     ARM_ACCEPTED = "arm command: checks passed"
     ARM_REFUSED = "arm refused: {refusal}"
     TILTED = ("attitude beyond the limit: roll {roll:.3f} rad, pitch {pitch:.3f} rad "
@@ -126,6 +145,8 @@ class Rule:
 _C, _R = Condition, Reason
 _TERMINATE = Rule(_C.TERMINATE_COMMAND, Mode.TERMINATED, _R.TERMINATE_COMMAND)
 _DISARM = Rule(_C.DISARM_COMMAND, Mode.DISARMED, _R.DISARM_COMMAND)
+_DISARM_LANDED = Rule(_C.DISARM_COMMAND | _C.LANDED, Mode.DISARMED, _R.DISARM_COMMAND)
+_DISARM_IN_FLIGHT = Rule(_C.DISARM_COMMAND, Mode.FAILSAFE, _R.DISARM_IN_FLIGHT)
 _TILT = Rule(_C.POSE_FRESH | _C.TILTED, Mode.TERMINATED, _R.TILTED)
 
 RULES: dict[Mode, tuple[Rule, ...]] = {
@@ -141,12 +162,13 @@ RULES: dict[Mode, tuple[Rule, ...]] = {
         Rule(_C.SPIN_UP_DONE, Mode.FLYING, _R.SPIN_UP_DONE),
     ),
     Mode.FLYING: (
-        _TERMINATE, _DISARM, _TILT,
+        _TERMINATE, _DISARM_LANDED, _DISARM_IN_FLIGHT, _TILT,
         Rule(_C.POSE_LOST, Mode.FAILSAFE, _R.POSE_LOST),
         Rule(_C.POSE_FRESH | _C.OUTSIDE_GEOFENCE, Mode.FAILSAFE, _R.OUTSIDE_GEOFENCE),
     ),
     Mode.FAILSAFE: (
-        _TERMINATE, _DISARM, _TILT,
+        _TERMINATE, _DISARM_LANDED, _DISARM_IN_FLIGHT, _TILT,
+        Rule(_C.COMMANDED_LANDING | _C.LANDED, Mode.DISARMED, _R.LANDED),
         Rule(_C.FAILSAFE_CUT, Mode.DISARMED, _R.MOTORS_CUT),
         Rule(_C.DESCENT_DONE, Mode.DISARMED, _R.DESCENT_DONE),
     ),
@@ -204,8 +226,17 @@ _TERMINATE_COMMAND, _DISARM_COMMAND, _ARM_COMMAND, _ARMING_BLOCKED, _RESET_REQUE
 _POSE_FRESH, _POSE_LOST, _TILTED, _OUTSIDE_GEOFENCE = (
     int(_C.POSE_FRESH), int(_C.POSE_LOST), int(_C.TILTED), int(_C.OUTSIDE_GEOFENCE))
 _SPIN_UP_DONE, _FAILSAFE_CUT, _DESCENT_DONE = int(_C.SPIN_UP_DONE), int(_C.FAILSAFE_CUT), int(_C.DESCENT_DONE)
+_LANDED, _COMMANDED_LANDING = int(_C.LANDED), int(_C.COMMANDED_LANDING)
 _COMMAND_CONDITIONS = {Command.TERMINATE: _TERMINATE_COMMAND, Command.DISARM: _DISARM_COMMAND,
                        Command.ARM: _ARM_COMMAND}
+
+
+LANDED_ALTITUDE_M = 0.05
+"""How far above the altitude it was armed at a vehicle still counts as landed [m]."""
+LANDED_SPEED_MPS = 0.2
+"""How fast a landed vehicle may still move [m/s] (mocap noise, a slide on touchdown)."""
+SAME_TICK_STOP = "a disarm or terminate in the same tick"
+"""The arming refusal of an `arm` that follows a stop within one tick."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -317,6 +348,12 @@ class Supervisor:
         self.refusals = 0
         self.predicted_ticks = 0
         self.last_refusal: str | None = None
+        self.ground_altitude_m: float | None = None
+        """The altitude h = −z of the last accepted arm: where the ground is (None before one)."""
+        self._commanded_landing = False
+        """The current FAILSAFE began with a `disarm` in flight."""
+        self._stopped_this_tick = False
+        """A disarm or terminate was handled in this tick (an arm after it is refused)."""
         self.transitions: list[Transition] = []
         """Every transition so far (also handed out, per tick, in the Decision)."""
         self._new: list[Transition] = []
@@ -363,7 +400,11 @@ class Supervisor:
                             driver_healthy: bool) -> tuple[int, str | None]:
         """The conditions of a step handling `command`, and why arming is blocked (with an arm)."""
         conditions = _COMMAND_CONDITIONS[command]
-        refusal = self.arming_refusal(estimate, driver_healthy) if command is Command.ARM else None
+        refusal = None
+        if command is Command.ARM:
+            refusal = self.arming_refusal(estimate, driver_healthy)
+            if refusal is None and self._stopped_this_tick:
+                refusal = SAME_TICK_STOP
         return (conditions if refusal is None else conditions | _ARMING_BLOCKED), refusal
 
     def _pose_conditions(self, estimate: StateEstimate, age_s: float) -> int:
@@ -377,12 +418,24 @@ class Supervisor:
                 conditions |= _TILTED
             if self._outside(estimate):
                 conditions |= _OUTSIDE_GEOFENCE
+            if self._landed(estimate):
+                conditions |= _LANDED
         return conditions
 
+    def _landed(self, estimate: StateEstimate) -> bool:
+        ground = self.ground_altitude_m
+        if ground is None:
+            return False
+        v = estimate.velocity_ned
+        speed_sq = float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2
+        low = -float(estimate.position[2]) <= ground + LANDED_ALTITUDE_M
+        return low and speed_sq <= LANDED_SPEED_MPS ** 2
+
     def _clock_conditions(self, now_s: float) -> int:
-        """SPIN_UP_DONE and DESCENT_DONE from the time in the mode; FAILSAFE_CUT from the configuration."""
+        """SPIN_UP_DONE and DESCENT_DONE from the time in the mode; FAILSAFE_CUT from the
+        configuration, except in a commanded landing (which holds COMMANDED_LANDING instead)."""
         in_mode_s = now_s - self.since_s
-        conditions = self._failsafe_cut
+        conditions = _COMMANDED_LANDING if self._commanded_landing else self._failsafe_cut
         if in_mode_s >= self.config.spin_up_s and now_s > self.since_s:
             conditions |= _SPIN_UP_DONE
         if in_mode_s >= self.config.failsafe.seconds:
@@ -408,27 +461,36 @@ class Supervisor:
                driver_healthy: bool = True, pose_age_s: float | None = None) -> Decision:
         """This tick's decision. pose_age_s defaults to the estimate's age."""
         self._new.clear()
+        self._stopped_this_tick = False
         age_s = estimate.age_s if pose_age_s is None else pose_age_s
         for command in commands:
-            self._handle(now_s, command, estimate, driver_healthy)
+            self._handle(now_s, command, estimate, driver_healthy, age_s)
         pose = self._pose_conditions(estimate, age_s)
         if self.mode is Mode.FLYING and not pose & (_POSE_FRESH | _POSE_LOST):
             self.predicted_ticks += 1
         self._settle(now_s, pose, estimate, age_s)
         return self._decision(predicted=not pose & _POSE_FRESH)
 
-    def _handle(self, now_s: float, command: Any, estimate: StateEstimate, driver_healthy: bool) -> None:
-        """One command's step; anything but a Command is counted and changes nothing."""
+    def _handle(self, now_s: float, command: Any, estimate: StateEstimate, driver_healthy: bool,
+                age_s: float) -> None:
+        """One command's step on the command's conditions and the pose's (a disarm asks whether
+        the vehicle is landed); anything but a Command is counted and changes nothing."""
         if not isinstance(command, Command):
             self.rejected_commands += 1
             return
         conditions, refusal = self._command_conditions(command, estimate, driver_healthy)
+        if command is Command.DISARM:
+            conditions |= self._pose_conditions(estimate, age_s) & _LANDED
         rule = next_rule(self.mode, conditions)
+        if command is not Command.ARM:
+            self._stopped_this_tick = True
         if rule is not None:
             self._fire(now_s, rule, self._reason_text(rule.reason, estimate, estimate.age_s, refusal))
             if rule.reason is Reason.ARM_REFUSED:
                 self.refusals += 1
                 self.last_refusal = refusal
+            elif rule.reason is Reason.ARM_ACCEPTED:
+                self.ground_altitude_m = -float(estimate.position[2])
 
     def _settle(self, now_s: float, pose: int, estimate: StateEstimate, age_s: float) -> None:
         """Step on the tick's conditions until no rule fires (at most one step per mode)."""
@@ -445,6 +507,9 @@ class Supervisor:
         self.transitions.append(transition)
         if rule.to is not self.mode:
             self.mode, self.since_s = rule.to, now_s
+            self._commanded_landing = False
+        if rule.reason is Reason.DISARM_IN_FLIGHT:
+            self._commanded_landing = True
 
     def _decision_in(self, mode: Mode, predicted: bool, transitions: tuple[Transition, ...] = ()) -> Decision:
         if mode is Mode.FLYING:

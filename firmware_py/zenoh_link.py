@@ -103,35 +103,53 @@ def open_session(zenoh_cfg: Any):
                       f"listen {list(get('listen', ()))}) could not be opened: {exc}") from exc
 
 
+_PRIORITY = {Command.TERMINATE: 2, Command.DISARM: 1}
+"""How much a command outranks the rest when the inbox is full (others: 0)."""
+
+
 class CommandInbox:
     """A bounded, ordered queue of commands shared with the network thread.
 
     Each entry is a `Command`, or what a link keeps about one (MAVLink: who sent it, when).
-    When full, a new entry is dropped and counted; a TERMINATE is never dropped: it pushes the
-    oldest other entry out instead.
+    When full, a new `arm` is dropped and counted. A `terminate` or `disarm` is never dropped
+    for the sake of a lower command: it pushes out the oldest entry of the lowest rank below
+    its own (an `arm` first, then a `disarm` for a `terminate`), so that a flood of `arm`s
+    cannot drown the operator's stop. Only a stop arriving when the inbox holds nothing but
+    stops of its rank or higher is dropped (one such stop is already queued).
     """
 
     def __init__(self, limit: int = 32):
         self._queue: deque = deque()
+        """(rank, entry) pairs, oldest first."""
         self._lock = threading.Lock()
         self.limit = limit
         self.dropped = 0
 
     def put(self, command: Command, entry: Any = None) -> bool:
         """Queue `entry` (default: `command` itself); False when it was dropped."""
+        rank = _PRIORITY.get(command, 0)
         with self._lock:
             if len(self._queue) >= self.limit:
                 self.dropped += 1
-                if command is not Command.TERMINATE:
+                victim = self._lowest_below(rank)
+                if victim is None:
                     return False
-                self._queue.popleft()
-            self._queue.append(command if entry is None else entry)
+                del self._queue[victim]
+            self._queue.append((rank, command if entry is None else entry))
             return True
+
+    def _lowest_below(self, rank: int) -> int | None:
+        """The index of the oldest entry of the lowest rank below `rank`, None if there is none."""
+        best, best_rank = None, rank
+        for index, (queued_rank, _) in enumerate(self._queue):
+            if queued_rank < best_rank:
+                best, best_rank = index, queued_rank
+        return best
 
     def take(self) -> list:
         """Every entry queued since the last call, oldest first."""
         with self._lock:
-            taken = list(self._queue)
+            taken = [entry for _, entry in self._queue]
             self._queue.clear()
         return taken
 

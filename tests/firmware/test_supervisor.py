@@ -27,10 +27,10 @@ def vehicle():
 
 
 def estimate(t: float = 0.0, position=(0.0, 0.0, -0.02), euler=(0.0, 0.0, 0.0), age: float = 0.0,
-             valid: bool = True) -> StateEstimate:
+             valid: bool = True, velocity=(0.0, 0.0, 0.0)) -> StateEstimate:
     zero = np.zeros(3)
     return StateEstimate(t, np.array(position, float), rotations.from_euler(*euler), np.array(euler, float),
-                         zero, zero, zero, age, valid)
+                         np.array(velocity, float), zero, zero, age, valid)
 
 
 GOOD = {}
@@ -40,6 +40,8 @@ INVALID = {"age": math.inf, "valid": False}
 OUTSIDE = {"position": (3.5, 0.0, -1.0)}
 TILTED_ARM = {"euler": (0.3, 0.0, 0.0)}              # above arm_level_limit_rad 0.2
 TILTED_FLY = {"euler": (0.0, -1.3, 0.0)}             # above attitude_limit_rad 1.2
+AIRBORNE = {"position": (0.0, 0.0, -1.0)}            # 0.98 m above where it was armed
+SINKING = {"velocity": (0.0, 0.0, 0.5)}              # on the ground's altitude, but still moving down
 
 
 def supervisor_in(mode: Mode, vehicle, **config) -> tuple[Supervisor, float]:
@@ -87,10 +89,17 @@ TABLE = [
     (Mode.FLYING, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
     (Mode.FLYING, {**TILTED_FLY, **STALE}, [], Mode.FLYING, None),      # not judged on a prediction
     (Mode.FLYING, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
-    (Mode.FLYING, GOOD, [DISARM], Mode.DISARMED, "disarm command"),
+    (Mode.FLYING, GOOD, [DISARM], Mode.DISARMED, "disarm command"),                # landed: off
+    (Mode.FLYING, AIRBORNE, [DISARM], Mode.FAILSAFE, "disarm command in flight: landing"),
+    (Mode.FLYING, SINKING, [DISARM], Mode.FAILSAFE, "disarm command in flight: landing"),
+    (Mode.FLYING, STALE, [DISARM], Mode.FAILSAFE, "disarm command in flight: landing"),  # a prediction
+    (Mode.FLYING, AIRBORNE, [DISARM, ARM], Mode.FAILSAFE, "disarm command in flight: landing"),
+    (Mode.DISARMED, GOOD, [DISARM, ARM], Mode.DISARMED, "arm refused: a disarm or terminate in the same"),
     (Mode.FLYING, GOOD, [ARM], Mode.FLYING, None),
     (Mode.FLYING, GOOD, ["takeoff", "", "arm"], Mode.FLYING, None),
-    (Mode.FAILSAFE, GOOD, [DISARM], Mode.DISARMED, "disarm command"),
+    (Mode.FAILSAFE, GOOD, [DISARM], Mode.DISARMED, "disarm command"),              # landed: off
+    (Mode.FAILSAFE, AIRBORNE, [DISARM], Mode.FAILSAFE, "disarm command in flight: landing"),
+    (Mode.FAILSAFE, AIRBORNE, [DISARM, ARM, ARM], Mode.FAILSAFE, "disarm command in flight: landing"),
     (Mode.FAILSAFE, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
     (Mode.FAILSAFE, GOOD, [], Mode.FAILSAFE, None),                     # a good pose does not end it
     (Mode.FAILSAFE, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
@@ -270,6 +279,62 @@ def test_a_cut_failsafe_turns_the_motors_off_on_the_same_tick(vehicle):
     assert [(tr.from_mode, tr.to_mode) for tr in decision.transitions] == [
         (Mode.FLYING, Mode.FAILSAFE), (Mode.FAILSAFE, Mode.DISARMED)]
     assert decision.transitions[1].reason == "failsafe: motors cut"
+
+
+@pytest.mark.parametrize("state, commands, steps", [
+    (GOOD, [DISARM, ARM], [
+        (Mode.FLYING, Mode.DISARMED, "disarm command"),
+        (Mode.DISARMED, Mode.DISARMED, "arm refused: a disarm or terminate in the same tick")]),
+    (AIRBORNE, [TERMINATE, ARM], [
+        (Mode.FLYING, Mode.TERMINATED, "terminate command"),
+        (Mode.TERMINATED, Mode.TERMINATED, "arm refused: terminated: restart the runtime")]),
+    (AIRBORNE, [ARM, DISARM, ARM, ARM], [(Mode.FLYING, Mode.FAILSAFE, "disarm command in flight: landing, "
+                                                                      "motors off on the ground")]),
+])
+def test_a_stop_and_an_arm_in_one_tick_never_leave_the_motors_running(vehicle, state, commands, steps):
+    sup, t = supervisor_in(Mode.FLYING, vehicle)
+    decision = sup.update(t, estimate(t, **state), commands)
+    assert [(tr.from_mode, tr.to_mode, tr.reason) for tr in decision.transitions] == steps
+    assert decision.mode is steps[-1][1] and not decision.run_policy
+
+
+@pytest.mark.parametrize("failsafe", [{"action": "cut"}, {"action": "descend", "thrust_fraction": 0.9,
+                                                                 "seconds": 3.0}])
+def test_a_disarm_in_flight_descends_without_cutting_and_turns_the_motors_off_at_touchdown(vehicle, failsafe):
+    sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe=failsafe)
+    decision = sup.update(t, estimate(t, **AIRBORNE), [DISARM])
+    assert decision.mode is Mode.FAILSAFE and not decision.motors_off
+    np.testing.assert_array_equal(decision.override, sup.descent)
+    heights = np.linspace(1.0, 0.02, 40)
+    for k, h in enumerate(heights[1:], start=1):                        # sinking at 1.2 m/s
+        now = t + k * PERIOD
+        decision = sup.update(now, estimate(now, position=(0.0, 0.0, -h), velocity=(0.0, 0.0, 1.2)))
+        assert decision.mode is Mode.FAILSAFE, h
+    now = t + len(heights) * PERIOD                                      # at rest on the ground
+    decision = sup.update(now, estimate(now))
+    assert decision.mode is Mode.DISARMED and decision.motors_off
+    assert decision.transitions[-1].reason == "landed: motors off"
+
+
+def test_a_disarm_in_flight_without_a_pose_still_ends_after_the_descent(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe={"action": "cut"})
+    sup.update(t, estimate(t, **AIRBORNE), [DISARM])
+    modes = [sup.update(t + k * PERIOD, estimate(t + k * PERIOD, **AIRBORNE, age=k * PERIOD)).mode
+             for k in range(1, 200)]
+    end = modes.index(Mode.DISARMED) + 1
+    assert 3.0 - 1e-9 <= end * PERIOD <= 3.0 + PERIOD and set(modes[:end - 1]) == {Mode.FAILSAFE}
+    assert sup.transitions[-1].reason == "failsafe: descent of 3.0 s done"
+
+
+def test_a_cut_failsafe_after_a_commanded_landing_cuts_again(vehicle):
+    sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe={"action": "cut"})
+    sup.update(t, estimate(t), [DISARM])                                # landed: off at once
+    sup.update(t + PERIOD, estimate(t + PERIOD), [ARM])
+    for k in range(2, 5):
+        sup.update(t + k * PERIOD, estimate(t + k * PERIOD))
+    assert sup.mode is Mode.FLYING
+    decision = sup.update(t + 5 * PERIOD, estimate(t + 5 * PERIOD, **OUTSIDE))
+    assert decision.mode is Mode.DISARMED and decision.transitions[-1].reason == "failsafe: motors cut"
 
 
 def test_arming_refusals_name_the_reason_and_are_counted(vehicle):
