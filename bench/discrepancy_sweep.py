@@ -1,5 +1,8 @@
 """The exhaustive check of `quad discrepancy`: every effect × magnitudes × flight plans.
 
+Vector parameters (motor_gains' k) are compared by their deviation from 1; `--new` runs
+only motor_gains, torque_bias, motor_delay and mocap_misalignment.
+
 Each row: the thesis vehicle with one hidden effect, flown by the PID baseline (designed
 for the nominal vehicle) with motion-capture noise (0.5 mm, 0.2°) and 5 % lost frames,
 seed 1; the tool gets the log and the nominal vehicle. Printed: the named cause, the
@@ -18,6 +21,7 @@ from pathlib import Path
 from _common import parser as bench_parser
 
 from discrepancy.analysis import analyse
+from discrepancy.candidates import flat_params
 from discrepancy.synthetic import hidden, write_synthetic_log
 from sim.flightlog import read_log
 from sim.vehicle import bundled_vehicle, load_vehicle
@@ -33,11 +37,19 @@ MAGNITUDES = {
     "inertia": [{"ixx": 0.065, "iyy": 0.065}, {"ixx": 0.045}],
     "external_force": [{"fx_n": 0.75}, {"fy_n": -1.0, "fz_n": 0.5}],
     "battery_sag": [{"s_per_s": 3e-4}, {"s_per_s": 1e-3}],
+    "motor_gains": [{"k": [1.04, 0.95, 1.0, 0.97]}, {"k": [0.96, 1.0, 1.05, 1.02]}],
+    "torque_bias": [{"tx_nm": 0.03, "ty_nm": -0.02, "tz_nm": 0.0},
+                    {"tx_nm": -0.025, "ty_nm": 0.0, "tz_nm": 0.02}],
+    "motor_delay": [{"delay_s": 0.04}, {"delay_s": 0.025}],
+    "mocap_misalignment": [{"roll_rad": 0.03, "pitch_rad": -0.02, "yaw_rad": 0.0},
+                           {"roll_rad": -0.02, "pitch_rad": 0.035, "yaw_rad": 0.0}],
 }
 PLANS = ("square_z", "square", "z", "liftoff", "dash", "hops")
+NEW = ("motor_gains", "torque_bias", "motor_delay", "mocap_misalignment")
 
 
 def relative_error(found: dict, true: dict) -> float:
+    found, true = flat_params(found), flat_params(true)
     scale = max(abs(v) for k, v in true.items() if k != "motor") if true else 1.0
     worst = 0.0
     for key, value in true.items():
@@ -51,6 +63,7 @@ def relative_error(found: dict, true: dict) -> float:
 def main() -> None:
     parser = bench_parser(__doc__)
     parser.add_argument("--quick", action="store_true", help="one magnitude per effect, square_z only")
+    parser.add_argument("--new", action="store_true", help="only the four effects of the second round")
     args = parser.parse_args()
     nominal = load_vehicle(bundled_vehicle("thesis"))
     rows = []
@@ -58,6 +71,8 @@ def main() -> None:
     print(f"{'effect':<16}{'params':<34}{'plan':<10}{'cause':<16}{'err':>7}{'gain':>8}  confused / s")
     with tempfile.TemporaryDirectory() as folder:
         for effect, magnitudes in MAGNITUDES.items():
+            if args.new and effect not in NEW:
+                continue
             for params in magnitudes[:1] if args.quick else magnitudes:
                 for plan in plans:
                     path = Path(folder) / "flight.csv"
