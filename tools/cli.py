@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mocap-bridge": ("tools.mocap_bridge_cmd", "republish a Vicon Tracker UDP stream as NED poses on Zenoh"),
     "discrepancy": ("tools.discrepancy_cmd", "name what the model gets wrong on measured flights"),
     "import-log": ("tools.import_log_cmd", "import a NanoBench CSV or PX4 ULog as a flight log"),
+    "keys": ("tools.keys_cmd", "make the TLS certificates and the MAVLink signing key that secure the links"),
 }
 
 
