@@ -104,6 +104,11 @@ def pose_frame(payload) -> int:
     return _FRAME.unpack_from(payload, POSE_FRAME_OFFSET)[0]
 
 
+def encode_command(command: Command) -> bytes:
+    """The `quad/<body>/command` payload of `command`."""
+    return command.value.encode("utf-8")
+
+
 def parse_command(payload: bytes | None) -> Command | None:
     """The Command a UTF-8 payload names (surrounding whitespace ignored); None for anything else."""
     if payload is None or len(payload) > MAX_COMMAND_BYTES:

@@ -13,6 +13,7 @@ from wire.messages import (
     Command,
     decode_motors,
     decode_setpoint,
+    encode_command,
     encode_pose,
     encode_setpoint,
     motors_key,
@@ -72,3 +73,8 @@ def test_parse_command_accepts_exactly_the_three_words():
     assert [parse_command(p) for p in (b"arm", b"disarm\n", b"terminate")] == [Command.ARM, Command.DISARM,
                                                                                    Command.TERMINATE]
     assert [parse_command(p) for p in (None, b"Arm", b"\xc3", b"x" * 65)] == [None] * 4
+
+
+def test_every_command_round_trips_through_its_payload():
+    assert [parse_command(encode_command(c)) for c in Command] == list(Command)
+    assert encode_command(Command.ARM) == b"arm"
