@@ -99,6 +99,9 @@ def fly(model: Model, controller: Controller, trajectory: Trajectory, *, period_
     if not (math.isfinite(period_s) and 0.0 < period_s <= trajectory.duration_s):
         raise ValueError(f"period_s = {period_s!r}: must be positive and at most the "
                          f"{trajectory.duration_s:g} s of trajectory {trajectory.name!r}")
+    if model.vehicle.effects.motor_delay is not None and model.period_s != period_s:
+        raise ValueError(f"the vehicle has a motor_delay: build its model for this flight's period, "
+                         f"Model.from_vehicle(vehicle, period_s={period_s!r}) (it has {model.period_s!r})")
     rng = np.random.default_rng(seed)
     ticks = int(round(trajectory.duration_s / period_s))
     hover = model.vehicle.hover_command()

@@ -484,6 +484,21 @@ def test_a_delayed_model_needs_its_period_and_steps_only_at_it(variant):
         step(model, full_state(model, initial_state(1)), np.full((1, 4), 500.0), 0.01)
 
 
+def test_a_flight_of_a_delayed_vehicle_needs_the_model_built_for_its_period(variant, thesis):
+    vehicle = variant(effects={"motor_delay": {"delay_s": 0.03}})
+    for model in (Model.from_vehicle(vehicle), Model.from_vehicle(vehicle, period_s=0.01)):
+        with pytest.raises(ValueError, match="period_s=0.02"):
+            fly(model, PIDController(thesis), TRAJECTORIES["square_z"], period_s=DT)
+
+
+def test_a_delayed_vehicle_flies_the_pid_baseline_and_logs_its_commands(variant, thesis):
+    model = Model.from_vehicle(variant(effects={"motor_delay": {"delay_s": 0.03}}), period_s=DT)
+    flight = fly(model, PIDController(thesis), TRAJECTORIES["square_z"], period_s=DT)
+    assert flight.completed and flight.state.shape[1] == model.dim
+    # the history slots hold the commands of the last two ticks, newest first
+    np.testing.assert_array_equal(flight.state[5, model.history].reshape(2, 4), flight.command[[4, 3]])
+
+
 # --- motion-capture misalignment ------------------------------------------------------------------
 
 MISALIGNED = {"roll_rad": 0.03, "pitch_rad": -0.02, "yaw_rad": 0.05}
