@@ -44,7 +44,7 @@ _MEASURED = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4")
 _EXTRA = ("frame", "t_source", "pose_new", *StateEstimate.COLUMNS, "target_x", "target_y", "target_z",
           "a1", "a2", "a3", "a4", "mode", "run_policy", "jitter_us",
           *(f"{s}_us" for s in STAGES), "compute_us", "compute_p50_ms", "compute_p99_ms",
-          "deadline_misses", "rejected_poses")
+          "deadline_misses", "rejected_poses", "compute_cpu_us", "preempted")
 LOG_COLUMNS: tuple[str, ...] = _MEASURED + _EXTRA
 """The flight log's columns: SPEC §10's, then the runtime's own."""
 _COL = {name: i for i, name in enumerate(LOG_COLUMNS)}
@@ -245,6 +245,9 @@ class FlightLoop:
         row[_COL["compute_p99_ms"]] = self.tick_stats[1]
         row[_COL["deadline_misses"]] = self.scheduler.missed
         row[_COL["rejected_poses"]] = self.validator.rejected_total
+        cpu_ns, preempted = timer.last_cpu()
+        row[_COL["compute_cpu_us"]] = cpu_ns * 1e-3
+        row[_COL["preempted"]] = preempted
 
     # --- running -------------------------------------------------------------------------------
 

@@ -18,6 +18,7 @@ so far). `TickTimer` keeps per-stage durations in preallocated arrays for the pe
 
 from __future__ import annotations
 
+import resource
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -140,10 +141,16 @@ class LockstepScheduler:
 
 
 class TickTimer:
-    """Durations of each stage of the last `capacity` ticks [ns], in one preallocated ring.
+    """Durations of each stage of the last `capacity` ticks [ns], in one preallocated ring,
+    with each tick's thread CPU time and whether it was preempted.
 
-    The loop calls `begin()` at the start of a tick, `mark(i)` after stage i, and `end()`;
-    nothing is allocated per tick. `percentiles()` is for the status thread.
+    Wall time alone mixes our code's cost with the time the thread waited for a CPU (a
+    hypervisor, another process). The thread's CPU time (`time.thread_time_ns`) counts only
+    what it ran, and an involuntary context switch during the tick
+    (`getrusage(RUSAGE_THREAD).ru_nivcsw` grew) marks the tick as preempted, so its wall
+    time can be reported apart. The loop calls `begin()` at the start of a tick, `mark(i)`
+    after stage i, and `end()`; nothing but two small rusage records is allocated per tick.
+    `percentiles()` is for the status thread.
     """
 
     def __init__(self, stages: Sequence[str], capacity: int = 4096):
@@ -151,15 +158,22 @@ class TickTimer:
         self.capacity = capacity
         self.durations = np.zeros((capacity, len(self.stages) + 1), np.int64)   # + the total
         self.jitter = np.zeros(capacity, np.int64)
+        self.cpu = np.zeros(capacity, np.int64)
+        """Each tick's thread CPU time [ns]."""
+        self.preempted = np.zeros(capacity, bool)
+        """Whether the thread was switched out involuntarily during the tick."""
         self.count = 0
         self._row = self.durations[0]
         self._clock = time.perf_counter_ns
-        self._t0 = self._last = 0
+        self._cpu_clock = time.thread_time_ns
+        self._t0 = self._last = self._cpu0 = self._switches0 = 0
 
     def begin(self, lateness_ns: int = 0) -> None:
         slot = self.count % self.capacity
         self._row = self.durations[slot]
         self.jitter[slot] = lateness_ns
+        self._switches0 = _involuntary_switches()
+        self._cpu0 = self._cpu_clock()
         self._t0 = self._last = self._clock()
 
     def mark(self, stage: int) -> None:
@@ -168,8 +182,11 @@ class TickTimer:
         self._last = now
 
     def end(self) -> int:
-        """Close the tick; returns its total compute time [ns]."""
+        """Close the tick; returns its total compute time [ns] (wall)."""
         total = self._clock() - self._t0
+        slot = self.count % self.capacity
+        self.cpu[slot] = self._cpu_clock() - self._cpu0
+        self.preempted[slot] = _involuntary_switches() > self._switches0
         self._row[-1] = total
         self.count += 1
         return total
@@ -188,4 +205,19 @@ class TickTimer:
         for i, name in enumerate((*self.stages, "total")):
             out[name] = [float(v) for v in values[:, i]]
         out["jitter"] = [float(v) for v in np.percentile(np.abs(self.jitter[:n]), q) / 1e6]
+        out["cpu"] = [float(v) for v in np.percentile(self.cpu[:n], q) / 1e6]
+        out["preempted_fraction"] = [float(self.preempted[:n].mean())]
         return out
+
+    def last_cpu(self) -> tuple[int, bool]:
+        """The last finished tick's thread CPU time [ns] and whether it was preempted."""
+        slot = (self.count - 1) % self.capacity
+        return int(self.cpu[slot]), bool(self.preempted[slot])
+
+
+_RUSAGE_THREAD = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)   # Linux: this thread
+
+
+def _involuntary_switches() -> int:
+    """How often this thread was switched out against its will so far."""
+    return resource.getrusage(_RUSAGE_THREAD).ru_nivcsw

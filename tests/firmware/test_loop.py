@@ -88,6 +88,8 @@ def test_a_flight_arms_flies_terminates_and_logs_one_row_per_tick_from_the_first
     assert flight["mode"][-1] == list(Mode).index(Mode.TERMINATED)
     stages = np.column_stack([flight[f"{s}_us"] for s in STAGES])
     assert (stages >= 0).all() and (flight["compute_us"] >= stages.sum(axis=1) - 1.0).all()
+    assert (flight["compute_cpu_us"] > 0).all() and set(np.unique(flight["preempted"])) <= {0.0, 1.0}
+    assert np.median(flight["compute_cpu_us"]) <= np.median(flight["compute_us"]) * 1.5 + 50  # CPU ≲ wall
     assert [t.to_mode for t in loop.transitions] == [Mode.ARMED, Mode.FLYING, Mode.TERMINATED]
 
 

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from firmware_py import scheduler
 from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler, TickTimer
 from wire.messages import SITL_CLOCK, sitl_clock_key
 
@@ -168,3 +169,31 @@ def test_lockstep_takes_sitl_clock_messages_with_their_frame_and_refuses_malform
     assert sched.wait() and (sched.t_ns, sched.frame, sched.controls) == (60 * MS, -1, 0)
     assert sched.deliver_payload(SITL_CLOCK.pack(80 * MS, 4, 2))
     assert sched.wait() and (sched.t_ns, sched.frame, sched.controls) == (80 * MS, 4, 2)
+
+
+def test_the_tick_timer_counts_thread_cpu_time_apart_from_wall_time_and_marks_preempted_ticks(monkeypatch):
+    """A tick that sleeps spends wall time but no CPU time; one that spins spends both. A tick
+    whose thread was switched out involuntarily is marked (the counter is the kernel's)."""
+    timer = TickTimer(("work",), capacity=8)
+    timer.begin()
+    time.sleep(0.02)
+    timer.mark(0)
+    wall = timer.end()
+    cpu, _ = timer.last_cpu()
+    assert wall > 15 * MS and cpu < 5 * MS
+    timer.begin()
+    end = time.perf_counter() + 0.02
+    while time.perf_counter() < end:
+        pass
+    timer.mark(0)
+    wall = timer.end()
+    cpu, _ = timer.last_cpu()
+    assert wall > 15 * MS and cpu > 0.3 * wall          # spinning runs (unless the machine is starved)
+    stats = timer.percentiles((50.0,))
+    assert set(stats) >= {"work", "total", "jitter", "cpu", "preempted_fraction"}
+    assert 0.0 <= stats["preempted_fraction"][0] <= 1.0
+    counts = iter([10, 13])                             # switched out three times meanwhile
+    monkeypatch.setattr(scheduler, "_involuntary_switches", lambda: next(counts))
+    timer.begin()
+    timer.end()
+    assert timer.last_cpu()[1] is True
