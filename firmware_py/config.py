@@ -20,7 +20,7 @@ from typing import Any
 
 from drivers.registry import DRIVERS
 from estimation.estimator import EstimatorConfig
-from firmware_py.zenoh_link import ENDPOINT
+from firmware_py.zenoh_link import DEFAULT_ALLOW, ENDPOINT
 from schema import NON_NEGATIVE, POSITIVE, ConfigError, Invalid, load, param, read_yaml, to_plain
 from sim.vehicle import bundled_vehicle
 from wire.messages import KEY_CHUNK, key_prefix_ok
@@ -96,6 +96,41 @@ class FailsafeAction(enum.Enum):
     """Motors to the disarm value at once."""
 
 
+def _common_names(values: tuple[str, ...]) -> None:
+    if not values:
+        raise Invalid("must list at least one certificate common name (nobody may publish: leave the "
+                      "key out of the runtime's network instead)")
+    for name in values:
+        if not name.strip() or any(c in name for c in "*$?#"):
+            raise Invalid("a certificate common name is a non-empty string without wildcards", name)
+
+
+@dataclass(frozen=True)
+class ZenohTls:
+    """Mutual TLS (SPEC §15 v2): this peer's certificate and key, and the CA every peer's
+    certificate must come from (the files `quad keys init` writes)."""
+
+    root_ca_certificate: Path = param(doc="the project's CA certificate (ca.pem)")
+    certificate: Path = param(doc="this peer's certificate (e.g. drone.pem), presented when it listens "
+                                  "and when it connects")
+    private_key: Path = param(doc="this peer's private key (e.g. drone.key)")
+
+
+@dataclass(frozen=True)
+class ZenohAllow:
+    """Who may publish each SPEC §9 key, by certificate common name; Zenoh's access control
+    drops every other put arriving on these keys (and on any other key) at this peer."""
+
+    command: tuple[str, ...] = param(DEFAULT_ALLOW["command"], check=_common_names,
+                                     doc="quad/<body>/command")
+    setpoint: tuple[str, ...] = param(DEFAULT_ALLOW["setpoint"], check=_common_names,
+                                      doc="quad/<body>/setpoint")
+    pose: tuple[str, ...] = param(DEFAULT_ALLOW["pose"], check=_common_names,
+                                  doc="mocap/<body>/pose")
+    status: tuple[str, ...] = param(DEFAULT_ALLOW["status"], check=_common_names,
+                                    doc="quad/<body>/status (what the runtime publishes)")
+
+
 @dataclass(frozen=True)
 class ZenohConfig:
     """How the runtime joins the Zenoh network (SPEC §9 keys live under key_prefix)."""
@@ -108,6 +143,10 @@ class ZenohConfig:
                             doc="prepended to every key of SPEC §9 ('' for none)")
     multicast_scouting: bool = param(False, doc="discover peers by multicast; off keeps the network to "
                                                 "the endpoints named")
+    tls: ZenohTls | None = param(None, doc="mutual TLS: every endpoint tls/…, every peer's certificate "
+                                           "from root_ca_certificate; None: plain links")
+    allow: ZenohAllow = field(default_factory=ZenohAllow)
+    """Applied whenever tls is set (common names come from the certificates)."""
 
 
 @dataclass(frozen=True)
@@ -195,6 +234,11 @@ class RuntimeConfig:
     log_dir: Path = param(Path("logs"), doc="where flight logs are written")
     mavlink: str | None = param(None, check=_mavlink,
                                 doc="pymavlink connection string towards the ground station, or None")
+    """In the file also `{endpoint: …, signing_key: …}` (SPEC §15 v2), read into this and
+    mavlink_signing_key."""
+    mavlink_signing_key: Path | None = param(None, from_file=False,
+                                             doc="the 32-byte MAVLink 2 signing key file (the file's "
+                                                 "mavlink.signing_key); None: unsigned")
     lockstep: bool = param(False, doc="SITL: tick on each arriving pose instead of the wall clock")
     status_rate_hz: float = param(10.0, low=5.0, high=1000.0, unit="Hz",
                                   doc="how often quad/<body>/status is published (SPEC §9: at least 5 Hz)")
@@ -218,8 +262,15 @@ class RuntimeConfig:
         return 2.0 * max(control_period_s, 1.0 / self.mocap.rate_hz)
 
     def to_mapping(self) -> dict[str, Any]:
-        """Plain data (paths as strings, enums as values) for a log's sidecar or status."""
-        return to_plain(self)
+        """Plain data (paths as strings, enums as values) for a log's sidecar or status, in
+        the file's own shape: it parses back to the same configuration."""
+        data = to_plain(self)
+        if self.zenoh.tls is None:
+            del data["zenoh"]["tls"], data["zenoh"]["allow"]
+        signing_key = data.pop("mavlink_signing_key")
+        if signing_key is not None:
+            data["mavlink"] = {"endpoint": data["mavlink"], "signing_key": signing_key}
+        return data
 
 
 # --- reading a file ----------------------------------------------------------------------------------
@@ -241,19 +292,95 @@ def parse_runtime_config(data: Any, source: str = "<memory>", base_dir: str | Pa
     if base_dir is None:
         base_dir = Path(source).parent if Path(source).is_file() else Path.cwd()
     base = Path(base_dir).resolve()
+    data, signing_key = _split_mavlink(data, source)
     config = replace(load(RuntimeConfig, data, source), source=source)
     config = replace(config, **{key: _resolve(config, data, key, base, check_files and key != "log_dir")
                                 for key in ("policy", "vehicle", "log_dir")})
+    config = replace(config, zenoh=_resolve_tls(config.zenoh, data, source, base, check_files),
+                     mavlink_signing_key=_signing_key(signing_key, source, base, check_files))
     _check_sections(config, data, source)
     _check_consistency(config, data, source)
     return config
 
 
+MAVLINK_KEYS = ("endpoint", "signing_key")
+
+
+def _split_mavlink(data: Any, source: str) -> tuple[Any, Any]:
+    """The file's data with `mavlink` as the endpoint alone, and the raw signing_key (None
+    when the file has none): `mavlink: {endpoint, signing_key}` or a plain string."""
+    if not isinstance(data, Mapping) or not isinstance(data.get("mavlink"), Mapping):
+        return data, None
+    section = data["mavlink"]
+    for key in section:
+        if key not in MAVLINK_KEYS:
+            raise ConfigError(source, f"mavlink.{key}", section[key],
+                              f"unknown key (mavlink takes {', '.join(MAVLINK_KEYS)})")
+    if not section.get("endpoint"):
+        raise ConfigError(source, "mavlink.endpoint", section.get("endpoint"),
+                          "the pymavlink connection string is needed, e.g. udpout:127.0.0.1:14550")
+    return {**data, "mavlink": section["endpoint"]}, section.get("signing_key")
+
+
+def _signing_key(raw: Any, source: str, base: Path, check_files: bool) -> Path | None:
+    """The signing key's absolute path; with check_files the file must be a signing key
+    (firmware_py.mavlink_link.read_signing_key, imported only then: pymavlink is heavy)."""
+    if raw is None:
+        return None
+    if not isinstance(raw, str) or not raw.strip():
+        raise ConfigError(source, "mavlink.signing_key", raw, "must be a path (a non-empty string)")
+    path = Path(raw).expanduser()
+    path = path if path.is_absolute() else base / path
+    if check_files:
+        if not path.is_file():
+            raise ConfigError(source, "mavlink.signing_key", raw,
+                              f"no such file: {path} (quad keys mavlink --out FILE writes one)")
+        from firmware_py.mavlink_link import read_signing_key
+
+        try:
+            read_signing_key(path)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(source, "mavlink.signing_key", raw, str(exc)) from None
+    return path
+
+
+def _resolve_tls(zenoh: ZenohConfig, data: Mapping, source: str, base: Path,
+                 check_files: bool) -> ZenohConfig:
+    """zenoh.tls with absolute paths (each file must exist with check_files)."""
+    if zenoh.tls is None:
+        return zenoh
+    raw = (data.get("zenoh") or {}).get("tls") or {}
+    paths = {}
+    for key in ("root_ca_certificate", "certificate", "private_key"):
+        value = getattr(zenoh.tls, key)
+        path = value if value.is_absolute() else base / value
+        if check_files and not path.is_file():
+            raise ConfigError(source, f"zenoh.tls.{key}", raw.get(key, str(value)),
+                              f"no such file: {path} (quad keys init --out DIR writes them)")
+        paths[key] = path
+    return replace(zenoh, tls=ZenohTls(**paths))
+
+
 def _check_sections(config: RuntimeConfig, data: Mapping, source: str) -> None:
     """Rules between the keys of one section."""
+    raw_zenoh = data.get("zenoh") or {}
     if config.zenoh.mode == "client" and not config.zenoh.connect:
-        raise ConfigError(source, "zenoh.connect", (data.get("zenoh") or {}).get("connect"),
+        raise ConfigError(source, "zenoh.connect", raw_zenoh.get("connect"),
                           "a client needs at least one endpoint to connect to")
+    for key in ("connect", "listen"):
+        for endpoint in getattr(config.zenoh, key):
+            is_tls = endpoint.startswith("tls/")
+            if config.zenoh.tls is not None and not is_tls:
+                raise ConfigError(source, f"zenoh.{key}", endpoint,
+                                  "with zenoh.tls every endpoint is tls/HOST:PORT (a plain one would "
+                                  "let peers without a certificate in)")
+            if config.zenoh.tls is None and is_tls:
+                raise ConfigError(source, f"zenoh.{key}", endpoint,
+                                  "a tls/ endpoint needs zenoh.tls (root_ca_certificate, certificate, "
+                                  "private_key)")
+    if config.zenoh.tls is None and "allow" in raw_zenoh:
+        raise ConfigError(source, "zenoh.allow", raw_zenoh["allow"],
+                          "names certificate common names, which needs zenoh.tls")
     if config.failsafe.action is FailsafeAction.CUT:
         for key in ("thrust_fraction", "seconds"):
             if key in (data.get("failsafe") or {}):

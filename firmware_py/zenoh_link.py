@@ -55,8 +55,15 @@ def check_endpoint(endpoint: Any) -> str:
 
 
 def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = (),
-                 multicast_scouting: bool = False):
-    """A zenoh.Config with explicit endpoints; multicast scouting off unless asked for."""
+                 multicast_scouting: bool = False, tls: Any = None, allow: Any = None,
+                 key_prefix: str = ""):
+    """A zenoh.Config with explicit endpoints; multicast scouting off unless asked for.
+
+    `listen` is always set, also when empty: a Zenoh peer left without one listens on
+    `tcp/[::]:0`, every interface. With `tls` (root_ca_certificate, certificate,
+    private_key: a ZenohTls or a mapping) the links are mutual TLS and Zenoh's access
+    control applies `allow` (the common names that may publish each key, see `access_control`).
+    """
     import zenoh
 
     if mode not in ("peer", "client"):
@@ -66,11 +73,78 @@ def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequen
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
-    if connect:
-        config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
-    if listen:
-        config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+    config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    if tls is not None:
+        config.insert_json5("transport/link/tls", json.dumps(tls_settings(tls)))
+        config.insert_json5("access_control", json.dumps(access_control(allow or {}, key_prefix)))
+    elif allow is not None:
+        raise ValueError("zenoh allow names certificate common names, which needs tls")
     return config
+
+
+def _get(section: Any, name: str, default: Any = None) -> Any:
+    if isinstance(section, Mapping):
+        return section.get(name, default)
+    return getattr(section, name, default)
+
+
+def tls_settings(tls: Any) -> dict[str, Any]:
+    """Zenoh's `transport/link/tls` for mutual TLS with one certificate for both sides.
+
+    The peer's certificate is presented when it listens and when it connects, and the other
+    side's certificate must chain to root_ca_certificate (enable_mtls). The host name is not
+    matched against the certificate (verify_name_on_connect false): the peers are reached by
+    address, and who a peer is comes from its certificate's common name, which the access
+    control checks.
+    """
+    paths = {}
+    for key in ("root_ca_certificate", "certificate", "private_key"):
+        value = _get(tls, key)
+        if value is None:
+            raise ValueError(f"zenoh tls: {key} is needed (a file `quad keys init` writes)")
+        paths[key] = str(value)
+    return {"root_ca_certificate": paths["root_ca_certificate"],
+            "listen_certificate": paths["certificate"], "listen_private_key": paths["private_key"],
+            "connect_certificate": paths["certificate"], "connect_private_key": paths["private_key"],
+            "enable_mtls": True, "verify_name_on_connect": False}
+
+
+ALLOW_KEYS = {"command": ("quad", "command"), "setpoint": ("quad", "setpoint"),
+              "pose": ("mocap", "pose"), "status": ("quad", "status")}
+"""`allow`'s entries → the SPEC §9 key (kind, leaf) each one guards."""
+DEFAULT_ALLOW = {"command": ("ground",), "setpoint": ("ground",), "pose": ("mocap",), "status": ("drone",)}
+"""Who may publish each key when `allow` names nobody for it."""
+DECLARATIONS = ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber",
+                "liveliness_token", "liveliness_query", "query", "reply"]
+
+
+def any_body_key(kind: str, leaf: str, key_prefix: str = "") -> str:
+    """spec_key's key with `*` for the body: the key of every body."""
+    chunks = spec_key(kind, "body", leaf, key_prefix).split("/")
+    chunks[-2] = "*"
+    return "/".join(chunks)
+
+
+def access_control(allow: Any, key_prefix: str = "") -> dict[str, Any]:
+    """Zenoh's `access_control` for SPEC §9: deny by default; puts arriving on this peer are
+    delivered only on the four keys, each from the certificate common names `allow` lists
+    for it (DEFAULT_ALLOW for those it leaves out). Every authenticated peer may declare
+    subscribers and queryables and receive what this peer publishes."""
+    rules = [{"id": "declarations", "messages": DECLARATIONS, "flows": ["ingress", "egress"],
+              "permission": "allow", "key_exprs": ["**"]},
+             {"id": "outgoing_puts", "messages": ["put"], "flows": ["egress"], "permission": "allow",
+              "key_exprs": ["**"]}]
+    subjects: list[dict[str, Any]] = [{"id": "authenticated_peer"}]
+    policies = [{"rules": ["declarations", "outgoing_puts"], "subjects": ["authenticated_peer"]}]
+    for name, (kind, leaf) in ALLOW_KEYS.items():
+        names = list(_get(allow, name, None) or DEFAULT_ALLOW[name])
+        rules.append({"id": f"put_{name}", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+                      "key_exprs": [any_body_key(kind, leaf, key_prefix)]})
+        subjects.append({"id": f"may_put_{name}", "cert_common_names": names})
+        policies.append({"rules": [f"put_{name}"], "subjects": [f"may_put_{name}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
 
 
 def free_loopback_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -86,16 +160,18 @@ def free_loopback_endpoint() -> str:
 
 
 def open_session(zenoh_cfg: Any):
-    """A Zenoh session from the runtime config's zenoh section (a ZenohConfig or a mapping)."""
+    """A Zenoh session from the runtime config's zenoh section (a ZenohConfig or a mapping);
+    with `tls`, mutual TLS and access control (zenoh_config)."""
     import zenoh
 
     def get(name: str, default: Any) -> Any:
-        if isinstance(zenoh_cfg, Mapping):
-            return zenoh_cfg.get(name, default)
-        return getattr(zenoh_cfg, name, default)
+        return _get(zenoh_cfg, name, default)
 
+    tls = get("tls", None)
     config = zenoh_config(get("mode", "peer"), tuple(get("connect", ())), tuple(get("listen", ())),
-                          bool(get("multicast_scouting", False)))
+                          bool(get("multicast_scouting", False)), tls=tls,
+                          allow=get("allow", None) if tls is not None else None,
+                          key_prefix=get("key_prefix", ""))
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
