@@ -15,6 +15,14 @@ The replies are checked on the next write, so an error surfaces one write late, 
 the start-up disarm pulse and `close` wait for every reply, so a GPIO the daemon refuses
 fails at start and the disarm pulse has been applied when `close` returns.
 `pipeline=False` sends each command through the client and waits for its reply.
+
+pigpiod keeps producing a GPIO's last pulse after its client is gone, so a runtime killed
+in flight would leave the motors running. A `drivers.deadman` child process holds its own
+connection to the daemon with the disarm requests ready; each output tells it (one byte
+on a pipe) that this process is alive and whether a pulse is above the disarm value. When
+this process ends, however it ends, or goes `deadman_stall_s` without an output while a
+pulse is up, the deadman sets every GPIO to the disarm pulse (and kills a stalled
+process). `deadman_stall_s=None` goes without it (a bench that holds the outputs itself).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
+from drivers.deadman import DEFAULT_STALL_S, Deadman
 from drivers.interface import Unit
 from drivers.pigpio_pipeline import PWM, SERVO, CommandPipeline
 from drivers.pwm import DISARM_US, PwmProtocol, PwmSignal
@@ -39,14 +48,16 @@ class PigpioBackend:
     """Four ESC outputs on GPIOs (BCM numbers, slot order) through pigpiod.
 
     `timeout_s`: how long a write (or `close`) waits for a daemon that has fallen two
-    writes behind before it raises `TimeoutError`.
+    writes behind before it raises `TimeoutError`. `deadman_stall_s`: see the module
+    docstring (None: no deadman).
     """
 
     unit = Unit.PWM_US
     disarm_value = DISARM_US
 
     def __init__(self, gpios: Sequence[int], signal: PwmSignal, host: str = "localhost",
-                 port: int = 8888, pi=None, pipeline: bool = True, timeout_s: float = 0.1):
+                 port: int = 8888, pi=None, pipeline: bool = True, timeout_s: float = 0.1,
+                 deadman_stall_s: float | None = DEFAULT_STALL_S):
         pigpio = _import_pigpio()
         gpios = tuple(int(g) for g in gpios)
         if len(set(gpios)) != len(gpios) or not all(0 <= g <= 31 for g in gpios):
@@ -63,14 +74,20 @@ class PigpioBackend:
         self._where = f"{host}:{port}"
         self._pulses = [0] * len(gpios)
         self._pipeline: CommandPipeline | None = None
+        self._deadman: Deadman | None = None
         op = SERVO if self.servo else PWM
+        self._disarm_pulses = [int(self.disarm_value * signal.scale + 0.5)] * len(gpios)
         self._fields = [word for gpio in gpios for word in (op, gpio, 0, 0)]
         self._requests = struct.Struct("<" + "IIII" * len(gpios))
         self._buffer = bytearray(self._requests.size)
         try:
             self._configure(pigpio)
+            daemon = self.pi.sl.s.getpeername()[:2]         # the daemon the client talks to
+            if deadman_stall_s is not None:
+                stop = [(op, gpio, pulse) for gpio, pulse in zip(gpios, self._disarm_pulses)]
+                self._deadman = Deadman(pigpio=(daemon[0], daemon[1], stop), stall_s=deadman_stall_s,
+                                        name=f"pigpio GPIO {','.join(map(str, gpios))}")
             if pipeline:
-                daemon = self.pi.sl.s.getpeername()[:2]     # the daemon the client talks to
                 self._pipeline = CommandPipeline(*daemon, commands=frozenset({op}),
                                                  timeout_s=timeout_s,
                                                  max_unanswered=3 * len(gpios))
@@ -108,9 +125,11 @@ class PigpioBackend:
             pulses[i] = fields[4 * i + 2] = int(commands[i] * scale + 0.5)
         if self._pipeline is None:
             self._output_each(pulses)
-            return
-        self._requests.pack_into(self._buffer, 0, *fields)
-        self._pipeline.send(self._buffer, len(pulses))
+        else:
+            self._requests.pack_into(self._buffer, 0, *fields)
+            self._pipeline.send(self._buffer, len(pulses))
+        if self._deadman is not None:
+            self._deadman.beat(pulses != self._disarm_pulses)
 
     def _output_each(self, pulses) -> None:
         if self.servo:
@@ -130,8 +149,9 @@ class PigpioBackend:
 
     def close(self) -> None:
         """Waits for the daemon to apply the last pulses (the disarm pulse, after
-        `MotorOutput.close`), then disconnects; each GPIO keeps producing its last pulse.
-        Raises, after disconnecting, when the daemon refused or did not confirm them."""
+        `MotorOutput.close`), then disconnects and ends the deadman (which sends the disarm
+        pulse once more); each GPIO keeps producing its last pulse. Raises, after
+        disconnecting, when the daemon refused or did not confirm them."""
         self._release(confirm=True)
 
     def _release(self, confirm: bool) -> None:
@@ -146,5 +166,10 @@ class PigpioBackend:
                 finally:
                     self._pipeline.close()
         finally:
-            if self._own_pi:
-                pi.stop()
+            try:
+                if self._own_pi:
+                    pi.stop()
+            finally:
+                deadman, self._deadman = self._deadman, None
+                if deadman is not None:
+                    deadman.close()

@@ -6,6 +6,13 @@ Set-up per channel: export it if `pwmM/` is missing (and wait for the kernel to 
 it), disable, `duty_cycle` 0, `period`, the disarm pulse, `polarity` normal, enable.
 Each tick is one `pwrite` of a newline-terminated number of nanoseconds at offset 0 per
 channel, on file descriptors opened once.
+
+The kernel keeps a channel at its last duty cycle after the process is gone, so a
+`drivers.deadman` child process holds the four `duty_cycle` files open with the disarm
+pulse ready, and writes it when this process ends (however it ends) or goes
+`deadman_stall_s` without an output while a pulse is up. With a deadman every output
+writes every channel (a pulse the deadman reset must not be skipped as unchanged);
+`deadman_stall_s=None` goes without it and skips unchanged pulses.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from drivers.deadman import DEFAULT_STALL_S, Deadman
 from drivers.interface import Unit
 from drivers.pwm import DISARM_US, PwmSignal
 
@@ -36,7 +44,8 @@ class SysfsPwmBackend:
     disarm_value = DISARM_US
 
     def __init__(self, chip: str, channels: Sequence[int], signal: PwmSignal,
-                 root: str | Path = SYSFS_PWM, export_timeout_s: float = 1.0):
+                 root: str | Path = SYSFS_PWM, export_timeout_s: float = 1.0,
+                 deadman_stall_s: float | None = DEFAULT_STALL_S):
         self.chip_dir = Path(root) / chip
         self.channels = tuple(int(c) for c in channels)
         self.signal = signal
@@ -53,14 +62,23 @@ class SysfsPwmBackend:
             if not 0 <= channel < npwm:
                 raise ValueError(f"{self.chip_dir} has channels 0..{npwm - 1}, not {channel}")
         self._fds: list[int] = []
+        self._deadman: Deadman | None = None
         self._period_ns = round(signal.period_us * 1000)
+        self._disarm_ns = round(signal.pulse_us(DISARM_US) * 1000)
         try:
             for channel in self.channels:
                 self._fds.append(self._setup(channel, export_timeout_s))
+            if deadman_stall_s is not None:
+                stop = [(str(self.chip_dir / f"pwm{c}" / "duty_cycle"), f"{self._disarm_ns}\n")
+                        for c in self.channels]
+                self._deadman = Deadman(files=stop, stall_s=deadman_stall_s,
+                                        name=f"sysfs {self.chip_dir.name} channels "
+                                             f"{','.join(map(str, self.channels))}")
         except BaseException:
             self.close()
             raise
         self._last = [-1] * len(self._fds)
+        self._skip_unchanged = self._deadman is None
 
     def _setup(self, channel: int, timeout_s: float) -> int:
         pwm = self.chip_dir / f"pwm{channel}"
@@ -74,25 +92,33 @@ class SysfsPwmBackend:
         _write(pwm / "enable", "0")
         _write(pwm / "duty_cycle", "0")             # never above the period being set
         _write(pwm / "period", str(self._period_ns))
-        _write(pwm / "duty_cycle", str(round(self.signal.pulse_us(DISARM_US) * 1000)))
+        _write(pwm / "duty_cycle", str(self._disarm_ns))
         if (pwm / "polarity").exists():
             _write(pwm / "polarity", "normal")
         _write(pwm / "enable", "1")
         return os.open(pwm / "duty_cycle", os.O_WRONLY)
 
     def output(self, commands: Sequence[float]) -> None:
-        scale, last, fds = self.signal.scale * 1000.0, self._last, self._fds
+        scale, last, fds, skip = self.signal.scale * 1000.0, self._last, self._fds, self._skip_unchanged
+        armed = False
         for i in range(len(fds)):
             ns = int(commands[i] * scale + 0.5)
-            if ns != last[i]:                 # an unchanged pulse needs no system call
+            if ns != last[i] or not skip:     # an unchanged pulse needs no system call
                 os.pwrite(fds[i], b"%d\n" % ns, 0)
                 last[i] = ns
+            armed = armed or ns != self._disarm_ns
+        if self._deadman is not None:
+            self._deadman.beat(armed)
 
     def rotor_speeds(self) -> None:
         return None
 
     def close(self) -> None:
-        """Closes the files; the channels keep running at their last (disarm) pulse."""
+        """Closes the files and ends the deadman (which writes the disarm pulse once more);
+        the channels keep running at their last (disarm) pulse."""
         fds, self._fds = self._fds, []
         for fd in fds:
             os.close(fd)
+        deadman, self._deadman = self._deadman, None
+        if deadman is not None:
+            deadman.close()

@@ -1,10 +1,12 @@
 """Drivers chosen by URI from one explicit table.
 
 - `pwm+pigpio://17,18,27,22`: ESCs on four GPIOs (BCM numbers) via pigpiod. Query: `rate`
-  (50), `protocol` (pwm | oneshot125), `host` (localhost), `port` (8888). Keyword: `pi`
-  (a connected `pigpio.pi`).
+  (50), `protocol` (pwm | oneshot125), `host` (localhost), `port` (8888), `deadman_ms`
+  (300: a stall this long while a pulse is up stops the outputs; 0: no deadman process, so
+  the outputs keep their last pulse if the process dies). Keyword: `pi` (a connected
+  `pigpio.pi`).
 - `pwm+sysfs://pwmchip0/0,1,2,3`: four channels of a kernel PWM chip. Query: `rate`,
-  `protocol`. Keyword: `root` (/sys/class/pwm).
+  `protocol`, `deadman_ms` (as for pigpio). Keyword: `root` (/sys/class/pwm).
 - `pwm+pca9685://i2c-1/0x40/0,1,2,3`: four channels of a PCA9685 on an I2C bus. Query:
   `rate`, `protocol`, `osc` (25000000 Hz). Keyword: `bus` (an smbus2.SMBus-like object).
 - `dshot+serial:///dev/ttyACM0`: four DShot ESCs through the RP2040 bridge. Query: `rate`
@@ -61,13 +63,26 @@ def _calibration(query: dict, kwargs: dict, unit: Unit) -> Calibration:
     return calibration
 
 
+def _deadman_stall_s(uri: str, query: dict) -> float | None:
+    """`deadman_ms` (default 300) in seconds; None for 0 (no deadman process)."""
+    try:
+        deadman_ms = float(query.get("deadman_ms", 300))
+    except ValueError:
+        deadman_ms = -1.0
+    if not deadman_ms >= 0 or deadman_ms == float("inf"):
+        raise ValueError(f"{uri}: deadman_ms must be 0 (none) or a positive number of milliseconds, "
+                         f"got {query.get('deadman_ms')!r}")
+    return deadman_ms / 1000 if deadman_ms else None
+
+
 def _pigpio(uri, location, query, kwargs):
     from drivers.pwm_pigpio import PigpioBackend
 
     gpios = _ints(location, "the GPIO list", uri)
     calibration = _calibration(query, kwargs, Unit.PWM_US)
     backend = PigpioBackend(gpios, parse_signal(query), host=query.get("host", "localhost"),
-                            port=int(query.get("port", 8888)), pi=kwargs.pop("pi", None))
+                            port=int(query.get("port", 8888)), pi=kwargs.pop("pi", None),
+                            deadman_stall_s=_deadman_stall_s(uri, query))
     return backend, calibration, (0, 1, 2, 3)
 
 
@@ -79,7 +94,8 @@ def _sysfs(uri, location, query, kwargs):
         raise ValueError(f"{uri}: expected pwm+sysfs://pwmchipN/C1,C2,C3,C4")
     calibration = _calibration(query, kwargs, Unit.PWM_US)
     backend = SysfsPwmBackend(chip, _ints(channels, "the channel list", uri), parse_signal(query),
-                              root=kwargs.pop("root", SYSFS_PWM))
+                              root=kwargs.pop("root", SYSFS_PWM),
+                              deadman_stall_s=_deadman_stall_s(uri, query))
     return backend, calibration, (0, 1, 2, 3)
 
 
@@ -161,8 +177,8 @@ def _dry_run(uri, location, query, kwargs):
 
 # scheme -> (factory, allowed query keys)
 DRIVERS: dict[str, tuple[Callable, tuple[str, ...]]] = {
-    "pwm+pigpio": (_pigpio, (*_PWM_KEYS, "host", "port")),
-    "pwm+sysfs": (_sysfs, _PWM_KEYS),
+    "pwm+pigpio": (_pigpio, (*_PWM_KEYS, "host", "port", "deadman_ms")),
+    "pwm+sysfs": (_sysfs, (*_PWM_KEYS, "deadman_ms")),
     "pwm+pca9685": (_pca9685, (*_PWM_KEYS, "osc")),
     "dshot+serial": (_dshot, ("rate", "bidir", "poles", "ports", "baud", "failsafe_ms",
                               "calibration")),

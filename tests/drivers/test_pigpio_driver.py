@@ -304,9 +304,9 @@ def test_bad_gpio_lists_are_refused():
         open_driver("pwm+pigpio://17,17,27,22")
 
 
-def test_close_disconnects_all_three_sockets(daemon):
+def test_close_disconnects_all_four_sockets(daemon):
     with open_driver(uri(daemon)):
-        assert len(daemon._conns) == 3                  # client commands, notifications, pipeline
+        assert len(daemon._conns) == 4                  # client commands, notifications, pipeline, deadman
     deadline = time.monotonic() + 2
     while not daemon.commands(fake.NC) and time.monotonic() < deadline:
         time.sleep(0.005)                                 # NC is sent without an answer
@@ -398,3 +398,122 @@ def test_a_daemon_that_stops_reading_times_the_send_out_and_the_connection_is_gi
     finally:
         pipeline.close()
         server.close()
+
+
+# --- a dead or stalled process leaves the motors stopped (drivers.deadman) ------------------
+
+FLYING_CHILD = """
+import sys
+sys.path.insert(0, {root!r})
+from drivers import open_driver
+motors = open_driver("pwm+pigpio://17,18,27,22?host=127.0.0.1&port={port}{query}")
+motors.arm()
+motors.write([750.0] * 4)
+motors.backend.flush()
+print("flying", flush=True)
+while True:
+    motors.write([750.0] * 4)
+"""
+
+
+def flying_child(daemon, query="") -> subprocess.Popen:
+    """A driver process writing 2000 us to every GPIO as fast as it can."""
+    child = subprocess.Popen([sys.executable, "-c", FLYING_CHILD.format(root=str(ROOT), port=daemon.port,
+                                                                        query=query)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "flying", child.stderr.read()
+    assert pulses(daemon) == [2000.0] * 4
+    return child
+
+
+def seconds_until_disarmed(daemon, timeout_s=2.0) -> float:
+    start = time.monotonic()
+    while pulses(daemon) != [1000.0] * 4 and time.monotonic() - start < timeout_s:
+        time.sleep(0.001)
+    return time.monotonic() - start
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGABRT, signal.SIGSEGV])
+def test_a_process_killed_in_flight_leaves_every_output_at_the_disarm_pulse_within_200_ms(daemon, signum):
+    child = flying_child(daemon)
+    try:
+        time.sleep(0.05)
+        child.send_signal(signum)
+        assert child.wait(timeout=10) == -signum
+        assert seconds_until_disarmed(daemon) <= 0.2
+        assert pulses(daemon) == [1000.0] * 4
+        assert "killed while armed" not in child.stderr.read()       # the deadman says "ended"
+    finally:
+        child.kill()
+
+
+def test_a_stalled_process_has_its_outputs_stopped_and_takes_over_again_when_it_resumes(daemon):
+    child = flying_child(daemon, "&deadman_ms=100")
+    try:
+        child.send_signal(signal.SIGSTOP)
+        stopped = time.monotonic()
+        elapsed = seconds_until_disarmed(daemon)
+        assert 0.05 <= elapsed <= 0.1 + 0.2 and pulses(daemon) == [1000.0] * 4
+        assert time.monotonic() - stopped < 2.0
+        child.send_signal(signal.SIGCONT)
+        deadline = time.monotonic() + 2
+        while pulses(daemon) != [2000.0] * 4 and time.monotonic() < deadline:
+            time.sleep(0.002)
+        assert pulses(daemon) == [2000.0] * 4                         # its writes count again
+        child.kill()
+        child.wait(timeout=10)
+        assert seconds_until_disarmed(daemon) <= 0.2
+        assert "stalled while armed" in child.stderr.read()
+    finally:
+        child.kill()
+
+
+def test_an_idle_disarmed_driver_is_no_stall(daemon):
+    motors = open_driver(uri(daemon, "&deadman_ms=50"))
+    try:
+        deadman = motors.backend._deadman.process
+        time.sleep(0.2)                                   # no output at all: the pulses are at disarm
+        assert deadman.poll() is None and pulses(daemon) == [1000.0] * 4
+    finally:
+        motors.close()
+    assert deadman.poll() == 0
+
+
+def test_close_ends_the_deadman_and_leaves_the_disarm_pulse(daemon):
+    motors = motors_on(daemon)
+    motors.arm()
+    motors.write(SPEEDS)
+    deadman = motors.backend._deadman.process
+    motors.close()
+    assert deadman.poll() == 0 and pulses(daemon) == [1000.0] * 4
+
+
+def test_a_deadman_that_ended_makes_the_next_write_fail_naming_it(daemon):
+    motors = motors_on(daemon)
+    try:
+        motors.arm()
+        motors.backend._deadman.process.kill()
+        motors.backend._deadman.process.wait(timeout=5)
+        with pytest.raises(OSError, match="deadman process for pigpio GPIO 17,18,27,22 has ended"):
+            motors.write(SPEEDS)
+    finally:
+        motors.close()
+
+
+def test_deadman_ms_0_goes_without_the_deadman_process(daemon):
+    with open_driver(uri(daemon, "&deadman_ms=0")) as motors:
+        assert motors.backend._deadman is None and len(daemon._conns) == 3
+    with pytest.raises(ValueError, match="deadman_ms"):
+        open_driver(uri(daemon, "&deadman_ms=-1"))
+
+
+def test_the_deadman_ignores_the_signals_systemd_sends_the_whole_group(daemon):
+    motors = motors_on(daemon)
+    try:
+        deadman = motors.backend._deadman.process
+        for signum in (signal.SIGTERM, signal.SIGABRT, signal.SIGINT, signal.SIGHUP):
+            deadman.send_signal(signum)
+        time.sleep(0.05)
+        assert deadman.poll() is None
+    finally:
+        motors.close()

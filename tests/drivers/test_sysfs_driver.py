@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pytest
 
 from drivers import open_driver
 from drivers.fakes.sysfs_pwm import FakeSysfsPwm
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -72,3 +80,46 @@ def test_a_missing_chip_is_an_os_error_naming_it(tree):
 def test_standard_pwm_above_490_hz_is_refused(tree):
     with pytest.raises(ValueError, match="50-490 Hz"):
         open_driver(uri("rate=500"), root=tree.root)
+
+
+FLYING_CHILD = """
+import sys
+sys.path.insert(0, {root!r})
+from drivers import open_driver
+motors = open_driver("pwm+sysfs://pwmchip0/0,1,2,3?rate=400", root={tree!r})
+motors.arm()
+motors.write([750.0] * 4)
+print("flying", flush=True)
+while True:
+    motors.write([750.0] * 4)
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGABRT])
+def test_a_process_killed_in_flight_leaves_every_channel_at_the_disarm_pulse_within_200_ms(tree, signum):
+    script = FLYING_CHILD.format(root=str(ROOT), tree=str(tree.root))
+    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        assert child.stdout.readline().strip() == "flying", child.stderr.read()
+        assert [tree.pulse_us("pwmchip0", c) for c in range(4)] == [2000.0] * 4
+        child.send_signal(signum)
+        assert child.wait(timeout=10) == -signum
+        ended = time.monotonic()
+        while [tree.pulse_us("pwmchip0", c) for c in range(4)] != [1000.0] * 4 \
+                and time.monotonic() - ended < 2:
+            time.sleep(0.001)
+        assert time.monotonic() - ended <= 0.2
+        assert [tree.pulse_us("pwmchip0", c) for c in range(4)] == [1000.0] * 4
+    finally:
+        child.kill()
+
+
+def test_with_a_deadman_every_output_writes_every_channel_and_without_one_unchanged_ones_are_skipped(tree):
+    for query, expected in (("rate=400", "1550000"), ("rate=400&deadman_ms=0", "1234")):
+        with open_driver(uri(query), root=tree.root) as motors:
+            motors.arm()
+            motors.write([425.0] * 4)
+            (tree.root / "pwmchip0" / "pwm0" / "duty_cycle").write_text("1234\n")   # as a deadman would
+            motors.write([425.0] * 4)
+            assert tree.read("pwmchip0", 0, "duty_cycle") == expected
