@@ -5,7 +5,8 @@ the files and never needs this module.
 `make_certificates(out, names)` writes `ca.pem` (the CA's certificate), `ca.key` (its private
 key, needed to add a peer later), `<name>.pem` and `<name>.key` for each name; the common
 name of each certificate is the name, which is what Zenoh's access control matches
-(`cert_common_names`). `make_mavlink_key(path)` writes 32 random bytes. Private keys are
+(`cert_common_names`). `make_mavlink_key(path)` writes the 32-byte signing secret and the
+passphrase it is derived from (for MAVProxy). Private keys are
 created with mode 0600; an existing file is never replaced unless asked to (`force`), so a
 second run cannot silently cut a fleet off from its CA.
 """
@@ -13,6 +14,7 @@ second run cannot silently cut a fleet off from its CA.
 from __future__ import annotations
 
 import datetime
+import hashlib
 import os
 import re
 import secrets
@@ -110,13 +112,35 @@ def make_certificates(out: str | Path, names: Sequence[str], force: bool = False
     return written
 
 
-def make_mavlink_key(path: str | Path, force: bool = False) -> Path:
-    """32 random bytes (the MAVLink 2 signing secret) written to `path` with mode 0600."""
+def passphrase_file(key_path: str | Path) -> Path:
+    """Where make_mavlink_key writes the passphrase of the key at `key_path`."""
+    return Path(key_path).with_suffix(".passphrase")
+
+
+def passphrase_to_key(passphrase: str) -> bytes:
+    """The 32-byte signing secret of a passphrase: SHA-256 of its ASCII bytes, the rule of
+    MAVProxy's `signing key PASSPHRASE`, so that MAVProxy and the runtime hold the same key."""
+    return hashlib.sha256(passphrase.encode("ascii")).digest()
+
+
+def make_mavlink_key(path: str | Path, force: bool = False) -> list[Path]:
+    """The MAVLink 2 signing secret (32 bytes) at `path` and its passphrase beside it
+    (`passphrase_file`), both mode 0600; the paths written.
+
+    The passphrase is 43 URL-safe characters (256 random bits); the key is
+    passphrase_to_key(passphrase), so a ground station that takes a passphrase (MAVProxy)
+    and the runtime, which reads the 32 bytes, sign with the same secret.
+    """
     path = Path(path)
-    _check_writable([path], force)
+    files = [path, passphrase_file(path)]
+    if files[0] == files[1]:
+        raise ValueError(f"--out {path}: the key file needs a name other than *.passphrase")
+    _check_writable(files, force)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_secret(path, secrets.token_bytes(MAVLINK_KEY_BYTES), force)
-    return path
+    passphrase = secrets.token_urlsafe(MAVLINK_KEY_BYTES)
+    _write_secret(files[0], passphrase_to_key(passphrase), force)
+    _write_secret(files[1], (passphrase + "\n").encode("ascii"), force)
+    return files
 
 
 def _check_writable(files: Sequence[Path], force: bool) -> None:

@@ -3,7 +3,9 @@
   init     a certificate authority and one certificate + key per peer: DIR/ca.pem, DIR/ca.key,
            DIR/<name>.pem, DIR/<name>.key (the common name is the peer name, which
            runtime.yaml's zenoh.allow lists)
-  mavlink  a 32-byte MAVLink 2 signing key (runtime.yaml's mavlink.signing_key)
+  mavlink  a 32-byte MAVLink 2 signing key FILE (runtime.yaml's mavlink.signing_key) and
+           beside it FILE's name with .passphrase, the passphrase it is derived from (what
+           MAVProxy's `signing key PASSPHRASE` takes)
 
 Private keys are written readable by their owner only (0600). Existing files are not
 replaced unless --force is given. Copy to each machine only its own certificate and key and
@@ -40,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         if args.names != DEFAULT_NAMES:
             raise ValueError("--names belongs to 'quad keys init'")
-        written = [make_mavlink_key(args.out, force=args.force)]
+        written = make_mavlink_key(args.out, force=args.force)
     for path in written:
         print(path)
     return 0

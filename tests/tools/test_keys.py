@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import stat
 
 import pytest
@@ -83,11 +84,20 @@ def test_bad_names_exit_2_and_write_nothing(tmp_path, capsys):
     assert not (tmp_path / "k").exists()
 
 
-def test_mavlink_writes_32_random_private_bytes_and_refuses_to_overwrite(tmp_path, capsys):
+def test_mavlink_writes_32_private_bytes_and_the_passphrase_they_derive_from(tmp_path):
     path = tmp_path / "keys" / "mavlink.key"
     assert main(["keys", "mavlink", "--out", str(path)]) == 0
-    secret = path.read_bytes()
+    secret, passphrase = path.read_bytes(), (tmp_path / "keys" / "mavlink.passphrase").read_text().strip()
     assert len(secret) == 32 and mode(path) == 0o600
+    assert mode(tmp_path / "keys" / "mavlink.passphrase") == 0o600
+    assert len(passphrase) == 43 and passphrase.isascii()
+    assert secret == hashlib.sha256(passphrase.encode("ascii")).digest()   # MAVProxy's `signing key` rule
+
+
+def test_mavlink_refuses_to_overwrite_unless_forced(tmp_path, capsys):
+    path = tmp_path / "mavlink.key"
+    assert main(["keys", "mavlink", "--out", str(path)]) == 0
+    secret = path.read_bytes()
     assert main(["keys", "mavlink", "--out", str(path)]) == 2
     assert "exists" in capsys.readouterr().err and path.read_bytes() == secret
     assert main(["keys", "mavlink", "--out", str(path), "--force"]) == 0
