@@ -411,7 +411,7 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
         if config.mavlink:
             from firmware_py.mavlink_link import MavlinkLink
 
-            mavlink = MavlinkLink(config.mavlink)
+            mavlink = MavlinkLink(config.mavlink, signing_key=config.mavlink_signing_key)
             resources.insert(0, mavlink)
         supervisor = Supervisor(config, vehicle, period, arm_refusal=refusal)
         sidecar = {"kind": "runtime", "vehicle": vehicle.to_mapping(), "vehicle_file": vehicle.source,
