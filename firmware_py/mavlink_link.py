@@ -18,6 +18,12 @@ One background thread owns the connection; the control loop only hands over data
 
 The link always speaks MAVLink 2: MAVLINK20 is set before pymavlink picks its dialect, and
 the connection never falls back to version 1 because of the first byte a peer sends.
+
+With a signing key (SPEC §15 v2 `mavlink.signing_key`, 32 bytes) pymavlink's MAVLink 2
+signing is on: every message sent is signed, and a message that arrives unsigned, with a
+wrong signature or with a timestamp that does not move its stream forward (a replay; a new
+stream more than a minute behind this link's clock) is dropped before it is parsed and
+counted in `signature_rejected`, so an unauthenticated ground station commands nothing.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from firmware_py.zenoh_link import CommandInbox
 from wire.messages import Command
@@ -51,6 +58,8 @@ SYSTEM_STATE = {"DISARMED": mavlink.MAV_STATE_STANDBY, "ARMED": mavlink.MAV_STAT
 DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "ATTITUDE": 25.0, "LOCAL_POSITION_NED": 25.0,
                     "ACTUATOR_OUTPUT_STATUS": 10.0, "SYS_STATUS": 2.0}
 STATUSTEXT_BYTES = 50
+SIGNING_KEY_BYTES = 32
+"""MAVLink 2 signing: the secret key is 32 bytes."""
 SENSORS = mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 POSITION_IGNORED = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
                     | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
@@ -132,6 +141,8 @@ class MavlinkCounters:
     """Addressed to another system or component."""
     bad_data: int = 0
     """Bytes that did not parse as MAVLink (bad CRC, garbage)."""
+    signature_rejected: int = 0
+    """With signing: unsigned, wrongly signed or replayed messages, dropped unread."""
     outbox_dropped: int = 0
     thread_errors: int = 0
 
@@ -141,7 +152,8 @@ class MavlinkLink:
 
     def __init__(self, uri: str, system_id: int = 1, component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
                  rates_hz: dict[str, float] | None = None, outbox_size: int = 64, inbox_size: int = 32,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, signing_key: bytes | str | Path | None = None):
+        secret = read_signing_key(signing_key) if signing_key is not None else None
         rates = DEFAULT_RATES_HZ | (rates_hz or {})
         unknown = sorted(set(rates) - set(DEFAULT_RATES_HZ))
         if unknown or any(not (r > 0) for r in rates.values()):
@@ -153,6 +165,10 @@ class MavlinkLink:
         except (OSError, ValueError) as exc:
             raise OSError(f"MAVLink endpoint {uri!r} could not be opened: {exc}") from exc
         self._conn.first_byte = False            # never drop to MAVLink 1 because of a peer's first byte
+        self.signed = secret is not None
+        if secret is not None:                   # a callback that refuses: pymavlink counts the refusals
+            self._conn.setup_signing(secret, sign_outgoing=True,
+                                     allow_unsigned_callback=lambda mav, message_id: False)
         self.uri = uri
         self.system_id, self.component_id = system_id, component_id
         self._periods = {name: 1.0 / rate for name, rate in rates.items()}
@@ -312,7 +328,10 @@ class MavlinkLink:
     def _handle(self, message) -> None:
         kind = message.get_type()
         if kind == "BAD_DATA":
-            self.counters.bad_data += 1
+            if self.signed and message.reason == "Invalid signature":
+                self.counters.signature_rejected += 1
+            else:
+                self.counters.bad_data += 1
             return
         self.counters.received += 1
         if kind == "COMMAND_LONG" and self._for_us(message):
@@ -349,6 +368,22 @@ class MavlinkLink:
                                     source=(message.get_srcSystem(), message.get_srcComponent()))
         with self._setpoint_lock:
             self._setpoint = setpoint
+
+
+def read_signing_key(key: bytes | str | Path) -> bytes:
+    """The 32-byte secret: `key` itself (bytes) or the contents of the file it names; a
+    ValueError naming the file when it holds anything else."""
+    if isinstance(key, bytes | bytearray):
+        secret, where = bytes(key), "the signing key"
+    else:
+        try:
+            secret, where = Path(key).read_bytes(), f"MAVLink signing key {key}"
+        except OSError as exc:
+            raise OSError(f"MAVLink signing key {key}: {exc.strerror or exc}") from exc
+    if len(secret) != SIGNING_KEY_BYTES:
+        raise ValueError(f"{where}: holds {len(secret)} bytes; a MAVLink 2 signing key is "
+                         f"{SIGNING_KEY_BYTES} (quad keys mavlink --out FILE writes one)")
+    return secret
 
 
 def _mode_name(mode) -> str:

@@ -31,8 +31,8 @@ def free_udp_port() -> int:
 class Peer:
     """The ground-station process: `send(line)`, `expect(type, where)` over its JSON output."""
 
-    def __init__(self, uri: str):
-        self.process = subprocess.Popen([sys.executable, str(PEER), uri], stdin=subprocess.PIPE,
+    def __init__(self, uri: str, *args: str):
+        self.process = subprocess.Popen([sys.executable, str(PEER), uri, *args], stdin=subprocess.PIPE,
                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.messages: queue.Queue = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()

@@ -8,9 +8,16 @@ commands, one per line, from stdin:
   elsewhere arm                   an arm addressed to system 42
   setpoint X Y Z [FRAME [MASK]]   SET_POSITION_TARGET_LOCAL_NED (default MAV_FRAME_LOCAL_NED, position)
   garbage                         bytes that are not MAVLink
+  unsigned LINE                   LINE sent without a signature (with a KEY_FILE)
+  wrongkey LINE                   LINE signed with another key (with a KEY_FILE)
+  replay                          the bytes of the last message sent, sent again
   quit
 
-usage: gcs_peer.py URI      (e.g. udpin:127.0.0.1:14550)
+With KEY_FILE it signs what it sends (MAVLink 2 signing, pymavlink's setup_signing) and
+drops what arrives unsigned. Each printed message says whether it carried a signature
+(`signed`).
+
+usage: gcs_peer.py URI [KEY_FILE]      (e.g. udpin:127.0.0.1:14550 keys/mavlink.key)
 """
 
 from __future__ import annotations
@@ -28,11 +35,40 @@ mavlink = mavutil.mavlink
 TARGET = (1, 1)
 
 
-def send(conn, words: list[str]) -> bool:
+class Recorder:
+    """Keeps the bytes of the last message the connection sent (for `replay`)."""
+
+    def __init__(self, conn):
+        self.last = b""
+        send = conn.mav.send
+
+        def recording_send(message, force_mavlink1=False):
+            send(message, force_mavlink1=force_mavlink1)
+            self.last = bytes(message.get_msgbuf())
+
+        conn.mav.send = recording_send
+
+
+def send(conn, words: list[str], recorder: Recorder | None = None) -> bool:
     """Act on one stdin line; False on quit."""
     mav = conn.mav
     if words[0] == "quit":
         return False
+    if words[0] == "unsigned" and len(words) > 1:
+        mav.signing.sign_outgoing = False
+        try:
+            return send(conn, words[1:], recorder)
+        finally:
+            mav.signing.sign_outgoing = mav.signing.secret_key is not None
+    if words[0] == "wrongkey" and len(words) > 1:
+        key, mav.signing.secret_key = mav.signing.secret_key, bytes(32)
+        try:
+            return send(conn, words[1:], recorder)
+        finally:
+            mav.signing.secret_key = key
+    if words[0] == "replay":
+        conn.write(recorder.last)
+        return True
     if words[0] in ("arm", "disarm"):
         mav.command_long_send(*TARGET, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                               1.0 if words[0] == "arm" else 0.0, 0, 0, 0, 0, 0, 0)
@@ -57,6 +93,10 @@ def send(conn, words: list[str]) -> bool:
 def main() -> None:
     conn = mavutil.mavlink_connection(sys.argv[1], source_system=255,
                                       source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER, dialect="common")
+    if len(sys.argv) > 2:
+        with open(sys.argv[2], "rb") as f:
+            conn.setup_signing(f.read(), sign_outgoing=True)
+    recorder = Recorder(conn)
     print(json.dumps({"msg": "PEER_READY"}), flush=True)
     pending = b""
     next_heartbeat = 0.0
@@ -71,7 +111,9 @@ def main() -> None:
                 fields = message.to_dict()
                 fields["msg"] = fields.pop("mavpackettype")
                 fields["src"] = [message.get_srcSystem(), message.get_srcComponent()]
-                fields["magic"] = message.get_msgbuf()[0]            # 0xFD: MAVLink 2
+                buffer = message.get_msgbuf()
+                fields["magic"] = buffer[0]                           # 0xFD: MAVLink 2
+                fields["signed"] = buffer[0] == 0xFD and bool(buffer[2] & mavlink.MAVLINK_IFLAG_SIGNED)
                 print(json.dumps(fields, default=str), flush=True)
         if sys.stdin.fileno() in readable:
             chunk = os.read(sys.stdin.fileno(), 4096)
@@ -80,7 +122,7 @@ def main() -> None:
             pending += chunk
             while b"\n" in pending:
                 line, pending = pending.split(b"\n", 1)
-                if line.strip() and not send(conn, line.decode().split()):
+                if line.strip() and not send(conn, line.decode().split(), recorder):
                     return
 
 
