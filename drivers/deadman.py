@@ -47,6 +47,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+try:                                            # the child runs this file alone, stdlib only
+    from drivers.interface import DriverFault
+except ImportError:
+    DriverFault = OSError
+
 READY = b"ready\n"
 ARMED, IDLE = b"\x01", b"\x00"
 DEFAULT_STALL_S = 0.3
@@ -57,7 +62,7 @@ _REQUEST = struct.Struct("<IIII")
 _IGNORED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGABRT)
 
 
-class DeadmanError(OSError):
+class DeadmanError(DriverFault):
     """The deadman could not start, or has ended while the outputs depend on it."""
 
 

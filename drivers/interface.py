@@ -31,6 +31,12 @@ class Unit(Enum):
     RAD_S = "rad_s"                    # rotor speed itself (the simulator)
 
 
+class DriverFault(OSError):
+    """The motor hardware, or the daemon or process between it and us, failed or cannot be
+    reached: not a configuration error, so restarting may fix it (the flight runtime exits
+    with its fault status, which systemd restarts)."""
+
+
 # The range of commands a calibration may use, per unit (the disarm value lies outside).
 UNIT_RANGE = {Unit.PWM_US: (1000.0, 2000.0), Unit.DSHOT_THROTTLE: (48.0, 2047.0),
               Unit.RAD_S: (0.0, 1e5)}

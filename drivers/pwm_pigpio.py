@@ -31,7 +31,7 @@ import struct
 from collections.abc import Sequence
 
 from drivers.deadman import DEFAULT_STALL_S, Deadman
-from drivers.interface import Unit
+from drivers.interface import DriverFault, Unit
 from drivers.pigpio_pipeline import PWM, SERVO, CommandPipeline
 from drivers.pwm import DISARM_US, PwmProtocol, PwmSignal
 
@@ -69,7 +69,7 @@ class PigpioBackend:
         self._own_pi = pi is None
         self.pi = pi if pi is not None else pigpio.pi(host, port, show_errors=False)
         if not self.pi.connected:
-            raise OSError(f"cannot reach the pigpio daemon at {host}:{port} "
+            raise DriverFault(f"cannot reach the pigpio daemon at {host}:{port} "
                           "(is it running? `sudo pigpiod`)")
         self._where = f"{host}:{port}"
         self._pulses = [0] * len(gpios)

@@ -438,8 +438,24 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
     return runtime
 
 
+EXIT_CONFIG_ERROR = 2
+"""A configuration error (named: key, value, file): restarting cannot fix it, and the systemd
+unit's RestartPreventExitStatus=2 keeps it from trying."""
+EXIT_FAULT = 3
+"""A fault of the running system, not of its configuration: the driver stalled or failed in
+flight (a pigpiod that stops answering, a lost bridge), or could not be reached at start,
+or the loop raised. The unit restarts it (Restart=on-failure); the runtime comes back
+DISARMED."""
+
+
+class RuntimeFault(Exception):
+    """The flight ended on an error after start-up; `flight-runtime` exits EXIT_FAULT."""
+
+
 def run_config(path: str | Path) -> int:
-    """Load, build, fly: the body of `flight-runtime --config PATH`."""
+    """Load, build, fly: the body of `flight-runtime --config PATH`. A ValueError or OSError
+    while loading or building is the configuration's (exit 2, in `__main__`) unless it is a
+    `DriverFault`; anything raised while flying is a RuntimeFault (exit 3)."""
     runtime = build_runtime(load_config(path))
     log.info("built in %.3f s: %s, %s, period %.4f s%s", runtime.built_s, runtime.loop.controller.name,
              runtime.config.driver, runtime.control_period_s,
@@ -453,7 +469,11 @@ def run_config(path: str | Path) -> int:
     if differs:
         log.warning("the policy was trained on this runtime's estimator with another tuning: %s",
                     ", ".join(differs))
-    return runtime.run()
+    try:
+        return runtime.run()
+    except Exception as exc:
+        log.error("the flight ended on a fault", exc_info=True)
+        raise RuntimeFault(f"{type(exc).__name__}: {exc}") from exc
 
 
 def estimator_tuning_differences(metadata: dict[str, Any] | None, tuning: EstimatorConfig) -> list[str]:

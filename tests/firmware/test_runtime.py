@@ -225,3 +225,50 @@ def test_a_policy_trained_on_another_estimator_tuning_is_named_key_by_key():
         f"attitude_jerk_psd: {trained['attitude_jerk_psd']!r} → 1000.0"]
     assert estimator_tuning_differences({"estimator_config": "not json"}, tuned) == []
     assert estimator_tuning_differences(None, tuned) == []
+
+
+def pigpio_config(tmp_path: Path, arena: Arena, port: int) -> Path:
+    from dataclasses import fields
+
+    from firmware_py.config import RuntimeConfig
+
+    extra = {"insecure": True} if "insecure" in {f.name for f in fields(RuntimeConfig)} else {}
+    return write_config(tmp_path, arena, driver=f"pwm+pigpio://17,18,27,22?host=127.0.0.1&port={port}", **extra)
+
+
+def test_a_driver_that_stalls_in_flight_exits_with_the_fault_status_systemd_restarts(tmp_path, arena):
+    from drivers.fakes.pigpiod import SERVO, FakePigpiod
+    from firmware_py.runtime import EXIT_CONFIG_ERROR, EXIT_FAULT
+
+    with FakePigpiod() as daemon:
+        runtime = start_runtime(pigpio_config(tmp_path, arena, daemon.port))
+        try:
+            deadline = time.monotonic() + 20
+            while len(daemon.commands(SERVO)) < 4 * 20 and time.monotonic() < deadline:
+                time.sleep(0.02)                                    # ticking: 20 writes seen
+            assert len(daemon.commands(SERVO)) >= 4 * 20, runtime.poll()
+            daemon.pause()                                          # pigpiod stops answering
+            out, _ = runtime.communicate(timeout=20)
+        finally:
+            daemon.resume()
+            runtime.kill()
+    assert runtime.returncode == EXIT_FAULT != EXIT_CONFIG_ERROR, out
+    assert "flight-runtime: fault: TimeoutError" in out and "pigpio daemon 127.0.0.1" in out
+
+
+def test_no_pigpio_daemon_at_start_is_a_fault_not_a_configuration_error(tmp_path, arena):
+    from firmware_py.runtime import EXIT_FAULT
+
+    runtime = start_runtime(pigpio_config(tmp_path, arena, free_loopback_port()))
+    out, _ = runtime.communicate(timeout=20)
+    assert runtime.returncode == EXIT_FAULT and "cannot reach the pigpio daemon" in out, out
+
+
+def test_the_unit_restarts_every_failure_but_a_configuration_error():
+    unit = (ROOT / "systemd" / "flight-runtime.service").read_text()
+    from firmware_py.runtime import EXIT_CONFIG_ERROR, EXIT_FAULT
+
+    settings = dict(line.split("=", 1) for line in unit.splitlines() if "=" in line and not line.startswith("#"))
+    assert settings["Restart"] == "on-failure"
+    assert settings["RestartPreventExitStatus"].split() == [str(EXIT_CONFIG_ERROR)]
+    assert str(EXIT_FAULT) not in settings["RestartPreventExitStatus"].split()
