@@ -8,6 +8,15 @@ was drained (rows reach the page cache within `poll_period_s`), a power cut at m
 `flush_period_s`, and `close()` (from a SIGTERM handler, as the runtime does) drains every row
 appended before it. A full ring drops the new row and counts it: the loop is never blocked.
 
+A full disk (or any write error) costs rows, never the file: rows go out whole, and a write
+that fails part-way is cut back to the last whole row (`ftruncate` to the end of the rows
+already written, and the next write starts there), the rows counted in `dropped_rows` and the
+error in `write_errors`/`last_error`; the flight goes on and a later write succeeds once space
+returns. A part is rotated only once the next one has its header, and `close()` never raises
+on a disk error: a sidecar that cannot be rewritten keeps its first version (`complete:
+false`) and the error is counted. So SIGTERM on a full disk still ends at once, and the CSV
+reads back, every row whole.
+
 Every flight gets a new file `flight-YYYYmmdd-HHMMSS-<n>.csv` (local time; `n` the first free
 number) created with O_EXCL, so no file is ever overwritten; past `rotate_bytes` the log goes on
 in `...-<n>-part2.csv` and so on, each part with its header and its own sidecar. The sidecar
@@ -22,6 +31,7 @@ moves the head, only the writer thread moves the tail (CPython's int assignment 
 from __future__ import annotations
 
 import datetime as dt
+import errno
 import json
 import os
 import threading
@@ -148,20 +158,26 @@ class BackgroundLogWriter:
             except OSError as exc:               # no new part (disk full): stay in this one
                 self.write_errors += 1
                 self.last_error = f"{self.path}: rotation failed: {exc}"
-        view = memoryview(data)
-        while view:
-            try:
-                view = view[os.write(self._fd, view):]
-            except InterruptedError:
-                continue
-            except OSError as exc:               # disk full, I/O error: counted, rows lost
-                self.write_errors += 1
-                self.last_error = f"{self.path}: {exc.strerror}"
-                self.dropped_rows += rows
-                return
+        try:
+            _write_all(self._fd, data)
+        except OSError as exc:                   # disk full, I/O error: counted, rows lost
+            self.write_errors += 1
+            self.last_error = f"{self.path}: {exc.strerror or exc}"
+            self.dropped_rows += rows
+            self._cut_back()
+            return
         self._part_bytes += len(data)
         self._part_rows += rows
         self.rows_written += rows
+
+    def _cut_back(self) -> None:
+        """Remove what a failed write left after the last whole row, and write on from there."""
+        try:
+            os.ftruncate(self._fd, self._part_bytes)
+            os.lseek(self._fd, self._part_bytes, os.SEEK_SET)
+        except OSError as exc:
+            self.write_errors += 1
+            self.last_error = f"{self.path}: cutting back to the last whole row: {exc.strerror or exc}"
 
     def _sync(self) -> None:
         try:
@@ -188,16 +204,24 @@ class BackgroundLogWriter:
     def _part_path(self, number: int) -> Path:
         return self.log_dir / (f"{self._stem}.csv" if number == 1 else f"{self._stem}-part{number}.csv")
 
-    def _open_part(self, number: int, fd: int) -> int:
+    def _header(self) -> bytes:
+        return (",".join(self.columns) + "\n").encode()
+
+    def _open_part(self, number: int, fd: int, header_written: bool = False) -> int:
         path = self._part_path(number)
-        header = (",".join(self.columns) + "\n").encode()
-        os.write(fd, header)
+        header = self._header()
+        if not header_written:
+            _write_all(fd, header)
         self.parts.append(path)
         self._part_number = number
         self._part_rows = 0
         self._part_bytes = len(header)
         self._part_start = time.time()
-        self._write_sidecar(path, complete=False, exclusive=True)
+        try:
+            self._write_sidecar(path, complete=False, exclusive=True)
+        except OSError as exc:                   # the CSV carries on; its sidecar is missing
+            self.write_errors += 1
+            self.last_error = f"{sidecar_path(path)}: {exc.strerror or exc}"
         return fd
 
     def _rotate(self) -> None:
@@ -209,13 +233,23 @@ class BackgroundLogWriter:
                 break
             except FileExistsError:              # someone else's file: skip the number
                 number += 1
+        try:
+            _write_all(fd, self._header())
+        except OSError:                          # no room for a new part: give it back
+            os.close(fd)
+            os.unlink(self._part_path(number))
+            raise
         self._finish_part(complete=True)
-        self._fd = self._open_part(number, fd)
+        self._fd = self._open_part(number, fd, header_written=True)
 
     def _finish_part(self, complete: bool) -> None:
         self._sync()
         os.close(self._fd)
-        self._write_sidecar(self.path, complete=complete, exclusive=False)
+        try:
+            self._write_sidecar(self.path, complete=complete, exclusive=False)
+        except OSError as exc:                   # disk full: the first sidecar stays
+            self.write_errors += 1
+            self.last_error = f"{sidecar_path(self.path)}: {exc.strerror or exc}"
 
     def _sidecar_content(self, path: Path, complete: bool) -> dict[str, Any]:
         log = {"part": self._part_number, "first_part": self.parts[0].name, "columns": list(self.columns),
@@ -240,11 +274,15 @@ class BackgroundLogWriter:
                 os.close(fd)
             return
         temporary = target.with_name(target.name + ".tmp")
-        with open(temporary, "w") as f:          # the final version replaces ours atomically
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(temporary, target)
+        try:
+            with open(temporary, "w") as f:      # the final version replaces ours atomically
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(temporary, target)
+        except OSError:
+            temporary.unlink(missing_ok=True)
+            raise
 
     # -- the end --------------------------------------------------------------------------------
 
@@ -265,6 +303,19 @@ class BackgroundLogWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """Write all of `data` or raise OSError (a write that makes no progress is a full disk)."""
+    view = memoryview(data)
+    while view:
+        try:
+            written = os.write(fd, view)
+        except InterruptedError:
+            continue
+        if written <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        view = view[written:]
 
 
 def _create(path: Path) -> int:

@@ -311,26 +311,45 @@ class Runtime:
         }
 
     def close(self) -> None:
-        """Motors to the disarm value, log drained and closed, links released; idempotent."""
+        """Motors to the disarm value, log drained and closed, links released; idempotent.
+
+        Every step runs whatever an earlier one raised (a step skipped would leave a thread or
+        a session that keeps the process from exiting); the first error is raised at the end.
+        A summary the log disk has no room for is logged and counted as the log's loss, not
+        raised: a full disk must not turn a SIGTERM into a fault."""
         if self._closed:
             return
         self._closed = True
         self.stop.set()
         notify.stopping()
+        steps = [self.driver.close, self._join_telemetry, self.log.close, self._write_summary,
+                 *(subscriber.undeclare for subscriber in self._subscribers), self.link.close]
+        if self.mavlink is not None:
+            steps.append(self.mavlink.close)
+        steps.append(self.session.close)
+        first: BaseException | None = None
+        for step in steps:
+            try:
+                step()
+            except Exception as exc:
+                if first is None:
+                    first = exc
+                else:
+                    log.error("while closing, after an earlier error: %s", exc)
+        if first is not None:
+            raise first
+
+    def _join_telemetry(self) -> None:
+        if self._telemetry is not None:
+            self._telemetry.join(timeout=2.0)
+
+    def _write_summary(self) -> None:
+        summary_path = self.log.parts[0].with_suffix(".summary.json")
         try:
-            self.driver.close()
-        finally:
-            if self._telemetry is not None:
-                self._telemetry.join(timeout=2.0)
-            self.log.close()
-            summary_path = self.log.parts[0].with_suffix(".summary.json")
             summary_path.write_text(json.dumps(self.summary(), indent=2, default=_jsonable) + "\n")
-            for subscriber in self._subscribers:
-                subscriber.undeclare()
-            self.link.close()
-            if self.mavlink is not None:
-                self.mavlink.close()
-            self.session.close()
+        except OSError as exc:
+            summary_path.unlink(missing_ok=True)
+            log.warning("%s: the flight summary could not be written: %s", summary_path, exc)
 
 
 def _plain_transition(transition) -> dict:

@@ -224,3 +224,45 @@ def test_taken_part_and_sidecar_names_are_skipped_not_overwritten(tmp_path):
     assert not (tmp_path / "flight-20240517-120000-1.csv").exists()
     total = sum(len(read_log(p)) for p in writer.parts)
     assert total == 100 and writer.write_errors == 0
+
+
+def test_a_full_disk_costs_rows_never_a_half_row_and_close_still_finishes_at_once(small_disk):
+    from conftest import fill
+
+    filler = fill(small_disk, leave_bytes=16 * 1024)
+    writer = BackgroundLogWriter(small_disk / "logs", spec_columns(), {"kind": "test"}, poll_period_s=0.01)
+    for k in range(2000):                                   # ~150 kB of rows into ~16 kB of room
+        writer.append(row_values(k + 1 / 3))
+        if k % 50 == 0:
+            time.sleep(0.005)
+    time.sleep(0.1)
+    assert writer.write_errors > 0 and writer.dropped_rows > 0 and "No space left" in writer.last_error
+    filler.unlink()                                         # space returns: rows go out again
+    for k in range(2000, 2010):
+        writer.append(row_values(k + 1 / 3))
+    started = time.monotonic()
+    writer.close()
+    assert time.monotonic() - started < 0.5
+    text = writer.path.read_text()
+    assert text.endswith("\n")
+    lines = text.splitlines()
+    assert all(len(line.split(",")) == len(writer.columns) for line in lines)   # every row whole
+    log = read_log(writer.path)
+    assert len(log) == writer.rows_written == len(lines) - 1
+    assert writer.rows_written + writer.dropped_rows == 2010
+    np.testing.assert_array_equal(log["t"][-10:], np.arange(2000, 2010) + 1 / 3)  # after the space returned
+
+
+def test_a_disk_full_at_close_leaves_the_first_sidecar_and_no_temporary_file(small_disk):
+    from conftest import fill
+
+    writer = BackgroundLogWriter(small_disk / "logs", spec_columns(), {"kind": "test"}, poll_period_s=0.01)
+    writer.append(row_values(1))
+    writer.append(row_values(2))
+    time.sleep(0.05)
+    fill(small_disk, leave_bytes=0)
+    writer.close()                                          # does not raise
+    sidecar = json.loads(writer.path.with_suffix(".json").read_text())
+    assert sidecar["log"]["complete"] is False and writer.write_errors >= 1
+    assert not list((small_disk / "logs").glob("*.tmp"))
+    assert len(read_log(writer.path)) == 2

@@ -233,7 +233,8 @@ def pigpio_config(tmp_path: Path, arena: Arena, port: int) -> Path:
     from firmware_py.config import RuntimeConfig
 
     extra = {"insecure": True} if "insecure" in {f.name for f in fields(RuntimeConfig)} else {}
-    return write_config(tmp_path, arena, driver=f"pwm+pigpio://17,18,27,22?host=127.0.0.1&port={port}", **extra)
+    driver = f"pwm+pigpio://17,18,27,22?host=127.0.0.1&port={port}"
+    return write_config(tmp_path, arena, driver=driver, **extra)
 
 
 def test_a_driver_that_stalls_in_flight_exits_with_the_fault_status_systemd_restarts(tmp_path, arena):
@@ -268,7 +269,33 @@ def test_the_unit_restarts_every_failure_but_a_configuration_error():
     unit = (ROOT / "systemd" / "flight-runtime.service").read_text()
     from firmware_py.runtime import EXIT_CONFIG_ERROR, EXIT_FAULT
 
-    settings = dict(line.split("=", 1) for line in unit.splitlines() if "=" in line and not line.startswith("#"))
+    settings = dict(line.split("=", 1) for line in unit.splitlines()
+                    if "=" in line and not line.startswith("#"))
     assert settings["Restart"] == "on-failure"
     assert settings["RestartPreventExitStatus"].split() == [str(EXIT_CONFIG_ERROR)]
     assert str(EXIT_FAULT) not in settings["RestartPreventExitStatus"].split()
+
+
+def test_sigterm_on_a_full_log_disk_ends_at_once_and_the_log_reads_back_whole(tmp_path, arena, small_disk):
+    from conftest import fill
+
+    config = write_config(tmp_path, arena, log_dir=str(small_disk / "logs"))
+    fill(small_disk, leave_bytes=24 * 1024)
+    runtime = start_runtime(config)
+    try:
+        arena.wait_status(lambda s: s["ready"])
+        arena.command.put(b"arm")
+        arena.wait_status(lambda s: s["mode"] == "FLYING")
+        arena.wait_status(lambda s: s["log_dropped_rows"] > 0)     # the disk is full, it flies on
+        started = time.monotonic()
+        runtime.send_signal(signal.SIGTERM)
+        code = runtime.wait(timeout=20)
+        seconds = time.monotonic() - started
+    finally:
+        runtime.kill()
+    out = runtime.stdout.read()
+    assert code == 0 and seconds < 2.0, (seconds, out)
+    (csv,) = (small_disk / "logs").glob("flight-*[0-9].csv")
+    lines = csv.read_text().splitlines()
+    assert len(lines) > 3 and len({len(line.split(",")) for line in lines}) == 1    # no half row
+    assert len(read_log(csv)) == len(lines) - 1
