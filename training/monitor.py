@@ -1,5 +1,6 @@
 """The callback `training.td3.train` calls every step in a run (training.run): a progress bar,
-periodic checkpoints, their validation, and a stop request, each its own small object.
+periodic checkpoints, their validation, TensorBoard logs and a stop request, each its own
+small object.
 
 `Monitor` composes them; `stop_on_interrupt(monitor)` turns Ctrl-C into a stop request.
 """
@@ -20,6 +21,9 @@ from training.validation import Validations
 
 RETURN_WINDOW = 100
 """Episodes in the running mean of the return (progress bar, episodes.png, summary)."""
+
+TENSORBOARD_EVERY = 1000
+"""Environment steps between two TensorBoard points of the losses, the Q value and steps/s."""
 
 
 class ProgressBar:
@@ -87,16 +91,88 @@ class ValidateAndStop:
         return False
 
 
+def summary_writer(log_dir: Path, purge_step: int | None = None):
+    """torch's TensorBoard writer into `log_dir`; events at or after `purge_step` that an
+    earlier writer left there are hidden (a run resumed from an earlier step)."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise ValueError("TensorBoard logs need the tensorboard package (pip install tensorboard, part of "
+                         "quadrl[train]); --no-tensorboard trains without them") from None
+    return SummaryWriter(str(log_dir), purge_step=purge_step)
+
+
+class TensorBoard:
+    """TensorBoard logs: each finished episode's return and length at the step it ended;
+    every `every` steps the means since the last point of the losses and the Q value (over
+    the collection steps that made an update), the mean return of the last RETURN_WINDOW
+    episodes and steps/s; each validation's figures at its checkpoint's step.
+
+    Tags: episode/return, episode/length, episode/return_mean_100, train/critic_loss,
+    train/actor_loss, train/q_mean, time/steps_per_s, validation/<figure> (score, target_met, …)."""
+
+    def __init__(self, log_dir: Path, every: int = TENSORBOARD_EVERY, start_steps: int = 0,
+                 episodes: int = 0):
+        """`start_steps`, `episodes`: where a resumed run's logs go on from."""
+        self.writer = summary_writer(log_dir, purge_step=start_steps or None)
+        self.every, self.next = every, (start_steps // every + 1) * every
+        self.episodes = episodes
+        self.sums: dict[str, list[float]] = {}
+        self.updates = None
+        self.clock = (time.perf_counter(), start_steps)
+
+    def __call__(self, progress: td3.Progress) -> None:
+        loop = progress.loop
+        if loop is not None:
+            for i in range(self.episodes, len(loop.returns)):
+                self.writer.add_scalar("episode/return", loop.returns[i], loop.end_steps[i])
+                self.writer.add_scalar("episode/length", loop.lengths[i], loop.end_steps[i])
+            self.episodes = len(loop.returns)
+        if progress.state.n_updates != self.updates:
+            self.updates = progress.state.n_updates
+            for key, value in progress.metrics.items():
+                self.sums.setdefault(key, []).append(value)
+        if progress.env_steps >= self.next:
+            self.point(progress)
+
+    def point(self, progress: td3.Progress) -> None:
+        step = progress.env_steps
+        for key, values in self.sums.items():
+            self.writer.add_scalar(f"train/{key}", float(np.mean(values)), step)
+        self.sums = {}
+        recent = progress.episode_returns[-RETURN_WINDOW:]
+        if recent:
+            self.writer.add_scalar(f"episode/return_mean_{RETURN_WINDOW}", float(np.mean(recent)), step)
+        now = time.perf_counter()
+        then, steps_then = self.clock
+        self.writer.add_scalar("time/steps_per_s", (step - steps_then) / max(now - then, 1e-9), step)
+        self.clock = (now, step)
+        while self.next <= step:
+            self.next += self.every
+
+    def validation(self, row: dict[str, Any], env_steps: int) -> None:
+        """A validation's numeric figures (training.validation's row) at `env_steps`."""
+        for key, value in row.items():
+            if key != "env_steps" and isinstance(value, int | float):
+                self.writer.add_scalar(f"validation/{key}", float(value), env_steps)
+        self.writer.flush()
+
+    def close(self) -> None:
+        self.writer.close()
+
+
 class Monitor:
     """The train() callback: the progress bar, the periodic checkpoints, their validation,
-    and a stop request (Ctrl-C, or a validation that meets the target when `until_target`)
-    honoured at the next step."""
+    TensorBoard logs (into `tensorboard`, a folder, unless None) and a stop request (Ctrl-C,
+    or a validation that meets the target when `until_target`) honoured at the next step."""
 
     def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
-                 show: bool | None, validate: bool = False, until_target: bool = False):
+                 show: bool | None, validate: bool = False, until_target: bool = False,
+                 tensorboard: Path | None = None):
         self.bar = ProgressBar(config.total_steps, show)
         self.saver = Checkpoints(out, metadata, every)
         self.judge = ValidateAndStop(out, until_target, self.bar.write) if validate else None
+        self.board = None if tensorboard is None else TensorBoard(tensorboard)
         self.stop = False
 
     @property
@@ -109,13 +185,29 @@ class Monitor:
 
     def __call__(self, progress: td3.Progress) -> bool:
         self.bar(progress)
+        if self.board is not None:
+            self.board(progress)
         path = self.saver(progress)
-        if path is not None and self.judge is not None and self.judge(path, progress.env_steps):
-            self.stop = True
+        if path is not None and self.judge is not None:
+            self.stop = self.judge(path, progress.env_steps) or self.stop
+            self.log_validation()
         return self.stop
+
+    def validate(self, checkpoint: Path, env_steps: int) -> str:
+        """Validate a checkpoint outside the schedule (the final state); the line to show."""
+        text = self.validation.add(checkpoint, env_steps)
+        self.log_validation()
+        return text
+
+    def log_validation(self) -> None:
+        if self.board is not None:
+            row = self.validation.rows[-1]
+            self.board.validation(row, row["env_steps"])
 
     def close(self) -> None:
         self.bar.close()
+        if self.board is not None:
+            self.board.close()
 
 
 class stop_on_interrupt:

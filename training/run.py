@@ -16,13 +16,15 @@ a progress bar and writes periodic checkpoints, then writes into the output fold
     episodes.csv, episodes.png return per episode with its 100-episode mean (thesis fig. 7.1)
     steps.csv, steps.png       reward per time step, mean over the vehicles (thesis fig. 7.2)
     summary.json               wall time, steps/s, episodes, the last 100-episode mean
+    tensorboard/               TensorBoard events (training.monitor.TensorBoard), unless
+                               `tensorboard=False`
     validation.csv, best.pt, best.onnx
                                `validate`: every checkpoint and final.pt flown on validation
                                flights (training.validation); the best kept
 
-Everything but summary.json (timings) is a function of the options: two runs with the
-same options write identical CSVs and weights. Ctrl-C ends training early and still
-writes every file from the steps so far.
+Everything but summary.json and the TensorBoard events (timings) is a function of the
+options: two runs with the same options write identical CSVs and weights. Ctrl-C ends
+training early and still writes every file from the steps so far.
 """
 
 from __future__ import annotations
@@ -226,6 +228,11 @@ class RunOptions:
     """The `target_met` of training.validation's results; needs validate."""
     progress: bool | None = param(None, cli={"record": False, "no_help": "never show it"},
                                   doc="always show the progress bar (default: only on a terminal)")
+    tensorboard: bool | None = param(None, cli={"record": False, "no_help": "write no TensorBoard logs"},
+                                     doc="write TensorBoard logs into DIR/tensorboard: episode returns and "
+                                         "lengths, losses, Q values, validation scores, steps/s (the "
+                                         "default; tensorboard --logdir DIR shows them)")
+    """None is on; off only when False."""
     extra: dict[str, Any] = param(default_factory=dict, cli=False)
     """further TaskConfig fields (Python use; recorded in config.json)"""
 
@@ -476,10 +483,24 @@ def prepare_out(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = False) -> RunResult:
-    """Train as `options` say and write every file of the module docstring into `out`."""
+def write_final(out: Path, result: td3.TrainResult, metadata: dict[str, Any],
+                monitor: Monitor) -> tuple[Path, Path, Path | None]:
+    """final.pt and actor.onnx; with validation, final.pt's score and best.onnx."""
     from training.export import export_policy
 
+    final = td3.save_checkpoint(out / "final.pt", result.state, obs_stats=result.obs_stats,
+                                env_steps=result.env_steps, metadata=metadata)
+    actor = export_policy(final, out / "actor.onnx", {})
+    best = None
+    if monitor.validation is not None:
+        if not monitor.validation.rows or monitor.validation.rows[-1]["env_steps"] != result.env_steps:
+            print(monitor.validate(final, result.env_steps))
+        best = export_policy(out / "best.pt", out / "best.onnx", {})
+    return final, actor, best
+
+
+def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = False) -> RunResult:
+    """Train as `options` say and write every file of the module docstring into `out`."""
     out = Path(out)
     env, config, metadata = build(options)
     prepare_out(out, overwrite)
@@ -489,20 +510,14 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
 
     monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress, options.validate,
-                      options.until_target)
+                      options.until_target, None if options.tensorboard is False else out / "tensorboard")
     try:
         with stop_on_interrupt(monitor):
             result = td3.train(config, env, monitor, mirror_maps(config, metadata), options.init_from)
+        monitor.bar.close()
+        final, actor, best = write_final(out, result, metadata, monitor)
     finally:
         monitor.close()
-    final = td3.save_checkpoint(out / "final.pt", result.state, obs_stats=result.obs_stats,
-                                env_steps=result.env_steps, metadata=metadata)
-    actor = export_policy(final, out / "actor.onnx", {})
-    best = None
-    if monitor.validation is not None:
-        if not monitor.validation.rows or monitor.validation.rows[-1]["env_steps"] != result.env_steps:
-            print(monitor.validation.add(final, result.env_steps))
-        best = export_policy(out / "best.pt", out / "best.onnx", {})
 
     write_episodes_csv(result, out / "episodes.csv")
     means = step_means(result)

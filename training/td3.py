@@ -401,6 +401,8 @@ class Progress(NamedTuple):
     episode_returns: list[float]
     metrics: dict[str, float]
     state: TD3State
+    loop: Loop | None = None
+    """the whole training state (episode lengths, replay, random streams): what `save_loop` writes"""
 
 
 @dataclass
@@ -421,6 +423,73 @@ class TrainResult:
     wall_s: float
 
 
+@dataclass
+class Loop:
+    """Everything `train` carries from one collection step to the next: the learner, the
+    replay buffer, the random streams, the environment and the record so far. Saved whole
+    (`save_loop`), it is what a resumed run continues from, step for step."""
+
+    config: TD3Config
+    env: Any
+    """the batched environment (a single one inside SingleAsBatch)"""
+    state: TD3State
+    buffer: ReplayBuffer
+    stats: RunningMeanStd | None
+    rng: np.random.Generator
+    """draws the random actions, the exploration noise and the replay samples"""
+    obs: np.ndarray
+    """the observation each vehicle acts on next [N, D]"""
+    warm: bool
+    """started from a checkpoint: its actor flies the first learning_starts steps"""
+    valid: np.ndarray
+    """NEXT_STEP: whether each vehicle's next step is a transition (not its reset) [N]"""
+    ep_return: np.ndarray
+    ep_length: np.ndarray
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    end_steps: list[int] = field(default_factory=list)
+    step_rewards: list[np.ndarray] = field(default_factory=list)
+    steps: int = 0
+    """environment steps (transitions) collected"""
+    owed: float = 0.0
+    """gradient updates due and not yet made (fractional updates_per_step)"""
+    metrics: dict[str, float] = field(default_factory=dict)
+    """the last update's losses and Q value"""
+    wall_s: float = 0.0
+    """training time so far, over every session of the run"""
+
+
+def buffer_capacity(config: TD3Config) -> int:
+    """Transitions the replay keeps: buffer_size, or every transition of a shorter run (its
+    last collection step may pass total_steps by up to num_envs − 1)."""
+    return min(config.buffer_size, config.total_steps + config.num_envs - 1)
+
+
+def start(config: TD3Config, env, mirror: tuple[np.ndarray, np.ndarray] | None = None,
+          initial: str | Path | None = None) -> Loop:
+    """A fresh training state: seeded networks and streams, an empty replay, the env reset."""
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.torch_threads)
+    rng = np.random.default_rng(config.seed)
+    venv = env if hasattr(env, "num_envs") else SingleAsBatch(env)
+    n = venv.num_envs
+    if n != config.num_envs:
+        raise ValueError(f"config.num_envs is {config.num_envs} but the env has {n}")
+    autoreset_mode(venv)
+    space = venv.single_action_space
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+    obs, _ = venv.reset(seed=config.seed)
+    obs = np.asarray(obs, np.float32)
+    state = make_state(config, obs.shape[1], low, high, mirror)
+    buffer = ReplayBuffer(buffer_capacity(config), obs.shape[1], len(low))
+    stats = RunningMeanStd(obs.shape[1]) if config.normalize_observations else None
+    if initial is not None:
+        saved_stats = warm_start(state, initial)
+        stats = saved_stats if stats is not None and saved_stats is not None else stats
+    return Loop(config, venv, state, buffer, stats, rng, obs, initial is not None, np.ones(n, bool),
+                np.zeros(n), np.zeros(n, np.int64))
+
+
 def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | None = None,
           mirror: tuple[np.ndarray, np.ndarray] | None = None,
           initial: str | Path | None = None) -> TrainResult:
@@ -431,32 +500,23 @@ def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | 
     episodes reset by the env itself, Gymnasium's SAME_STEP or NEXT_STEP convention). From a
     checkpoint, the first `learning_starts` steps are collected by its actor with exploration
     noise rather than by uniform random actions, which would only crash a flying policy."""
-    torch.manual_seed(config.seed)
+    return run(start(config, env, mirror, initial), callback)
+
+
+def run(loop: Loop, callback: Callable[[Progress], bool | None] | None = None) -> TrainResult:
+    """Collect and learn until loop.steps reaches loop.config.total_steps or the callback
+    returns True; `loop` is left at the step reached, ready to go on."""
+    config, venv, state, buffer, stats, rng = (loop.config, loop.env, loop.state, loop.buffer, loop.stats,
+                                               loop.rng)
     torch.set_num_threads(config.torch_threads)
-    rng = np.random.default_rng(config.seed)
-    venv = env if hasattr(env, "num_envs") else SingleAsBatch(env)
-    n = venv.num_envs
-    if n != config.num_envs:
-        raise ValueError(f"config.num_envs is {config.num_envs} but the env has {n}")
-    mode = autoreset_mode(venv)
+    n, mode = venv.num_envs, autoreset_mode(venv)
     space = venv.single_action_space
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
     half_range = (high - low) / 2
-    obs, _ = venv.reset(seed=config.seed)
-    obs = np.asarray(obs, np.float32)
-    state = make_state(config, obs.shape[1], low, high, mirror)
-    buffer = ReplayBuffer(min(config.buffer_size, config.total_steps), obs.shape[1], len(low))
-    stats = RunningMeanStd(obs.shape[1]) if config.normalize_observations else None
-    if initial is not None:
-        saved_stats = warm_start(state, initial)
-        stats = saved_stats if stats is not None and saved_stats is not None else stats
-
-    ep_return, ep_length = np.zeros(n), np.zeros(n, np.int64)
-    returns, lengths, end_steps, step_rewards = [], [], [], []
-    valid = np.ones(n, bool)   # NEXT_STEP: the step after an episode's end is a reset, not a transition
-    steps, owed, metrics, start = 0, 0.0, {}, time.perf_counter()
-    while steps < config.total_steps:
-        if steps < config.learning_starts and initial is None:
+    begin, wall_before = time.perf_counter(), loop.wall_s
+    while loop.steps < config.total_steps:
+        obs, valid = loop.obs, loop.valid
+        if loop.steps < config.learning_starts and not loop.warm:
             actions = rng.uniform(low, high, (n, len(low))).astype(np.float32)
         else:
             with torch.no_grad():
@@ -478,30 +538,37 @@ def train(config: TD3Config, env, callback: Callable[[Progress], bool | None] | 
             buffer.add(obs[valid], actions[valid], rewards[valid], final_obs[valid], terminated[valid])
             if stats is not None:
                 stats.update(obs[valid])
-        step_rewards.append(np.where(valid, rewards, np.nan).astype(np.float32))
-        ep_return += np.where(valid, rewards, 0.0)
-        ep_length += valid
-        steps += n_new
+        loop.step_rewards.append(np.where(valid, rewards, np.nan).astype(np.float32))
+        loop.ep_return += np.where(valid, rewards, 0.0)
+        loop.ep_length += valid
+        loop.steps += n_new
         for i in np.flatnonzero(done & valid):
-            returns.append(float(ep_return[i]))
-            lengths.append(int(ep_length[i]))
-            end_steps.append(steps)
-            ep_return[i], ep_length[i] = 0.0, 0
-        valid = ~done if mode == "next_step" else valid
-        obs = next_obs
+            loop.returns.append(float(loop.ep_return[i]))
+            loop.lengths.append(int(loop.ep_length[i]))
+            loop.end_steps.append(loop.steps)
+            loop.ep_return[i], loop.ep_length[i] = 0.0, 0
+        loop.valid = ~done if mode == "next_step" else valid
+        loop.obs = next_obs
 
-        if steps >= config.learning_starts:
-            owed += config.updates_per_step * n_new
-            if owed >= 1 and stats is not None:
+        if loop.steps >= config.learning_starts:
+            loop.owed += config.updates_per_step * n_new
+            if loop.owed >= 1 and stats is not None:
                 set_obs_stats(state, stats)
-            while owed >= 1:
-                metrics = update(state, buffer.sample(rng, config.batch_size))
-                owed -= 1
-        if callback is not None and callback(Progress(steps, returns, metrics, state)):
+            while loop.owed >= 1:
+                loop.metrics = update(state, buffer.sample(rng, config.batch_size))
+                loop.owed -= 1
+        loop.wall_s = wall_before + time.perf_counter() - begin
+        if callback is not None and callback(Progress(loop.steps, loop.returns, loop.metrics, state, loop)):
             break
-    return TrainResult(config, state, stats, np.array(returns), np.array(lengths, np.int64),
-                       np.array(end_steps, np.int64), np.array(step_rewards).reshape(-1, n), steps,
-                       time.perf_counter() - start)
+    return result(loop)
+
+
+def result(loop: Loop) -> TrainResult:
+    """The record of the run so far."""
+    n = loop.config.num_envs
+    return TrainResult(loop.config, loop.state, loop.stats, np.array(loop.returns),
+                       np.array(loop.lengths, np.int64), np.array(loop.end_steps, np.int64),
+                       np.array(loop.step_rewards).reshape(-1, n), loop.steps, loop.wall_s)
 
 
 # --- checkpoints ---------------------------------------------------------------------------------
