@@ -10,22 +10,31 @@ Rules, in the order they are checked:
 - `not_finite`: a NaN or Inf anywhere; `range`: a coordinate beyond ±1 km;
 - `quaternion`: |‖q‖ − 1| above the tolerance (smaller deviations are normalised away);
 - `duplicate`: the frame number or the timestamp of the last accepted pose again;
-- `out_of_order`: an older frame number or timestamp than the last accepted pose;
+- `stale`: the timestamp is behind the stream's clock estimate by more than `max_age_s`
+  (a recording replayed later, a frame held back);
 - `future`: the timestamp is ahead of the stream's clock estimate by more than the tolerance;
+- `out_of_order`: an older frame number or timestamp than the last accepted pose;
 - `jump`: the position moved faster than `max_speed_mps` over the source time elapsed
   (plus a margin for noise).
 
 A real relocation (the tracker re-identifies the body elsewhere) or a restarted sender
-would be rejected forever under the last three rules. So a run of `resync_frames`
-consecutive rejected poses that agree with each other — frame numbers and timestamps
-rising, positions within the speed limit of each other — re-seats the stream: the last
-of them is accepted and becomes the new reference (`resyncs` counts these). A stream
-interleaved with good poses never re-seats, because every accepted pose ends the run.
+(frame numbers from 0) would be rejected forever under `out_of_order` and `jump`. So a run
+of `resync_frames` consecutive poses rejected for those reasons that agree with each
+other — frame numbers and timestamps rising, positions within the speed limit of each
+other — re-seats the stream: the last of them is accepted and becomes the new reference
+(`resyncs` counts these). A stream interleaved with good poses never re-seats, because
+every accepted pose ends the run. `stale` and `future` poses never re-seat it: the
+clock is not re-learnt, so a replayed recording cannot take the stream over.
 
 Clocks: the sender's clock is not ours. The per-stream offset (receive time − source
-time) is tracked as a slowly drifting minimum, the arrival with the least delay; the
-pose's measurement time in our clock is its source time plus that offset minus the
-configured fixed latency (`t_measured_s`), which is what the estimator predicts from.
+time) is learnt at the first pose and then tracked as a slowly drifting minimum, the
+arrival with the least delay: it rises by at most CLOCK_DRIFT of the time elapsed, and
+falls no further than `future_tolerance_s` plus that drift below the first pose's
+offset, so no sequence of poses walks it away. The pose's measurement time in our clock
+is its source time plus that offset minus the configured fixed latency
+(`t_measured_s`), which is what the estimator predicts from. A sender whose clock steps
+(another host, a clock reset) is rejected as `stale` or `future` until the runtime
+restarts.
 """
 
 from __future__ import annotations
@@ -44,12 +53,15 @@ CLOCK_DRIFT = 1e-4
 """How fast the offset floor may rise per second of receive time (100 ppm of clock drift)."""
 LATENCY_WINDOW = 512
 """Recent poses kept for the latency percentiles."""
+MAX_AGE_S = 0.5
+"""A pose whose source time is this far behind the stream's clock is stale [s]: older than
+the failsafe timeout's default, useless to fly on, and what a replayed recording looks like."""
 
 TYPE, SIZE, NOT_FINITE, RANGE, QUATERNION = "type", "size", "not_finite", "range", "quaternion"
-DUPLICATE, OUT_OF_ORDER, FUTURE, JUMP = "duplicate", "out_of_order", "future", "jump"
-REASONS = (TYPE, SIZE, NOT_FINITE, RANGE, QUATERNION, DUPLICATE, OUT_OF_ORDER, FUTURE, JUMP)
+DUPLICATE, STALE, FUTURE, OUT_OF_ORDER, JUMP = "duplicate", "stale", "future", "out_of_order", "jump"
+REASONS = (TYPE, SIZE, NOT_FINITE, RANGE, QUATERNION, DUPLICATE, STALE, FUTURE, OUT_OF_ORDER, JUMP)
 """Every rejection reason, in the order the checks run."""
-_RESYNCABLE = (OUT_OF_ORDER, FUTURE, JUMP)
+_RESYNCABLE = (OUT_OF_ORDER, JUMP)
 
 
 class PoseRejected(ValueError):
@@ -93,8 +105,11 @@ class _Track:
 class PoseValidator:
     """Accepts, rejects and counts the poses of one stream (see the module docstring)."""
 
-    def __init__(self, config: MocapConfig | None = None):
+    def __init__(self, config: MocapConfig | None = None, max_age_s: float = MAX_AGE_S):
+        if not max_age_s > 0:
+            raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
         self.config = config or MocapConfig()
+        self.max_age_s = max_age_s
         self.rejected: dict[str, int] = dict.fromkeys(REASONS, 0)
         """Rejections by reason."""
         self.accepted = 0
@@ -106,6 +121,8 @@ class PoseValidator:
         self._track: _Track | None = None
         self._t0_ns = 0
         self._offset_s = 0.0
+        self._first_offset_s = 0.0
+        self._first_receive_s = 0.0
         self._last_receive_s = 0.0
         self._jitter = np.zeros(LATENCY_WINDOW)
         self._delay = np.zeros(LATENCY_WINDOW)
@@ -123,6 +140,8 @@ class PoseValidator:
             self.rejected[exc.reason] += 1
             return None
         if self.last is None:
+            self._t0_ns, self._first_offset_s = sample.t_source_ns, sample.t_receive_s
+            self._first_receive_s = self._offset_s = sample.t_receive_s
             return self._accept(sample, reseat=True)
         reason = self._reason(sample)
         if reason is None:
@@ -140,10 +159,14 @@ class PoseValidator:
         last, cfg = self.last, self.config
         if sample.frame == last.frame or sample.t_source_ns == last.t_source_ns:
             return DUPLICATE
+        offset = self._sample_offset(sample)
+        if offset > self._offset_s + self.max_age_s:
+            return STALE
+        drift = CLOCK_DRIFT * max(sample.t_receive_s - self._first_receive_s, 0.0)
+        if offset < max(self._offset_s, self._first_offset_s - drift) - cfg.future_tolerance_s:
+            return FUTURE
         if sample.frame < last.frame or sample.t_source_ns < last.t_source_ns:
             return OUT_OF_ORDER
-        if self._sample_offset(sample) < self._offset_s - cfg.future_tolerance_s:
-            return FUTURE
         if not self._plausible(last.position, sample.position, sample.t_source_ns - last.t_source_ns):
             return JUMP
         return None
@@ -169,11 +192,9 @@ class PoseValidator:
         return sample.t_receive_s - (sample.t_source_ns - self._t0_ns) * 1e-9
 
     def _accept(self, sample: PoseSample, reseat: bool) -> PoseSample:
-        if reseat:
-            self._t0_ns = sample.t_source_ns
-            self._offset_s = sample.t_receive_s
-        else:
+        if not reseat:
             self.dropped_frames += sample.frame - self.last.frame - 1
+        if self.last is not None:                # the clock passed the checks: track its least delay
             risen = self._offset_s + CLOCK_DRIFT * max(sample.t_receive_s - self._last_receive_s, 0.0)
             self._offset_s = min(risen, self._sample_offset(sample))
         self._last_receive_s = sample.t_receive_s

@@ -142,10 +142,65 @@ def test_a_restarted_sender_whose_frame_numbers_begin_again_is_re_seated():
     validator = PoseValidator(MocapConfig(resync_frames=4))
     for k in range(1000, 1010):
         validator.update(pose(k), 0.01 * k)
-    restarted = 5_200_000_000 + 10_000 * PERIOD_NS
+    restarted = 5_000_000_000 + 1020 * PERIOD_NS              # the same clock, 0.1 s later
     out = feed(validator, [(pose(k, t0_ns=restarted), 10.2 + 0.01 * k) for k in range(6)])
     assert [o is not None for o in out] == [False, False, False, True, True, True]
     assert validator.rejected["out_of_order"] == 3 and validator.resyncs == 1
+
+
+def test_a_sender_whose_clock_stepped_is_rejected_and_never_re_seats_the_stream():
+    validator = PoseValidator(MocapConfig(resync_frames=4))
+    for k in range(1000, 1010):
+        validator.update(pose(k), 0.01 * k)
+    stepped = 5_200_000_000 + 10_000 * PERIOD_NS               # 90 s ahead
+    out = feed(validator, [(pose(k, t0_ns=stepped), 10.2 + 0.01 * k) for k in range(50)])
+    assert not any(out) and validator.rejected["future"] == 50 and validator.resyncs == 0
+
+
+def test_a_recording_replayed_30_s_later_is_rejected_as_stale_and_never_takes_over():
+    validator = PoseValidator(MocapConfig(resync_frames=5))
+    recording = [pose(k, (0.001 * k, 0, -1)) for k in range(3000)]
+    accepted = 0
+    for k in range(6000):                                      # 60 s of the live stream at 100 Hz
+        live = validator.update(pose(k, (0.001 * k, 0, -1)), 0.01 * k)
+        accepted += live is not None
+        if k >= 3000:                                          # the first 30 s again, beside it
+            assert validator.update(recording[k - 3000], 0.01 * k + 0.002) is None
+    assert accepted == 6000 and validator.rejected["stale"] == 3000 and validator.resyncs == 0
+
+
+def test_a_replay_alone_after_the_live_stream_stopped_is_never_accepted():
+    validator = PoseValidator(MocapConfig(resync_frames=5))
+    feed(validator, [(pose(k), 0.01 * k) for k in range(100)])
+    out = feed(validator, [(pose(k), 31.0 + 0.01 * k) for k in range(99)])      # 30 s later
+    assert not any(out) and validator.rejected["stale"] == 99 and validator.accepted == 100
+
+
+def test_a_frame_older_than_max_age_is_stale_also_in_order():
+    validator = PoseValidator(max_age_s=0.5)
+    feed(validator, [(pose(k), 0.01 * k) for k in range(10)])
+    assert validator.update(pose(10), 0.10 + 0.6) is None and validator.rejected["stale"] == 1
+    assert validator.update(pose(11), 0.11 + 0.4) is not None                   # late, not too late
+    with pytest.raises(ValueError, match="max_age_s"):
+        PoseValidator(max_age_s=0.0)
+
+
+def test_frames_a_little_ahead_cannot_walk_the_clock_forward():
+    validator = PoseValidator(MocapConfig(future_tolerance_s=0.5))
+    feed(validator, [(pose(k), 0.01 * k) for k in range(10)])
+    ahead = [validator.update(pose(k + 40 * (k - 9)), 0.01 * k) for k in range(10, 20)]  # +0.4 s a frame
+    assert ahead[0] is not None                                # 0.4 s ahead: within the tolerance
+    assert not any(ahead[1:]) and validator.rejected["future"] == 9
+
+
+def test_the_clock_offset_rises_no_faster_than_the_allowed_drift():
+    validator = PoseValidator(max_age_s=0.5)
+    delay = 0.0
+    for k in range(6000):                                      # the delay grows 1 % of the time
+        delay = 0.01 * 0.01 * k
+        if validator.update(pose(k), 0.01 * k + delay) is None:
+            break
+    assert validator.rejected["stale"] == 1 and 0.5 < delay < 0.51  # the offset followed at 100 ppm only
 
 
 def test_a_timestamp_far_ahead_of_the_stream_clock_is_rejected_as_future():
