@@ -517,3 +517,34 @@ def test_the_deadman_ignores_the_signals_systemd_sends_the_whole_group(daemon):
         assert deadman.poll() is None
     finally:
         motors.close()
+
+
+def test_stop_outputs_sets_the_disarm_pulse_that_a_process_without_a_deadman_left_behind(daemon, tmp_path):
+    import yaml
+
+    child = flying_child(daemon, "&deadman_ms=0")
+    child.kill()
+    child.wait(timeout=10)
+    time.sleep(0.05)
+    assert pulses(daemon) == [2000.0] * 4                # nobody left to stop them
+    config = tmp_path / "runtime.yaml"
+    config.write_text(yaml.safe_dump({"driver": uri(daemon, "&calibration=nowhere.yaml")}))
+    stop = subprocess.run([sys.executable, "-m", "drivers.stop_outputs", "--config", str(config)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert stop.returncode == 0, stop.stderr
+    assert pulses(daemon) == [1000.0] * 4
+
+
+def test_stop_outputs_names_what_it_cannot_do():
+    from drivers.stop_outputs import main, stop_uri
+
+    assert main(["--driver", "sim://drone1"]) == 0                                   # nothing to stop
+    assert stop_uri("pwm+pigpio://17,18,27,22?port=1&calibration=c.yaml&deadman_ms=50") == \
+        "pwm+pigpio://17,18,27,22?port=1&deadman_ms=0"
+    assert main(["--driver", f"pwm+pigpio://17,18,27,22?host=127.0.0.1&port={free_port()}"]) == 1
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -274,6 +274,8 @@ def test_the_unit_restarts_every_failure_but_a_configuration_error():
     assert settings["Restart"] == "on-failure"
     assert settings["RestartPreventExitStatus"].split() == [str(EXIT_CONFIG_ERROR)]
     assert str(EXIT_FAULT) not in settings["RestartPreventExitStatus"].split()
+    assert settings["ExecStopPost"].split()[1:] == ["-m", "drivers.stop_outputs", "--config",
+                                                   settings["ExecStart"].split()[-1]]
 
 
 def test_sigterm_on_a_full_log_disk_ends_at_once_and_the_log_reads_back_whole(tmp_path, arena, small_disk):
