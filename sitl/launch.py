@@ -26,6 +26,7 @@ import yaml
 
 from firmware_py.zenoh_link import free_loopback_endpoint
 from sim.errors import read_yaml
+from sim.vehicle import load_vehicle
 from sitl.report import build_report, plot
 from sitl.simulator import Scenario, SimConfig, get_scenario
 
@@ -43,12 +44,20 @@ def _runtime_yaml(args, out: Path, endpoint: str) -> Path:
     zenoh = dict(base.get("zenoh") or {})
     zenoh.update(mode="peer", connect=[endpoint], listen=[])
     policy = args.policy if args.policy == "pid" else str(Path(args.policy).resolve())
+    actuator = load_vehicle(args.vehicle).actuator      # sim:// clamps to this vehicle's own range
+    driver = f"sim://{body}?min={_number(actuator.min)}&max={_number(actuator.max)}"
     data = {**base, "zenoh": zenoh, "policy": policy, "vehicle": str(Path(args.vehicle).resolve()),
-            "driver": f"sim://{body}", "log_dir": str((out / "logs").resolve()), "lockstep": args.lockstep,
+            "driver": driver, "log_dir": str((out / "logs").resolve()), "lockstep": args.lockstep,
             "mavlink": None}
     path = out / "runtime.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
+
+
+def _number(value: float) -> str:
+    """A number for a URI, exactly: 0 and 65535 as integers, others as Python's repr."""
+    value = float(value)
+    return str(int(value)) if value.is_integer() else repr(value)
 
 
 def _start(command: list[str], log_path: Path) -> subprocess.Popen:

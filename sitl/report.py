@@ -4,6 +4,14 @@
 under OUT/logs: completed, per-waypoint steady-state error of the true position (waypoint
 times count from `arm`), estimator RMSE against the true state while flying, tick
 statistics and the supervisor's events.
+
+`completed` (SPEC §14 v2) only when the flight ran its whole length, the runtime never
+terminated it, the vehicle stayed within SPEC §6's limits, every waypoint whose
+steady-state window the flight reached was held within WAYPOINT_TOLERANCE_M, and the last
+second of the flight too (a hover shorter than its segment is judged on that). Otherwise
+`end_reason` says which (`arm_refused`, `terminated`, `tumbled`, `outside_limits`,
+`timed_out`: the time ran out before the waypoints were reached and held) and `reason`
+(also `end_detail`) says it in words, with the numbers.
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import numpy as np
 
 from firmware_py.loop import MODE_INDEX
 from firmware_py.supervisor import Mode
+from sim.flight import ATTITUDE_LIMIT_RAD
 from sim.flightlog import read_log
 from sim.trajectories import steady_state_errors
 from sitl.simulator import get_scenario
@@ -29,6 +38,44 @@ def runtime_log(out: Path):
     path = max(logs, key=lambda p: p.stat().st_mtime_ns)
     summary = path.with_suffix(".summary.json")
     return read_log(path), json.loads(summary.read_text()) if summary.exists() else {}
+
+
+WAYPOINT_TOLERANCE_M = 0.1
+"""The steady-state error [m] a waypoint may have and still count as reached and held."""
+HOLD_WINDOW_S = 1.0
+"""The end of the flight judged as a hold of its last target [s] (SPEC §7's window)."""
+
+
+def _tilt(quaternion: np.ndarray) -> np.ndarray:
+    """Angle between body z and the vertical [rad] for (N, 4) quaternions qw, qx, qy, qz."""
+    qx, qy = quaternion[:, 1], quaternion[:, 2]
+    return np.arccos(np.clip(1.0 - 2.0 * (qx**2 + qy**2), -1.0, 1.0))
+
+
+def end_of_flight(*, armed: bool, refusal: str | None, terminated: dict | None, within_limits: bool,
+                  max_tilt_rad: float | None, reached: bool, flown_s: float, length_s: float,
+                  errors: np.ndarray, hold_error_m: float | None, waypoints) -> tuple[str, str | None]:
+    """(end_reason, reason in words or None when completed), first failing check first."""
+    if not armed:
+        return "arm_refused", f"never armed: {refusal or 'no arm accepted'}"
+    if terminated is not None:
+        return "terminated", f"terminated at t = {terminated['t']:.2f} s: {terminated['reason']}"
+    if not within_limits:
+        if max_tilt_rad is not None and max_tilt_rad > ATTITUDE_LIMIT_RAD:
+            return "tumbled", (f"tilted {math.degrees(max_tilt_rad):.0f}° "
+                               f"(limit {math.degrees(ATTITUDE_LIMIT_RAD):.0f}°)")
+        return "outside_limits", "left SPEC §6's box (|x|, |y| ≤ 3 m, altitude ≤ 3 m)"
+    if not reached:
+        return "timed_out", f"the flight ended after {flown_s:.2f} s of its {length_s:.2f} s"
+    for i, error in enumerate(errors):
+        if np.isfinite(error) and error > WAYPOINT_TOLERANCE_M:
+            return "timed_out", (f"waypoint {i + 1} {tuple(float(v) for v in waypoints[i])} not reached: "
+                                 f"steady-state error {error:.3f} m (limit {WAYPOINT_TOLERANCE_M} m)")
+    if hold_error_m is None or not hold_error_m <= WAYPOINT_TOLERANCE_M:
+        shown = "none flown" if hold_error_m is None else f"{hold_error_m:.3f} m"
+        return "timed_out", (f"the last {HOLD_WINDOW_S:g} s off its target: mean error {shown} "
+                             f"(limit {WAYPOINT_TOLERANCE_M} m)")
+    return "completed", None
 
 
 def _finite(values) -> float | None:
@@ -65,15 +112,33 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
     jitter = np.abs(flight["jitter_us"]) / 1e3
     length = scenario.trajectory.duration_s if side["config"]["duration_s"] is None \
         else side["config"]["duration_s"]
-    reached = bool(flown.any() and tau[flown][-1] >= length - 2 * period_s)
+    flown_s = float(tau[flown][-1]) if flown.any() else 0.0
+    reached = bool(flown.any() and flown_s >= length - 2 * period_s)
     events = [{"t": _finite(e.get("t", math.nan) - t0) if isinstance(e.get("t"), int | float) else None,
                "mode": e.get("to_mode", e.get("mode")), "from": e.get("from_mode"), "reason": e.get("reason")}
               for e in summary.get("events", [])]
-    terminated = [e["t"] for e in events if e["mode"] == Mode.TERMINATED.name]
+    terminated = [e for e in events if e["mode"] == Mode.TERMINATED.name and e["from"] != e["mode"]]
+    tilt = _tilt(truth.quaternion[flown]) if flown.any() else np.zeros(0)
+    max_tilt = _finite(tilt.max()) if tilt.size else None
+    hold = flown & (tau >= flown_s - HOLD_WINDOW_S)
+    target = truth.stack(("target_x", "target_y", "target_z"))
+    hold_error = _finite(np.linalg.norm(truth.position[hold] - target[hold], axis=1).mean()) \
+        if hold.any() else None
+    refusals = [e["reason"] for e in events if e["mode"] == e["from"] == Mode.DISARMED.name]
+    end_reason, reason = end_of_flight(
+        armed=any(e["mode"] == Mode.ARMED.name for e in events), refusal=summary.get("arm_refusal")
+        or (refusals[0] if refusals else None), terminated=terminated[0] if terminated else None,
+        within_limits=bool(side["completed"]), max_tilt_rad=max_tilt, reached=reached, flown_s=flown_s,
+        length_s=length, errors=errors, hold_error_m=hold_error, waypoints=scenario.trajectory.waypoints)
     return {
         # a flight the runtime terminated (motors cut) lies on the floor "within limits": not completed
-        "completed": bool(side["completed"] and reached and not terminated),
-        "terminated_at_s": terminated[0] if terminated else None,
+        "completed": end_reason == "completed",
+        "end_reason": end_reason,
+        "reason": reason,
+        "end_detail": reason,
+        "max_tilt_rad": max_tilt,
+        "hold_error_m": hold_error,
+        "terminated_at_s": terminated[0]["t"] if terminated else None,
         "trajectory": scenario.trajectory.name,
         "scenario": scenario.name,
         "steady_state_error_m": [_finite(e) for e in errors],

@@ -8,6 +8,9 @@ flight is over the runtime gets SIGTERM, and DIR/report.json is written (SPEC §
 completed, per-waypoint steady-state error of the true position, estimator RMSE against the
 true state while flying, tick statistics, the supervisor's events), with the runtime's flight
 log under DIR/logs, the simulator's truth.csv, and plots. Waypoint times count from `arm`.
+The exit status is 0 only when the flight completed (every waypoint reached and held within
+0.1 m, never terminated, within SPEC §6's limits); 1 when it did not (report.json's
+`end_reason` and `reason` say why) or a process failed; 2 for bad options.
 
 example:
   quad sitl --scenario square_z --policy pid --lockstep --out demo/sitl
@@ -68,6 +71,8 @@ def print_report(report: dict) -> None:
     print(f"SITL {report['scenario']} ({report['controller']}, "
           f"{'lockstep' if report['lockstep'] else 'real time'}): "
           f"completed {report['completed']}, {report['tick']['ticks']} ticks in {report['wall_s']:.1f} s")
+    if not report["completed"]:
+        print(f"not completed ({report['end_reason']}): {report['reason']}")
     print("waypoint  steady-state error [m]")
     for i, e in enumerate(errors):
         print(f"{i + 1:>8}  {'-' if e is None else f'{e:.4f}'}")
@@ -92,4 +97,4 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print_report(report)
     print(f"wrote {Path(args.out) / 'report.json'}")
-    return 0
+    return 0 if report["completed"] else 1

@@ -163,8 +163,10 @@ def test_the_runtime_ticks_at_a_250_hz_policy_s_own_period_and_it_holds_level(tm
     report = sitl(tmp_path, "--scenario", "hover", "--policy",
                   str(ROOT / "policy" / "models" / "hover_250hz.onnx"), "--duration", "3")
     assert report["control_period_s"] == pytest.approx(0.004)
-    assert report["completed"] and report["tick"]["ticks"] >= 3.0 / 0.004
+    assert report["max_tilt_rad"] < 0.1 and report["tick"]["ticks"] >= 3.0 / 0.004
     assert report["answer_timeouts"] == 0 and report["estimator"]["rate_rmse_radps"] < 0.1
+    # it never leaves the floor in these 3 s (mean motor command below hover): not completed
+    assert not report["completed"] and report["end_reason"] == "timed_out"
 
 
 def test_lockstep_is_deterministic_two_flights_of_one_scenario_are_identical(tmp_path):
@@ -253,4 +255,66 @@ def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenari
         assert not report["completed"]          # a descent without attitude control loses the vehicle
         assert report["terminated_at_s"] == (None if terminated is None else terminated["t"])
     else:
-        assert report["completed"] and report["steady_state_error_m"][0] is None  # (20 s segment)
+        assert report["steady_state_error_m"][0] is None                          # (20 s segment)
+        # completed only when the last second is held within 0.1 m of the target: the PID does not
+        # for every fault (measured: gust 0.093 m; dropout_short 0.18, latency_spike 0.59 and
+        # weak_motor 1.48 m off at the end), and the report then says so
+        held = report["hold_error_m"] <= 0.1
+        assert report["completed"] == held
+        assert held or (report["end_reason"] == "timed_out" and "off its target" in report["reason"])
+
+
+# --- the report tells the truth (SPEC §14 v2: completed, end_reason, reason; exit status) --------
+
+def test_the_crazyflie_flies_liftoff_with_its_own_actuator_range_within_5_cm(tmp_path):
+    """sim:// clamps to the vehicle's actuator (0-65535 duty here), not the thesis 100-750 rad/s."""
+    import yaml
+
+    report = sitl(tmp_path, "--scenario", "liftoff", "--policy", "pid", "--vehicle",
+                  str(ROOT / "sim" / "vehicles" / "crazyflie21.yaml"))
+    driver = yaml.safe_load((tmp_path / "runtime.yaml").read_text())["driver"]
+    assert driver == "sim://drone1?min=0&max=65535"
+    assert report["completed"] and report["end_reason"] == "completed" and report["reason"] is None
+    assert report["max_steady_state_error_m"] <= 0.05
+
+
+def end(**changes):
+    from sitl.report import end_of_flight
+
+    flight = {"armed": True, "refusal": None, "terminated": None, "within_limits": True,
+              "max_tilt_rad": 0.1, "reached": True, "flown_s": 10.0, "length_s": 10.0,
+              "errors": np.array([0.01, np.nan]), "hold_error_m": 0.02,
+              "waypoints": ((0.0, 0.0, -1.0), (1.0, 0.0, -1.0))}
+    return end_of_flight(**(flight | changes))
+
+
+@pytest.mark.parametrize("changes, end_reason, words", [
+    ({}, "completed", None),
+    ({"armed": False, "refusal": "policy: metadata vehicle_sha256 …"}, "arm_refused", "vehicle_sha256"),
+    ({"terminated": {"t": 7.5, "reason": "attitude beyond the limit"}}, "terminated", "t = 7.50 s: attitude"),
+    ({"within_limits": False, "max_tilt_rad": 2.0}, "tumbled", "tilted 115°"),
+    ({"within_limits": False}, "outside_limits", "SPEC §6"),
+    ({"reached": False, "flown_s": 4.0}, "timed_out", "after 4.00 s of its 10.00 s"),
+    ({"errors": np.array([1.0, np.nan])}, "timed_out", "waypoint 1 (0.0, 0.0, -1.0) not reached: "
+                                                       "steady-state error 1.000 m"),
+    ({"hold_error_m": 0.98}, "timed_out", "mean error 0.980 m"),
+    ({"hold_error_m": None}, "timed_out", "none flown"),
+])
+def test_every_flight_that_does_not_complete_says_why(changes, end_reason, words):
+    got, reason = end(**changes)
+    assert got == end_reason
+    assert (reason is None) if words is None else (words in reason), reason
+
+
+def test_a_flight_that_never_reaches_its_target_is_not_completed_and_quad_sitl_exits_1(tmp_path, capsys):
+    """The Crazyflie issue 15 measured: held on the floor it used to report completed, exit 0. Here
+    a weak random actor stands in for any controller that never gets there."""
+    from tools.cli import main
+
+    actor = export_actor(tmp_path / "actor.onnx", VEHICLE.sha256(), scale=0.01)
+    code = main(["sitl", "--scenario", "hover", "--policy", str(actor), "--duration", "2", "--lockstep",
+                 "--no-plots", "--out", str(tmp_path / "run")])
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert not report["completed"] and code == 1
+    assert report["end_reason"] != "completed" and report["reason"] == report["end_detail"]
+    assert report["reason"] and f"not completed ({report['end_reason']})" in capsys.readouterr().out

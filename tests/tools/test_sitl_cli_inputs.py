@@ -31,8 +31,8 @@ def test_a_relative_out_is_the_caller_s_from_any_working_directory(tmp_path, mon
     monkeypatch.chdir(tmp_path)
     code = main(["sitl", "--scenario", "hover", "--policy", "pid", *SHORT, "--out", "o/s1"])
     captured = capsys.readouterr()
-    assert code == 0, captured.err
     report = json.loads((tmp_path / "o" / "s1" / "report.json").read_text())
+    assert code == (0 if report["completed"] else 1), captured.err     # 0.5 s: still climbing
     assert report["scenario"] == "hover" and report["tick"]["ticks"] > 0
     assert Path(report["truth_log"]) == tmp_path / "o" / "s1" / "truth.csv"
     assert Path(report["flight_log"]).parent == tmp_path / "o" / "s1" / "logs"
