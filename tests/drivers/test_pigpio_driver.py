@@ -9,7 +9,6 @@ import socket
 import struct
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -317,23 +316,8 @@ def test_close_disconnects_all_four_sockets(daemon):
 
 
 def test_a_sigterm_to_a_flying_process_leaves_the_pigpio_outputs_at_the_disarm_pulse(daemon):
-    script = textwrap.dedent(f"""
-        import sys, time
-        sys.path.insert(0, {str(ROOT)!r})
-        from drivers import open_driver
-        with open_driver("pwm+pigpio://17,18,27,22?host=127.0.0.1&port={daemon.port}") as motors:
-            motors.arm()
-            motors.write([750.0] * 4)
-            motors.backend.flush()
-            print("flying", flush=True)
-            while True:
-                motors.write([750.0] * 4)
-    """)
-    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    child = flying_child(daemon, "&deadman_ms=0")          # the driver's own SIGTERM handler alone
     try:
-        assert child.stdout.readline().strip() == "flying", child.stderr.read()
-        assert pulses(daemon) == [2000.0] * 4
         time.sleep(0.05)                                  # in the middle of back-to-back writes
         child.send_signal(signal.SIGTERM)
         assert child.wait(timeout=20) == 143, child.stderr.read()
@@ -406,13 +390,13 @@ FLYING_CHILD = """
 import sys
 sys.path.insert(0, {root!r})
 from drivers import open_driver
-motors = open_driver("pwm+pigpio://17,18,27,22?host=127.0.0.1&port={port}{query}")
-motors.arm()
-motors.write([750.0] * 4)
-motors.backend.flush()
-print("flying", flush=True)
-while True:
+with open_driver("pwm+pigpio://17,18,27,22?host=127.0.0.1&port={port}{query}") as motors:
+    motors.arm()
     motors.write([750.0] * 4)
+    motors.backend.flush()
+    print("flying", flush=True)
+    while True:
+        motors.write([750.0] * 4)
 """
 
 
