@@ -23,10 +23,12 @@ happened — the pigpio requests that set each GPIO to its disarm pulse, sent on
 to pigpiod opened at start (and waited for), and/or writes of the disarm duty cycle to
 sysfs files opened at start. When the runtime has ended, it then exits.
 
-It ignores SIGINT, SIGTERM, SIGHUP, SIGQUIT and SIGABRT (it runs in its own session, and
-systemd's watchdog signals the whole control group: the deadman must outlive the runtime
-to act); a SIGKILL of the whole group at the end of a stop timeout takes it too, which is
-why the unit also writes the disarm value in ExecStopPost.
+It widens its CPU affinity to every core (the unit pins the runtime, and so its children, to
+the real-time cores, where a runaway SCHED_FIFO runtime would starve it; the unit resets the
+child's scheduling policy on fork). It ignores SIGINT, SIGTERM, SIGHUP, SIGQUIT and SIGABRT
+(it runs in its own session, and systemd's watchdog signals the whole control group: the
+deadman must outlive the runtime to act); a SIGKILL of the whole group at the end of a stop
+timeout takes it too, which is why the unit also writes the disarm value in ExecStopPost.
 
 The parent side is `Deadman`; this file also runs as the child itself
 (`python -I drivers/deadman.py …`, standard library only, so that it starts in tens of
@@ -216,6 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     for signum in _IGNORED:
         signal.signal(signum, signal.SIG_IGN)
+    try:                                        # off the real-time cores a runaway runtime may hog
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    except OSError:
+        pass
     requests = [tuple(int(v) for v in r.split(",")) for r in args.request]
     sock = _connect(args.pigpio) if args.pigpio else None
     files = [(os.open(path, os.O_WRONLY), text.encode()) for path, text in args.file]
