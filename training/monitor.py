@@ -8,9 +8,12 @@ small object.
 from __future__ import annotations
 
 import math
+import shutil
 import signal
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +32,12 @@ TENSORBOARD_EVERY = 1000
 class ProgressBar:
     """The progress bar: environment steps, steps/s and the live mean return."""
 
-    def __init__(self, total_steps: int, show: bool | None):
+    def __init__(self, total_steps: int, show: bool | None, start_steps: int = 0):
         from tqdm import tqdm
 
-        self.last_postfix, self.shown = 0.0, 0
-        self.bar = tqdm(total=total_steps, unit="step", unit_scale=True, dynamic_ncols=True,
-                        disable=None if show is None else not show, mininterval=0.5)
+        self.last_postfix, self.shown = 0.0, start_steps
+        self.bar = tqdm(total=total_steps, initial=start_steps, unit="step", unit_scale=True,
+                        dynamic_ncols=True, disable=None if show is None else not show, mininterval=0.5)
 
     def __call__(self, progress: td3.Progress) -> None:
         self.bar.update(progress.env_steps - self.shown)
@@ -93,7 +96,7 @@ class ValidateAndStop:
 
 def summary_writer(log_dir: Path, purge_step: int | None = None):
     """torch's TensorBoard writer into `log_dir`; events at or after `purge_step` that an
-    earlier writer left there are hidden (a run resumed from an earlier step)."""
+    earlier writer left there are hidden (a run resumed from an earlier step goes on after it)."""
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
@@ -114,7 +117,7 @@ class TensorBoard:
     def __init__(self, log_dir: Path, every: int = TENSORBOARD_EVERY, start_steps: int = 0,
                  episodes: int = 0):
         """`start_steps`, `episodes`: where a resumed run's logs go on from."""
-        self.writer = summary_writer(log_dir, purge_step=start_steps or None)
+        self.writer = summary_writer(log_dir, purge_step=start_steps + 1 if start_steps else None)
         self.every, self.next = every, (start_steps // every + 1) * every
         self.episodes = episodes
         self.sums: dict[str, list[float]] = {}
@@ -161,19 +164,59 @@ class TensorBoard:
         self.writer.close()
 
 
+@dataclass(frozen=True)
+class Resumed:
+    """Where the monitor of a resumed run goes on from."""
+
+    env_steps: int
+    episodes: int
+    """episodes finished so far"""
+    state: dict[str, Any]
+    """the stopped run's `Monitor.state()`"""
+
+
 class Monitor:
     """The train() callback: the progress bar, the periodic checkpoints, their validation,
     TensorBoard logs (into `tensorboard`, a folder, unless None) and a stop request (Ctrl-C,
-    or a validation that meets the target when `until_target`) honoured at the next step."""
+    or a validation that meets the target when `until_target`) honoured at the next step.
+    After each periodic checkpoint (and its validation) it calls `on_checkpoint(loop)`, if
+    set: training.run saves the resumable state there."""
 
     def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
                  show: bool | None, validate: bool = False, until_target: bool = False,
-                 tensorboard: Path | None = None):
-        self.bar = ProgressBar(config.total_steps, show)
+                 tensorboard: Path | None = None, resumed: Resumed | None = None):
+        start, episodes = (0, 0) if resumed is None else (resumed.env_steps, resumed.episodes)
+        self.bar = ProgressBar(config.total_steps, show, start)
         self.saver = Checkpoints(out, metadata, every)
         self.judge = ValidateAndStop(out, until_target, self.bar.write) if validate else None
-        self.board = None if tensorboard is None else TensorBoard(tensorboard)
+        self.board = None if tensorboard is None else TensorBoard(tensorboard, start_steps=start,
+                                                                   episodes=episodes)
+        self.on_checkpoint: Callable[[td3.Loop], None] | None = None
         self.stop = False
+        if resumed is not None:
+            self.restore(out, resumed.state)
+
+    def state(self) -> dict[str, Any]:
+        """What a resumed run's monitor needs: the checkpoint schedule, the checkpoints written,
+        the validation rows."""
+        return {"next_checkpoint": self.saver.next, "checkpoints": [p.name for p in self.saver.paths],
+                "validation_rows": None if self.validation is None else list(self.validation.rows)}
+
+    def restore(self, out: Path, state: dict[str, Any]) -> None:
+        """Go on from a stopped run's `state()`. Validation rows of checkpoints outside
+        checkpoints/ (the stopped run's final.pt, replaced by this run's) are dropped, so the
+        rows and best.pt are those of a run never stopped."""
+        self.saver.next = state["next_checkpoint"]
+        self.saver.paths = [out / "checkpoints" / name for name in state["checkpoints"]]
+        if self.validation is None or not state["validation_rows"]:
+            return
+        kept = set(state["checkpoints"])
+        self.validation.rows = [row for row in state["validation_rows"] if row["checkpoint"] in kept]
+        if self.validation.rows:
+            best = min(self.validation.rows, key=lambda row: row["score"])     # the first of equal scores
+            self.validation.best = (best["score"], out / "checkpoints" / best["checkpoint"])
+            shutil.copyfile(self.validation.best[1], out / "best.pt")
+            self.validation.write()
 
     @property
     def checkpoints(self) -> list[Path]:
@@ -191,6 +234,8 @@ class Monitor:
         if path is not None and self.judge is not None:
             self.stop = self.judge(path, progress.env_steps) or self.stop
             self.log_validation()
+        if path is not None and self.on_checkpoint is not None and progress.loop is not None:
+            self.on_checkpoint(progress.loop)
         return self.stop
 
     def validate(self, checkpoint: Path, env_steps: int) -> str:

@@ -18,6 +18,9 @@ a progress bar and writes periodic checkpoints, then writes into the output fold
     summary.json               wall time, steps/s, episodes, the last 100-episode mean
     tensorboard/               TensorBoard events (training.monitor.TensorBoard), unless
                                `tensorboard=False`
+    resume.pt                  the whole training state (training.td3.save_loop), rewritten at
+                               every checkpoint and at the end: `resume_training(out)` goes on
+                               from it to the weights of a run never stopped
     validation.csv, best.pt, best.onnx
                                `validate`: every checkpoint and final.pt flown on validation
                                flights (training.validation); the best kept
@@ -41,13 +44,14 @@ from typing import Any
 import numpy as np
 
 from policy.observation import LAYOUTS, TargetTrim
-from schema import NON_NEGATIVE, POSITIVE, check_fields, param, to_plain
+from schema import NON_NEGATIVE, POSITIVE, ConfigError, Invalid, check_fields, load, param, to_plain
 from schema.cli import command_args
+from sim.dynamics import Model
 from training import td3
 from training.measurement import ObservationNoise
-from training.monitor import RETURN_WINDOW, Monitor, stop_on_interrupt
+from training.monitor import RETURN_WINDOW, Monitor, Resumed, stop_on_interrupt
 from training.presets import PRESETS
-from training.randomisation import Randomisation
+from training.randomisation import ModelBank, Randomisation, sample_vehicle
 from training.symmetry import mirror_group
 from training.task_config import FloorContact, Task, TaskConfig
 from training.tasks import QuadEnv
@@ -77,6 +81,19 @@ def randomisation(which: bool | str) -> Randomisation:
     return replace(Randomisation(), **{RANDOMISED[n]: getattr(RANDOMISE, RANDOMISED[n]) for n in names})
 
 
+def read_randomise(raw: Any) -> bool | str:
+    """A file's `randomise`: true, false, all or a comma-separated subset of RANDOMISED."""
+    if isinstance(raw, bool):
+        return raw
+    if not isinstance(raw, str):
+        raise Invalid(f"must be true, false, all or a comma-separated subset of {','.join(RANDOMISED)}")
+    try:
+        randomisation(raw)
+    except ValueError as exc:
+        raise Invalid(str(exc).split(": ", 1)[-1]) from None
+    return raw
+
+
 MOCAP_POSITION_SIGMA_M = 0.0005
 MOCAP_ATTITUDE_SIGMA_RAD = math.radians(0.2)
 """`mocap_noise=True`: the motion-capture noise of `quad simulate --mocap-noise` (σ 0.5 mm, 0.2°)."""
@@ -91,7 +108,7 @@ class RunOptions:
     a `quad train` option (schema.cli: --field-name, or its older short name) and is written,
     in this order, into the command that repeats the run."""
 
-    task: str = param("hover", cli={"positional": True, "choices": [t.value for t in Task]},
+    task: str = param("hover", cli={"positional": True, "nargs": "?", "choices": [t.value for t in Task]},
                       doc="SPEC §6 task")
     reward: str | None = param(None, choices=REWARDS,
                                doc="reward of the position task (default: type2); hover has its own")
@@ -197,7 +214,8 @@ class RunOptions:
     smoothness: float = param(0.0, **NON_NEGATIVE, cli={"metavar": "W"},
                               doc="the learner also pays W·mean(Δa²) outside the SPEC reward's max(0, ·), "
                                   "against min–max motor chatter (changes the objective); default 0: off")
-    randomise: bool | str = param(False, cli={"nargs": "?", "const": "all", "metavar": "WHAT"},
+    randomise: bool | str = param(False, parse=read_randomise,
+                                  cli={"nargs": "?", "const": "all", "metavar": "WHAT"},
                                   doc=f"randomise the vehicle per episode: mass "
                                       f"±{RANDOMISE.mass_rel * 100:g} %, thrust gain "
                                       f"±{RANDOMISE.thrust_gain_rel * 100:g} %, inertia "
@@ -233,7 +251,7 @@ class RunOptions:
                                          "lengths, losses, Q values, validation scores, steps/s (the "
                                          "default; tensorboard --logdir DIR shows them)")
     """None is on; off only when False."""
-    extra: dict[str, Any] = param(default_factory=dict, cli=False)
+    extra: dict[str, Any] = param(default_factory=dict, cli=False, from_file=False)
     """further TaskConfig fields (Python use; recorded in config.json)"""
 
     def __post_init__(self):
@@ -472,6 +490,8 @@ class RunResult:
     summary: dict[str, Any]
     best: Path | None = None
     """best.onnx: the checkpoint with the best validation score (RunOptions.validate)"""
+    options: RunOptions | None = None
+    """what the run trained with (a resumed run: its own, with the changes given)"""
 
 
 def prepare_out(out: Path, overwrite: bool) -> None:
@@ -504,18 +524,33 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     out = Path(out)
     env, config, metadata = build(options)
     prepare_out(out, overwrite)
+    write_config(options, config, metadata, out)
+    loop = td3.start(config, env, mirror_maps(config, metadata), options.init_from)
+    return train_and_write(options, out, loop, metadata)
+
+
+def write_config(options: RunOptions, config: td3.TD3Config, metadata: dict[str, Any], out: Path) -> None:
     record = {"command": command_line(options, out), "options": to_plain(options),
               "task_config": metadata["task_config"], "train_config": to_plain(config),
               "metadata": {k: v for k, v in metadata.items() if k != "task_config"}, "versions": versions()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
 
+
+def train_and_write(options: RunOptions, out: Path, loop: td3.Loop, metadata: dict[str, Any],
+                    resumed: Resumed | None = None, resumed_at: tuple[int, ...] = ()) -> RunResult:
+    """Run `loop` to its end (or a stop request), then write final.pt, actor.onnx, resume.pt,
+    the CSVs, the plots and summary.json; `resumed_at`: the steps where earlier sessions stopped."""
+    config = loop.config
     monitor = Monitor(config, out, metadata, options.checkpoint_every, options.progress, options.validate,
-                      options.until_target, None if options.tensorboard is False else out / "tensorboard")
+                      options.until_target, None if options.tensorboard is False else out / "tensorboard",
+                      resumed)
+    monitor.on_checkpoint = lambda at: save_resume(out, at, options, metadata, monitor, resumed_at)
     try:
         with stop_on_interrupt(monitor):
-            result = td3.train(config, env, monitor, mirror_maps(config, metadata), options.init_from)
+            result = td3.run(loop, monitor)
         monitor.bar.close()
         final, actor, best = write_final(out, result, metadata, monitor)
+        save_resume(out, loop, options, metadata, monitor, resumed_at)
     finally:
         monitor.close()
 
@@ -534,11 +569,107 @@ def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = Fals
     summary = {"env_steps": result.env_steps, "episodes": len(result.episode_returns),
                "wall_s": result.wall_s, "steps_per_s": result.env_steps / max(result.wall_s, 1e-9),
                f"mean_return_last_{RETURN_WINDOW}": float(np.mean(recent)) if len(recent) else None,
-               "updates": result.state.n_updates, "stopped_early": result.env_steps < config.total_steps}
+               "updates": result.state.n_updates, "stopped_early": result.env_steps < config.total_steps,
+               "resumed_at_steps": list(resumed_at)}
     if monitor.validation is not None:
         score, chosen = monitor.validation.best
         met = [row["env_steps"] for row in monitor.validation.rows if row["target_met"]]
         summary["validation"] = {"best": chosen.name, "score": score,
                                  "target_met_at_steps": met[0] if met else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return RunResult(out, result, monitor.checkpoints, final, actor, summary, best)
+    return RunResult(out, result, monitor.checkpoints, final, actor, summary, best, options)
+
+
+# --- resuming a stopped run -----------------------------------------------------------------------
+
+RESUME_FILE = "resume.pt"
+"""The training state in the run folder (training.td3.save_loop), rewritten at every periodic
+checkpoint and at the end of the run."""
+
+RESUMABLE = ("steps", "progress", "tensorboard")
+"""The options a resumed run may change; the others are the stopped run's."""
+
+
+def save_resume(out: Path, loop: td3.Loop, options: RunOptions, metadata: dict[str, Any], monitor: Monitor,
+                resumed_at: tuple[int, ...]) -> Path:
+    """RESUME_FILE: the loop, with the options, the task metadata and the monitor's state."""
+    extra = {"options": to_plain(options), "metadata": metadata, "monitor": monitor.state(),
+             "resumed_at": list(resumed_at)}
+    return td3.save_loop(out / RESUME_FILE, loop, extra)
+
+
+def options_from_plain(data: dict[str, Any], source: str) -> RunOptions:
+    """RunOptions from their `to_plain` form (config.json's options), through schema.load."""
+    options = load_options({k: v for k, v in data.items() if k != "extra"}, source)
+    return replace(options, extra=dict(data.get("extra") or {}))
+
+
+def load_options(data: Any, source: str) -> RunOptions:
+    """RunOptions from a mapping read from `source` (schema.load: unknown keys and bad values
+    name the file and the key; a rule across fields names the file)."""
+    try:
+        return load(RunOptions, data, source)
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+
+
+def resume_file(out: Path) -> Path:
+    """RESUME_FILE of a run folder; ValueError saying what the folder lacks."""
+    path = out / RESUME_FILE
+    if path.is_file():
+        return path
+    if not out.is_dir():
+        raise ValueError(f"{out}: no such run folder")
+    if (out / "final.pt").is_file():
+        raise ValueError(f"{out}: no resumable state ({RESUME_FILE} is missing); its final.pt can start a "
+                         f"new run with --init-from (fresh optimisers and replay)")
+    raise ValueError(f"{out}: not a training run folder (no {RESUME_FILE})")
+
+
+def resumed_options(saved: RunOptions, changes: dict[str, Any], out: Path) -> RunOptions:
+    """The stopped run's options with `changes` over them; ValueError for a change RESUMABLE
+    does not allow."""
+    conflicts = [f"{name} {getattr(saved, name)!r} (not {value!r})" for name, value in changes.items()
+                 if name not in RESUMABLE and value != getattr(saved, name)]
+    if conflicts:
+        allowed = ", ".join(f"--{name}" for name in RESUMABLE)
+        raise ValueError(f"{out} was trained with {'; '.join(conflicts)}: a resumed run keeps its options "
+                         f"(only {allowed} may change)")
+    return replace(saved, **{name: value for name, value in changes.items() if name in RESUMABLE})
+
+
+def resume_training(out: str | Path, **changes: Any) -> RunResult:
+    """Go on with the run in `out` from its RESUME_FILE, to `steps` (changes: RunOptions fields,
+    RESUMABLE ones only, or others at the run's own values). The run ends as one never stopped
+    would: the same weights, replay, random streams and records."""
+    out = Path(out)
+    data = td3.read_loop_file(resume_file(out))
+    extra = data["extra"]
+    options = resumed_options(options_from_plain(extra["options"], str(out / RESUME_FILE)), changes, out)
+    total = train_config(options).total_steps
+    done = data["loop"]["steps"]
+    if done >= total:
+        raise ValueError(f"{out}: the run has trained {done} of its {total} steps; give --steps above {done} "
+                         f"to train on")
+    loop = td3.restore_loop(data, total)
+    rebuild_model_bank(loop.env)
+    metadata = extra["metadata"]
+    write_config(options, loop.config, metadata, out)
+    resumed = Resumed(loop.steps, len(loop.returns), extra["monitor"])
+    return train_and_write(options, out, loop, metadata, resumed, (*extra["resumed_at"], loop.steps))
+
+
+def rebuild_model_bank(env) -> None:
+    """Rebuild an unpickled fleet's ModelBank as Fleet built it, from the nominal structure
+    with each vehicle's drawn model set in. Its chunk models are views of its rows, which
+    pickling turns into copies of their own: `ModelBank.set` would no longer reach them."""
+    fleet = getattr(env, "fleet", None) or getattr(getattr(env, "env", None), "fleet", None)
+    if fleet is None or fleet.bank is None:
+        return
+    structure = sample_vehicle(fleet.vehicle, fleet.rand, np.random.default_rng(0))[0]
+    bank = ModelBank([Model.from_vehicle(structure)] * fleet.n)
+    for i, model in enumerate(fleet.models):
+        bank.set(i, model)
+    fleet.bank = bank

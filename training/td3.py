@@ -10,6 +10,7 @@ in its own units and the exported actor emits them.
 from __future__ import annotations
 
 import math
+import pickle
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -664,10 +665,8 @@ def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:
     `averaged`: the actor is the target actor, the Polyak average (τ) of the trained one over
     its last ≈1/τ updates — the same network, with the update-to-update noise averaged out."""
     data = read_checkpoint_file(path)
-    raw = data["config"]
     try:
-        config = TD3Config(**{**raw, "actor_hidden": tuple(raw["actor_hidden"]),
-                              "critic_hidden": tuple(raw["critic_hidden"])})
+        config = config_from_dict(data["config"])
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{path}: the checkpoint's config is not a TD3Config ({exc})") from None
     low, high = np.array(data["action_low"]), np.array(data["action_high"])
@@ -681,3 +680,111 @@ def load_checkpoint(path: str | Path, averaged: bool = False) -> Checkpoint:
     critic.load_state_dict(data["critic"])
     return Checkpoint(config, actor.eval(), critic.eval(), saved_obs_stats(data), data["env_steps"],
                       data["metadata"])
+
+
+# --- the training state of a resumable run -------------------------------------------------------
+
+RESUME_FORMAT = "quadrl-td3-resume/1"
+"""What `save_loop` writes: all of a `Loop`, for a run that goes on where it stopped. Checkpoints
+(CHECKPOINT_FORMAT) stay small: networks, config and metadata."""
+
+NETWORKS = ("actor", "actor_target", "critic", "critic_target")
+REPLAY = ("obs", "actions", "rewards", "next_obs", "terminated")
+LOOP_FIELDS = ("obs", "warm", "valid", "ep_return", "ep_length", "returns", "lengths", "end_steps", "steps",
+               "owed", "metrics", "wall_s")
+"""The Loop fields saved as they are (the rest are rebuilt from their own entries)."""
+
+
+def save_loop(path: str | Path, loop: Loop, extra: dict[str, Any] | None = None) -> Path:
+    """torch.save everything `run` reads and changes: networks, targets, optimisers, update
+    count, replay, observation statistics, the torch RNGs (global and the smoothing noise's),
+    the numpy generator, the environment (pickled whole, its vehicles' random streams with
+    it) and the record so far; `extra` is the caller's own state. Written to a temporary file
+    and renamed over `path`, so an interruption leaves the previous file whole."""
+    path = Path(path)
+    state, buffer = loop.state, loop.buffer
+    mirror = state.actor.mirror_maps()
+    data = {"format": RESUME_FORMAT, "config": asdict(loop.config),
+            "obs_dim": int(state.actor.obs_mean.shape[0]),
+            "action_low": (state.actor.action_bias - state.actor.action_scale).numpy().copy(),
+            "action_high": (state.actor.action_bias + state.actor.action_scale).numpy().copy(),
+            "mirror": mirror, "networks": {name: getattr(state, name).state_dict() for name in NETWORKS},
+            "optimisers": {"actor": state.actor_opt.state_dict(), "critic": state.critic_opt.state_dict()},
+            "n_updates": state.n_updates, "generator": state.generator.get_state(),
+            "torch_rng": torch.get_rng_state(), "rng": loop.rng, "env": loop.env,
+            "replay": {"capacity": buffer.capacity, "pos": buffer.pos,
+                       **{name: getattr(buffer, name)[:buffer.size].copy() for name in REPLAY}},
+            "obs_stats": None if loop.stats is None else {"mean": loop.stats.mean, "var": loop.stats.var,
+                                                         "count": loop.stats.count},
+            "loop": {name: getattr(loop, name) for name in LOOP_FIELDS},
+            "step_rewards": np.array(loop.step_rewards, np.float32).reshape(-1, loop.config.num_envs),
+            "extra": dict(extra or {})}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.name + ".partial")
+    try:
+        torch.save(data, partial)
+    except (AttributeError, TypeError, pickle.PicklingError) as exc:
+        partial.unlink(missing_ok=True)
+        raise ValueError(f"{path}: the environment cannot be pickled ({exc}), so its state cannot be "
+                         f"saved") from None
+    partial.replace(path)
+    return path
+
+
+def read_loop_file(path: str | Path) -> dict[str, Any]:
+    """A `save_loop` file's contents. It holds pickled Python objects (the environment), so
+    read only files your own runs wrote. Not one of ours: ValueError naming it."""
+    path = Path(path)
+    try:
+        data = torch.load(path, weights_only=False)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:    # pickle, zip and EOF errors of every kind
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: not a training state torch can read ({reason[:200]})") from None
+    if not isinstance(data, dict) or data.get("format") != RESUME_FORMAT:
+        found = data.get("format") if isinstance(data, dict) else None
+        raise ValueError(f"{path}: not a {RESUME_FORMAT} file" + (f" (it is {found})" if found else ""))
+    return data
+
+
+def restore_loop(data: dict[str, Any], total_steps: int | None = None) -> Loop:
+    """The Loop of a `read_loop_file` result, ready for `run`; `total_steps` extends the run
+    (the replay grows to the longer run's capacity, keeping its transitions in order)."""
+    config = config_from_dict(data["config"])
+    if total_steps is not None:
+        config = replace(config, total_steps=total_steps)
+    mirror = data["mirror"]
+    state = make_state(config, data["obs_dim"], data["action_low"], data["action_high"],
+                       None if mirror is None else tuple(mirror))
+    for name in NETWORKS:
+        getattr(state, name).load_state_dict(data["networks"][name])
+    state.actor_opt.load_state_dict(data["optimisers"]["actor"])
+    state.critic_opt.load_state_dict(data["optimisers"]["critic"])
+    state.n_updates = data["n_updates"]
+    state.generator.set_state(data["generator"])
+    torch.set_rng_state(data["torch_rng"])      # after make_state, whose initialisation drew from it
+    return Loop(config, data["env"], state, restore_replay(data["replay"], buffer_capacity(config)),
+                saved_obs_stats(data), data["rng"], step_rewards=list(data["step_rewards"]),
+                **{name: data["loop"][name] for name in LOOP_FIELDS})
+
+
+def restore_replay(saved: dict[str, Any], capacity: int) -> ReplayBuffer:
+    """A saved replay in a buffer of at least its capacity. A grown buffer had not wrapped (a
+    shorter run keeps all of its transitions), so its transitions stay in order."""
+    capacity = max(capacity, saved["capacity"])
+    size = len(saved["rewards"])
+    if capacity > saved["capacity"] and size == saved["capacity"] and saved["pos"] != 0:
+        raise ValueError("a replay that has wrapped around cannot grow")
+    buffer = ReplayBuffer(capacity, saved["obs"].shape[1], saved["actions"].shape[1])
+    for name in REPLAY:
+        getattr(buffer, name)[:size] = saved[name]
+    buffer.size = size
+    buffer.pos = saved["pos"] if capacity == saved["capacity"] else size % capacity
+    return buffer
+
+
+def config_from_dict(raw: dict[str, Any]) -> TD3Config:
+    """A TD3Config from its asdict form (lists back to tuples)."""
+    return TD3Config(**{**raw, "actor_hidden": tuple(raw["actor_hidden"]),
+                        "critic_hidden": tuple(raw["critic_hidden"])})

@@ -18,9 +18,14 @@ from training.td3 import (
     ddpg_config,
     load_checkpoint,
     make_state,
+    read_loop_file,
+    restore_loop,
+    run,
     save_checkpoint,
+    save_loop,
     smoothness_penalty,
     soft_update,
+    start,
     target_actions,
     td_target,
     train,
@@ -81,6 +86,24 @@ class FakeBatchedEnv:
             obs[i] = self.envs[i].reset()[0]
             self.final_obs_seen += 1
         return obs, np.array([o[1] for o in out]), term, trunc, {"final_obs": final, "_final_obs": done}
+
+
+class FakeNextStepEnv(FakeBatchedEnv):
+    """FakeBatchedEnv with Gymnasium's NEXT_STEP autoreset: the step after an episode's end
+    resets that env (reward 0, no transition)."""
+
+    metadata = {"autoreset_mode": "next_step"}
+
+    def reset(self, seed=None):
+        self.resetting = np.zeros(self.num_envs, bool)
+        return super().reset(seed)
+
+    def step(self, actions):
+        out = [(e.reset()[0], 0.0, False, False, {}) if again else e.step(a)
+               for e, a, again in zip(self.envs, actions, self.resetting)]
+        term, trunc = np.array([o[2] for o in out]), np.array([o[3] for o in out])
+        self.resetting = term | trunc
+        return np.stack([o[0] for o in out]), np.array([o[1] for o in out]), term, trunc, {}
 
 
 def random_batch(seed=0, n=64, terminated=0.0) -> Batch:
@@ -329,3 +352,46 @@ def test_each_preset_runs_a_short_training_on_pendulum(config):
 def test_a_mirror_symmetric_preset_without_mirror_maps_is_refused():
     with pytest.raises(ValueError, match="mirror"):
         train(replace(presets.fast, total_steps=100, learning_starts=50), FakeBatchedEnv(16))
+
+
+@pytest.mark.parametrize("make_env, config", [
+    (FakeQuadEnv, replace(TINY, normalize_observations=True)),
+    (lambda: FakeBatchedEnv(4), replace(TINY, num_envs=4, smooth_spatial=0.1)),
+    (lambda: FakeNextStepEnv(3), replace(TINY, num_envs=3, total_steps=420)),
+], ids=["single", "batched", "next_step"])
+def test_a_loop_saved_halfway_and_restored_ends_as_the_uninterrupted_training(tmp_path, make_env, config):
+    straight = train(config, make_env())
+    half = config.total_steps // 2
+    loop = start(replace(config, total_steps=half), make_env())
+    run(loop)
+    save_loop(tmp_path / "resume.pt", loop, {"mine": 1})
+    torch.manual_seed(12345)                      # whatever the process did since
+    data = read_loop_file(tmp_path / "resume.pt")
+    assert data["extra"] == {"mine": 1}
+    resumed = run(restore_loop(data, config.total_steps))
+    assert resumed.config == straight.config and resumed.state.n_updates == straight.state.n_updates
+    a, b = weights(straight), weights(resumed)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    for opt in ("actor_opt", "critic_opt"):
+        sa, sb = (getattr(r.state, opt).state_dict()["state"] for r in (straight, resumed))
+        assert all(torch.equal(sa[i][k], sb[i][k]) for i in sa for k in sa[i])
+    np.testing.assert_array_equal(straight.step_rewards, resumed.step_rewards)
+    np.testing.assert_array_equal(straight.episode_end_steps, resumed.episode_end_steps)
+
+
+def test_a_file_that_is_not_a_training_state_is_refused_naming_it(tmp_path):
+    result = train(TINY, FakeQuadEnv())
+    checkpoint = save_checkpoint(tmp_path / "final.pt", result.state)
+    with pytest.raises(ValueError, match=r"final.pt: not a quadrl-td3-resume/1 file \(it is quadrl-td3-c"):
+        read_loop_file(checkpoint)
+    (tmp_path / "junk.pt").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="junk.pt: not a training state torch can read"):
+        read_loop_file(tmp_path / "junk.pt")
+
+
+def test_an_environment_that_cannot_be_pickled_is_named_when_its_state_is_saved(tmp_path):
+    loop = start(replace(TINY, num_envs=2, total_steps=10, learning_starts=10),
+                 gym.make_vec("Pendulum-v1", num_envs=2, vectorization_mode="sync"))
+    with pytest.raises(ValueError, match="the environment cannot be pickled"):
+        save_loop(tmp_path / "resume.pt", loop)
+    assert not list(tmp_path.iterdir())
