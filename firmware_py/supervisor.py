@@ -50,8 +50,9 @@ the pose returns: the descent completes (a `disarm` ends it only once landed).
 
 Arming checks, in order: policy metadata matches vehicle and configuration
 (`check_policy_matches`), not TERMINATED, a fresh pose, level (|roll|, |pitch| ≤
-arm_level_limit_rad), driver healthy, inside the geofence; `arming_refusal` names the first
-that fails.
+arm_level_limit_rad), at rest (speed ≤ LANDED_SPEED_MPS: a vehicle the failsafe left
+disarmed while still falling is not re-armed in the air), driver healthy, inside the
+geofence; `arming_refusal` names the first that fails.
 """
 
 from __future__ import annotations
@@ -376,6 +377,9 @@ class Supervisor:
         limit = self.config.arm_level_limit_rad
         if abs(roll) > limit or abs(pitch) > limit:
             return f"not level: roll {roll:.3f} rad, pitch {pitch:.3f} rad (limit {limit} rad)"
+        speed = float(np.linalg.norm(estimate.velocity_ned))
+        if not speed <= LANDED_SPEED_MPS:
+            return f"not at rest: moving at {speed:.2f} m/s (limit {LANDED_SPEED_MPS} m/s)"
         if not driver_healthy:
             return "driver not healthy"
         if self._outside(estimate):

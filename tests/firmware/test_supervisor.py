@@ -69,6 +69,7 @@ TABLE = [
     (Mode.DISARMED, INVALID, [ARM], Mode.DISARMED, "arm refused: no fresh pose"),
     (Mode.DISARMED, TILTED_ARM, [ARM], Mode.DISARMED, "arm refused: not level"),
     (Mode.DISARMED, OUTSIDE, [ARM], Mode.DISARMED, "arm refused: outside the geofence (x"),
+    (Mode.DISARMED, SINKING, [ARM], Mode.DISARMED, "arm refused: not at rest: moving at 0.50 m/s"),
     (Mode.DISARMED, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
     (Mode.DISARMED, GOOD, [DISARM], Mode.DISARMED, None),
     (Mode.DISARMED, GOOD, [], Mode.DISARMED, None),
