@@ -24,7 +24,7 @@ import numpy as np
 
 from firmware_py.loop import MODE_INDEX
 from firmware_py.supervisor import Mode
-from sim.flight import ATTITUDE_LIMIT_RAD
+from sim.flight import ATTITUDE_LIMIT_RAD, CEILING_M, GEOFENCE_XY_M
 from sim.flightlog import read_log
 from sim.trajectories import steady_state_errors
 from sitl.simulator import get_scenario
@@ -54,16 +54,23 @@ def _tilt(quaternion: np.ndarray) -> np.ndarray:
 
 def end_of_flight(*, armed: bool, refusal: str | None, terminated: dict | None, within_limits: bool,
                   max_tilt_rad: float | None, reached: bool, flown_s: float, length_s: float,
-                  errors: np.ndarray, hold_error_m: float | None, waypoints) -> tuple[str, str | None]:
-    """(end_reason, reason in words or None when completed), first failing check first."""
+                  errors: np.ndarray, hold_error_m: float | None, waypoints,
+                  last_position=None) -> tuple[str, str | None]:
+    """(end_reason, reason in words or None when completed), first failing check first. A flight
+    that left SPEC §6's limits inside the box (`last_position`, NED) broke the attitude limit:
+    tumbled."""
     if not armed:
         return "arm_refused", f"never armed: {refusal or 'no arm accepted'}"
     if terminated is not None:
         return "terminated", f"terminated at t = {terminated['t']:.2f} s: {terminated['reason']}"
     if not within_limits:
-        if max_tilt_rad is not None and max_tilt_rad > ATTITUDE_LIMIT_RAD:
-            return "tumbled", (f"tilted {math.degrees(max_tilt_rad):.0f}° "
-                               f"(limit {math.degrees(ATTITUDE_LIMIT_RAD):.0f}°)")
+        inside = last_position is not None and abs(last_position[0]) <= GEOFENCE_XY_M \
+            and abs(last_position[1]) <= GEOFENCE_XY_M and -last_position[2] <= CEILING_M
+        tilted = max_tilt_rad is not None and max_tilt_rad > ATTITUDE_LIMIT_RAD
+        if tilted or inside:
+            seen = "" if max_tilt_rad is None else f", {math.degrees(max_tilt_rad):.0f}° of tilt seen"
+            return "tumbled", (f"attitude beyond SPEC §6's {math.degrees(ATTITUDE_LIMIT_RAD):.0f}° "
+                               f"limit{seen}")
         return "outside_limits", "left SPEC §6's box (|x|, |y| ≤ 3 m, altitude ≤ 3 m)"
     if not reached:
         return "timed_out", f"the flight ended after {flown_s:.2f} s of its {length_s:.2f} s"
@@ -129,7 +136,8 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
         armed=any(e["mode"] == Mode.ARMED.name for e in events), refusal=summary.get("arm_refusal")
         or (refusals[0] if refusals else None), terminated=terminated[0] if terminated else None,
         within_limits=bool(side["completed"]), max_tilt_rad=max_tilt, reached=reached, flown_s=flown_s,
-        length_s=length, errors=errors, hold_error_m=hold_error, waypoints=scenario.trajectory.waypoints)
+        length_s=length, errors=errors, hold_error_m=hold_error, waypoints=scenario.trajectory.waypoints,
+        last_position=truth.position[-1] if len(truth) else None)
     return {
         # a flight the runtime terminated (motors cut) lies on the floor "within limits": not completed
         "completed": end_reason == "completed",

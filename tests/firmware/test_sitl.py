@@ -292,8 +292,9 @@ def end(**changes):
     ({}, "completed", None),
     ({"armed": False, "refusal": "policy: metadata vehicle_sha256 …"}, "arm_refused", "vehicle_sha256"),
     ({"terminated": {"t": 7.5, "reason": "attitude beyond the limit"}}, "terminated", "t = 7.50 s: attitude"),
-    ({"within_limits": False, "max_tilt_rad": 2.0}, "tumbled", "tilted 115°"),
-    ({"within_limits": False}, "outside_limits", "SPEC §6"),
+    ({"within_limits": False, "max_tilt_rad": 2.0}, "tumbled", "limit, 115° of tilt seen"),
+    ({"within_limits": False, "last_position": (0.1, 0.0, -0.7)}, "tumbled", "attitude beyond SPEC §6's 90°"),
+    ({"within_limits": False, "last_position": (3.2, 0.0, -1.0)}, "outside_limits", "SPEC §6's box"),
     ({"reached": False, "flown_s": 4.0}, "timed_out", "after 4.00 s of its 10.00 s"),
     ({"errors": np.array([1.0, np.nan])}, "timed_out", "waypoint 1 (0.0, 0.0, -1.0) not reached: "
                                                        "steady-state error 1.000 m"),
