@@ -288,3 +288,27 @@ def test_a_secure_config_parses_back_from_its_mapping(keys):
     data.pop("source")
     assert data["zenoh"]["allow"]["pose"] == ["mocap", "mocap2"]
     assert parse_runtime_config(data, config.source, check_files=False) == config
+
+
+def test_the_runtime_built_from_a_secure_config_takes_only_the_grounds_command_and_signs(keys, tmp_path):
+    from firmware_py.runtime import build_runtime
+
+    assert quad(["keys", "mavlink", "--out", str(tmp_path / "mavlink.key")]) == 0
+    endpoint = f"tls/127.0.0.1:{free_loopback_port()}"
+    mavlink = {"endpoint": f"udpout:127.0.0.1:{free_loopback_port()}",
+               "signing_key": str(tmp_path / "mavlink.key")}
+    config = default_config(zenoh={"listen": [endpoint], "tls": tls(keys, "drone")},
+                            log_dir=tmp_path / "logs", mavlink=mavlink)
+    runtime = build_runtime(config)
+    mocap, ground = peer(keys, "mocap", endpoint), peer(keys, "ground", endpoint)
+    try:
+        assert runtime.mavlink.signed is True
+        link = runtime.link
+        put_until_counted(mocap, link, link.keys["pose"], pose(1), "poses_received")
+        put_for(mocap, link.keys["command"], b"arm")
+        put_until_counted(ground, link, link.keys["command"], b"terminate", "commands_received")
+        assert link.take_commands() == [Command.TERMINATE]
+    finally:
+        ground.close()
+        mocap.close()
+        runtime.close()
