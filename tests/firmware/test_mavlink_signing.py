@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from test_mavlink_link import Peer, free_udp_port, polled, telemetry
+from test_zenoh_tls import write_runtime_yaml
 
 from firmware_py.config import ConfigError, default_config, load_runtime_config
 from firmware_py.mavlink_link import MavlinkLink, mavlink, read_signing_key
@@ -129,14 +130,6 @@ def test_a_key_of_the_wrong_size_is_an_error_naming_the_file(tmp_path):
 
 
 # --- runtime.yaml ------------------------------------------------------------------------------------
-
-
-def write_runtime_yaml(folder: Path, mavlink_section: str) -> Path:
-    for name in ("p.onnx", "v.yaml"):                     # present: only their existence is checked
-        (folder / name).write_text("")
-    path = folder / "runtime.yaml"
-    path.write_text("body: drone1\npolicy: p.onnx\nvehicle: v.yaml\ndriver: dry-run://\n" + mavlink_section)
-    return path
 
 
 def test_runtime_yaml_reads_the_endpoint_and_the_key_relative_to_its_folder(tmp_path):

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_zenoh_link import pose, routed, wait_for
 
 from firmware_py.config import ConfigError, default_config, load_runtime_config, parse_runtime_config
 from firmware_py.zenoh_link import (
@@ -20,7 +21,7 @@ from firmware_py.zenoh_link import (
     zenoh_config,
 )
 from tools.cli import main as quad
-from wire.messages import POSE, Command, encode_setpoint
+from wire.messages import Command, encode_setpoint
 
 
 @pytest.fixture(scope="module")
@@ -61,23 +62,6 @@ def peer(keys: Path, name: str, endpoint: str):
     return open_session({"mode": "peer", "connect": [endpoint], "tls": tls(keys, name)})
 
 
-def wait_for(condition, what: str, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
-
-
-def put_until_counted(session, link, key: str, payload: bytes, counter: str) -> None:
-    """Put `payload` until the link has counted one (the route takes a moment to form)."""
-    before = getattr(link.counters, counter)
-    deadline = time.monotonic() + 5
-    while getattr(link.counters, counter) == before:
-        assert time.monotonic() < deadline, f"nothing arrived on {key}"
-        session.put(key, payload)
-        time.sleep(0.02)
-
-
 def put_for(session, key: str, payload: bytes, seconds: float = 0.5) -> None:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -85,17 +69,13 @@ def put_for(session, key: str, payload: bytes, seconds: float = 0.5) -> None:
         time.sleep(0.02)
 
 
-def pose(frame: int) -> bytes:
-    return POSE.pack(1_000_000 * frame, frame, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0)
-
-
 def test_the_ground_certificate_arms_and_sets_the_target(keys, drone):
     link, _, endpoint = drone
     ground = peer(keys, "ground", endpoint)
     try:
-        put_until_counted(ground, link, link.keys["command"], b"arm", "commands_received")
+        routed(ground, link, link.keys["command"], b"arm", "commands_received")
         assert link.take_commands()[0] is Command.ARM
-        put_until_counted(ground, link, link.keys["setpoint"], encode_setpoint(7, (0.5, 0.0, -1.0)),
+        routed(ground, link, link.keys["setpoint"], encode_setpoint(7, (0.5, 0.0, -1.0)),
                           "setpoints_received")
         assert link.latest_setpoint().position_ned == (0.5, 0.0, -1.0)
     finally:
@@ -128,10 +108,10 @@ def test_the_mocap_certificate_feeds_poses_but_cannot_command(keys, drone):
     link, _, endpoint = drone
     mocap = peer(keys, "mocap", endpoint)
     try:
-        put_until_counted(mocap, link, link.keys["pose"], pose(1), "poses_received")
+        routed(mocap, link, link.keys["pose"], pose(1), "poses_received")
         put_for(mocap, link.keys["command"], b"arm")
         put_for(mocap, link.keys["setpoint"], encode_setpoint(7, (0.5, 0.0, -1.0)))
-        put_until_counted(mocap, link, link.keys["pose"], pose(2), "poses_received")   # sent after them
+        routed(mocap, link, link.keys["pose"], pose(2), "poses_received")   # sent after them
         assert link.counters.commands_received == 0 and link.counters.commands_rejected == 0
         assert link.take_commands() == []
         assert link.counters.setpoints_received == 0 and link.latest_setpoint() is None
@@ -143,9 +123,9 @@ def test_poses_from_the_ground_certificate_are_not_used(keys, drone):
     link, _, endpoint = drone
     ground = peer(keys, "ground", endpoint)
     try:
-        put_until_counted(ground, link, link.keys["command"], b"disarm", "commands_received")
+        routed(ground, link, link.keys["command"], b"disarm", "commands_received")
         put_for(ground, link.keys["pose"], pose(1))
-        put_until_counted(ground, link, link.keys["command"], b"disarm", "commands_received")
+        routed(ground, link, link.keys["command"], b"disarm", "commands_received")
         assert link.counters.poses_received == 0 and link.counters.poses_rejected == 0
         assert link.take_pose() is None
     finally:
@@ -304,9 +284,9 @@ def test_the_runtime_built_from_a_secure_config_takes_only_the_grounds_command_a
     try:
         assert runtime.mavlink.signed is True
         link = runtime.link
-        put_until_counted(mocap, link, link.keys["pose"], pose(1), "poses_received")
+        routed(mocap, link, link.keys["pose"], pose(1), "poses_received")
         put_for(mocap, link.keys["command"], b"arm")
-        put_until_counted(ground, link, link.keys["command"], b"terminate", "commands_received")
+        routed(ground, link, link.keys["command"], b"terminate", "commands_received")
         assert link.take_commands() == [Command.TERMINATE]
     finally:
         ground.close()
