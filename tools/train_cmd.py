@@ -9,13 +9,15 @@ mean, thesis fig. 7.1), steps.csv/.png (reward per time step, mean over the vehi
 with a moving mean, fig. 7.2), summary.json (timings), tensorboard/ (TensorBoard logs)
 and resume.pt (the training state). Same arguments, same files: the run is reproducible
 from --seed. Ctrl-C stops early and still writes everything; --resume DIR goes on from
-where it stopped, to the same weights as a run never stopped.
+where it stopped, to the same weights as a run never stopped. --config RECIPE.yaml takes
+the options from a file (training/configs/ holds the bundled policies' recipes).
 
 example:
   quad train hover --preset fast --seed 0 --out runs/hover
   quad train position --reward type2 --steps 500000 --estimated-velocities --out runs/pos
   quad train position --reward type2 --algo ddpg --preset thesis --out runs/ddpg
   quad train --resume runs/pos --steps 800000
+  quad train --config training/configs/position.yaml --seed 4 --out runs/pos4
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Any
 from schema.cli import add_arguments as add_field_arguments
 from schema.cli import values
 from tools.trim_args import TRIM_HELP_TRAIN
+from training.configs import read_recipe
 from training.run import RESUMABLE, RunOptions, resume_training, run_training
 
 GIVEN = "given_options"
@@ -56,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_field_arguments(parser, RunOptions, suffix={"trim": TRIM_HELP_TRAIN})
     parser.add_argument("--out", metavar="DIR", help="folder to write the run into (required for a new run)")
     parser.add_argument("--overwrite", action="store_true", help="reuse a folder that is not empty")
+    parser.add_argument("--config", metavar="RECIPE.yaml",
+                        help="take the options from a recipe, a YAML mapping of option names (with "
+                             "underscores: learning_rate) to values, e.g. training/configs/position.yaml; "
+                             "options given here win over it")
     parser.add_argument("--resume", metavar="RUN_DIR",
                         help=f"go on with the stopped run in RUN_DIR from its resume.pt, to --steps "
                              f"(default: its own); only {', '.join('--' + n for n in RESUMABLE)} may differ "
@@ -69,11 +76,14 @@ def given(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def options_of(args: argparse.Namespace) -> RunOptions:
-    """A new run's options: the command line's over RunOptions' defaults."""
-    if args.task is None:
-        raise ValueError("name the task (hover or position), or --resume RUN_DIR")
-    chosen = values(args, RunOptions)
-    return RunOptions(**{**chosen, "validate": chosen["validate"] or chosen["until_target"]})
+    """A new run's options: the command line's over the recipe's (--config) over RunOptions'
+    defaults; --until-target implies --validate."""
+    recipe = {} if args.config is None else read_recipe(args.config)
+    if args.task is None and "task" not in recipe:
+        raise ValueError("name the task (hover or position), or --config RECIPE.yaml, or --resume RUN_DIR")
+    chosen = {**recipe, **given(args)}
+    validate = chosen.get("validate", False) or chosen.get("until_target", False)
+    return RunOptions(**{**chosen, "validate": validate})
 
 
 def start(args: argparse.Namespace):
@@ -82,6 +92,8 @@ def start(args: argparse.Namespace):
         if args.out is None:
             raise ValueError("--out DIR is required (the folder to write the run into)")
         return run_training(options_of(args), args.out, overwrite=args.overwrite)
+    if args.config is not None:
+        raise ValueError("--resume goes on with the run's own options; leave out --config")
     if args.out is not None and Path(args.out) != Path(args.resume):
         raise ValueError(f"--resume writes into its own folder {args.resume}; leave out --out {args.out}")
     return resume_training(args.resume, **given(args))
