@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import sys
+from importlib import metadata
 from types import ModuleType
 
 # The explicit table of subcommands: name → (module with `add_arguments(parser)` and `run(args)`,
@@ -38,8 +40,9 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         description="quadrl: simulate, train, evaluate and fly a reinforcement-learned quadcopter "
                     "controller, and find out why the real flight differs from the simulation.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    chosen = next((a for a in argv if not a.startswith("-")), None)
+    chosen = first_word(argv)
     for name, (_, summary) in COMMANDS.items():
         if name != chosen:
             sub.add_parser(name, help=summary)
@@ -50,6 +53,28 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         module.add_arguments(cmd)
         cmd.set_defaults(run=module.run)
     return parser
+
+
+def version() -> str:
+    """The installed quadrl's version (pyproject.toml's), or "unknown" outside an install."""
+    try:
+        return metadata.version("quadrl")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def first_word(argv: list[str]) -> str | None:
+    """The subcommand's place in `argv`: its first argument that is not an option."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def unknown_command(word: str | None) -> str | None:
+    """Why `word` is not a subcommand, with the nearest ones (difflib); None if it is one."""
+    if word is None or word in COMMANDS:
+        return None
+    near = difflib.get_close_matches(word, COMMANDS, n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
+    return f"unknown command {word!r}{hint} (commands: {', '.join(COMMANDS)})"
 
 
 def run_reporting_errors(name: str, run, args: argparse.Namespace) -> int:
@@ -63,7 +88,11 @@ def run_reporting_errors(name: str, run, args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(argv).parse_args(argv)
+    parser = build_parser(argv)
+    wrong = unknown_command(first_word(argv))
+    if wrong is not None:
+        parser.error(wrong)
+    args = parser.parse_args(argv)
     return run_reporting_errors(f"quad {args.command}", args.run, args)
 
 
