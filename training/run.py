@@ -495,10 +495,13 @@ class RunResult:
 
 
 def prepare_out(out: Path, overwrite: bool) -> None:
+    """An empty folder, or with `overwrite` one whose previous run's checkpoints, training state
+    and TensorBoard events are gone (they would mix with the new run's)."""
     if out.exists() and any(out.iterdir()):
         if not overwrite:
             raise ValueError(f"{out} is not empty (a previous run?); choose another folder or overwrite")
-        for old in (out / "checkpoints").glob("step_*.pt"):
+        for old in [*(out / "checkpoints").glob("step_*.pt"), *(out / "tensorboard").glob("events.*"),
+                    *out.glob(RESUME_FILE + "*")]:
             old.unlink()
     out.mkdir(parents=True, exist_ok=True)
 

@@ -151,4 +151,15 @@ def test_a_folder_without_resumable_state_is_refused_with_what_it_lacks(straight
     assert "resume.pt: not a quadrl-td3-resume/1 file (it is quadrl-td3-checkpoint/1)" \
         in capsys.readouterr().err
     assert quad("--steps", 100, "--out", tmp_path / "x") == 2
-    assert "name the task (hover or position), or --resume RUN_DIR" in capsys.readouterr().err
+    assert "name the task (hover or position), or --config RECIPE.yaml, or --resume RUN_DIR" \
+        in capsys.readouterr().err
+
+
+def test_overwriting_a_folder_removes_the_previous_run_s_state_and_logs(tmp_path):
+    for name in ("resume.pt", "resume.pt.partial", "tensorboard/events.out.tfevents.1.host",
+                 "checkpoints/step_512.pt", "notes.txt"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text("old")
+    train_run.prepare_out(tmp_path, overwrite=True)
+    left = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
+    assert left == ["notes.txt"]
