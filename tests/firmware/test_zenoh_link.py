@@ -54,13 +54,20 @@ def wait_for(condition, what, timeout=5.0):
 
 
 def routed(ground, link, key, payload, counter):
-    """Put `payload` until the link has counted it once (the route takes a moment to form)."""
+    """Put `payload` until the link has counted it (the route takes a moment to form), then
+    wait until no probe is still on its way: the counter has stood still for 0.25 s. More
+    than one probe may arrive, so tests count from the counter's value after this."""
     before = getattr(link.counters, counter)
     deadline = time.monotonic() + 5
     while getattr(link.counters, counter) == before:
         assert time.monotonic() < deadline, f"nothing arrived on {key}"
         ground.put(key, payload)
         time.sleep(0.02)
+    seen, still = getattr(link.counters, counter), time.monotonic()
+    while time.monotonic() - still < 0.25:
+        time.sleep(0.01)
+        if getattr(link.counters, counter) != seen:
+            seen, still = getattr(link.counters, counter), time.monotonic()
 
 
 def deliver(ground, key, payloads):
@@ -122,8 +129,9 @@ def test_commands_arrive_in_order_and_anything_else_is_rejected(sessions, link):
     key = link.keys["command"]
     routed(ground, link, key, b"disarm", "commands_received")
     link.take_commands()
+    received = link.counters.commands_received
     deliver(ground, key, (b"arm", b" terminate\n", b"ARM", b"arm!", b"\xff\xfe", b"arm" * 1000, b"", b"fly"))
-    wait_for(lambda: link.counters.commands_received == 3, "the valid commands")
+    wait_for(lambda: link.counters.commands_received == received + 2, "the valid commands")
     wait_for(lambda: link.counters.commands_rejected == 6, "the rejected commands")
     assert link.take_commands() == [Command.ARM, Command.TERMINATE]
     assert link.take_commands() == []
@@ -135,11 +143,13 @@ def test_a_command_flood_never_pushes_out_a_terminate(sessions, request):
     try:
         key = link.keys["command"]
         routed(ground, link, key, b"arm", "commands_received")
+        link.take_commands()
+        received, dropped = link.counters.commands_received, link.counters.commands_dropped
         deliver(ground, key, [b"arm"] * 10 + [b"terminate"] + [b"disarm"] * 10)
-        wait_for(lambda: link.counters.commands_received == 22, "22 commands")
+        wait_for(lambda: link.counters.commands_received == received + 21, "21 commands")
         taken = link.take_commands()
         assert len(taken) == 4 and Command.TERMINATE in taken
-        assert link.counters.commands_dropped == 22 - 4
+        assert link.counters.commands_dropped - dropped == 21 - 4
     finally:
         link.close()
 
@@ -148,8 +158,9 @@ def test_the_newest_valid_setpoint_is_kept_and_malformed_ones_are_counted(sessio
     _, ground = sessions
     key = link.keys["setpoint"]
     routed(ground, link, key, encode_setpoint(1, (0.0, 0.0, -1.0)), "setpoints_received")
+    received = link.counters.setpoints_received
     deliver(ground, key, [encode_setpoint(2, (1.5, -0.5, -2.0))])
-    wait_for(lambda: link.counters.setpoints_received == 2, "the second setpoint")
+    wait_for(lambda: link.counters.setpoints_received == received + 1, "the second setpoint")
     deliver(ground, key, (b"", encode_setpoint(3, (1, 2, 3))[:-1], struct.pack("<Q3d", 4, float("nan"), 0, 0),
                           struct.pack("<Q3d", 5, 0, float("inf"), 0), b"\0" * 100_000))
     wait_for(lambda: link.counters.setpoints_rejected == 5, "5 rejected setpoints")
