@@ -90,6 +90,17 @@ def _finite(values) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def tick_cpu(flight) -> dict:
+    """The ticks' thread CPU time (what our code cost, whatever the machine did meanwhile) and
+    the share of ticks the thread was preempted in (their wall time holds someone else's)."""
+    if "compute_cpu_us" not in flight.columns:
+        return {"compute_cpu_p50_ms": None, "compute_cpu_p99_ms": None, "preempted_fraction": None}
+    cpu = flight["compute_cpu_us"] / 1e3
+    return {"compute_cpu_p50_ms": _finite(np.percentile(cpu, 50)),
+            "compute_cpu_p99_ms": _finite(np.percentile(cpu, 99)),
+            "preempted_fraction": _finite(np.mean(flight["preempted"] > 0.5))}
+
+
 def build_report(out: Path, scenario, period_s: float) -> dict:
     """SPEC §14's report from the truth and the runtime's log."""
     truth = read_log(out / "truth.csv")
@@ -155,6 +166,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
                       "rate_rmse_pqr_radps": rate_axes, "ticks_compared": int(valid.sum())},
         "tick": {"compute_p50_ms": _finite(np.percentile(compute, 50)),
                  "compute_p99_ms": _finite(np.percentile(compute, 99)),
+                 **tick_cpu(flight),
                  "jitter_p99_ms": _finite(np.percentile(jitter, 99)),
                  "deadline_misses": int(summary.get("deadline_misses", flight["deadline_misses"][-1])),
                  "ticks": int(summary.get("ticks", len(flight)))},

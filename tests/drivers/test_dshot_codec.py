@@ -8,7 +8,7 @@ import pytest
 
 from drivers import dshot
 
-# --- packets: the binding vectors of issue 5, as Betaflight's prepareDshotPacket builds them
+# --- packets: the binding test vectors, as Betaflight's prepareDshotPacket builds them
 
 
 @pytest.mark.parametrize("value, telemetry, bidirectional, packet", [

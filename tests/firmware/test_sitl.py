@@ -144,11 +144,14 @@ def test_pid_takes_off_and_flies_a_short_square_on_the_estimate_within_a_decimet
     assert len(report["steady_state_error_m"]) == 5 and report["max_steady_state_error_m"] < 0.05
     assert report["estimator"]["vel_rmse_mps"] < 0.05 and report["estimator"]["rate_rmse_radps"] < 0.1
     assert report["tick"]["deadline_misses"] == 0 and report["answer_timeouts"] == 0
+    tick = report["tick"]              # our code's CPU time beside the wall time, preempted ticks apart
+    assert 0 < tick["compute_cpu_p50_ms"] <= tick["compute_cpu_p99_ms"]
+    assert 0 <= tick["preempted_fraction"] <= 1
     assert json.loads((tmp_path / "report.json").read_text())["trajectory"] == "square"
 
 
 def test_the_bundled_position_policy_flies_square_z_on_the_runtime_s_estimate_within_5_cm(tmp_path):
-    """Issue 4's target: every square_z waypoint within 5 cm with the estimator in the loop
+    """The SITL target: every square_z waypoint within 5 cm with the estimator in the loop
     (measured 1.3 cm; 0.5–0.8 cm over noise seeds 1–3, 2.0 cm with 10 % of the frames lost, README);
     the policy's set-point trim, from its metadata, is at work."""
     report = sitl(tmp_path, "--scenario", "square_z")                      # default: the bundled one
