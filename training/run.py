@@ -238,8 +238,9 @@ class RunOptions:
                                       "100 episodes from seeds the evaluation does not use) and keep the "
                                       "best as best.pt / best.onnx, with the scores in validation.csv")
     """training.validation."""
-    until_target: bool = param(False, doc="stop at the first checkpoint whose validation meets issue 3's "
-                                          "target (hover: success >= 99 % and mean rise <= 1.0 s; position: "
+    until_target: bool = param(False, doc="stop at the first checkpoint whose validation meets the "
+                                          "training target (hover: success >= 99 % and mean rise <= 1.0 s; "
+                                          "position: "
                                           "every validation waypoint within 2 cm, motors steady, with both "
                                           "sensings); implies --validate, so use a short --checkpoint-every "
                                           "(e.g. 12500) to stop close to it")

@@ -311,8 +311,8 @@ def test_every_flight_that_does_not_complete_says_why(changes, end_reason, words
 
 
 def test_a_flight_that_never_reaches_its_target_is_not_completed_and_quad_sitl_exits_1(tmp_path, capsys):
-    """The Crazyflie issue 15 measured: held on the floor it used to report completed, exit 0. Here
-    a weak random actor stands in for any controller that never gets there."""
+    """A flight held on the floor is not completed and `quad sitl` says so with its exit status; a
+    weak random actor stands in for any controller that never gets there."""
     from tools.cli import main
 
     actor = export_actor(tmp_path / "actor.onnx", VEHICLE.sha256(), scale=0.01)
