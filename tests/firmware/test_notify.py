@@ -165,5 +165,5 @@ def test_systemd_analyze_finds_nothing_wrong_but_the_missing_install():
     result = subprocess.run(["systemd-analyze", "verify", str(UNIT)], capture_output=True, text=True,
                             timeout=60, check=False)
     problems = [line for line in (result.stdout + result.stderr).splitlines()
-                if line.strip() and "/opt/quadrl/.venv/bin/flight-runtime" not in line]
+                if line.strip() and "/opt/quadrl/.venv/bin/" not in line]      # the install is missing here
     assert not problems, problems
