@@ -26,6 +26,13 @@ def small_disk(tmp_path):
         subprocess.run(["umount", "-l", str(where)], capture_output=True, timeout=10)
 
 
+@pytest.fixture
+def fill_disk():
+    """`fill_disk(disk, leave_bytes)`: fill a small disk (a fixture, since test modules cannot
+    import one of several conftest.py files by name)."""
+    return fill
+
+
 def fill(disk: Path, leave_bytes: int) -> Path:
     """Fill `disk` with one file until at most `leave_bytes` are free; the file (delete it to
     give the space back)."""

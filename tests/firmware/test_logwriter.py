@@ -226,10 +226,8 @@ def test_taken_part_and_sidecar_names_are_skipped_not_overwritten(tmp_path):
     assert total == 100 and writer.write_errors == 0
 
 
-def test_a_full_disk_costs_rows_never_a_half_row_and_close_still_finishes_at_once(small_disk):
-    from conftest import fill
-
-    filler = fill(small_disk, leave_bytes=16 * 1024)
+def test_a_full_disk_costs_rows_never_a_half_row_and_close_still_finishes_at_once(small_disk, fill_disk):
+    filler = fill_disk(small_disk, leave_bytes=16 * 1024)
     writer = BackgroundLogWriter(small_disk / "logs", spec_columns(), {"kind": "test"}, poll_period_s=0.01)
     for k in range(2000):                                   # ~150 kB of rows into ~16 kB of room
         writer.append(row_values(k + 1 / 3))
@@ -253,14 +251,12 @@ def test_a_full_disk_costs_rows_never_a_half_row_and_close_still_finishes_at_onc
     np.testing.assert_array_equal(log["t"][-10:], np.arange(2000, 2010) + 1 / 3)  # after the space returned
 
 
-def test_a_disk_full_at_close_leaves_the_first_sidecar_and_no_temporary_file(small_disk):
-    from conftest import fill
-
+def test_a_disk_full_at_close_leaves_the_first_sidecar_and_no_temporary_file(small_disk, fill_disk):
     writer = BackgroundLogWriter(small_disk / "logs", spec_columns(), {"kind": "test"}, poll_period_s=0.01)
     writer.append(row_values(1))
     writer.append(row_values(2))
     time.sleep(0.05)
-    fill(small_disk, leave_bytes=0)
+    fill_disk(small_disk, leave_bytes=0)
     writer.close()                                          # does not raise
     sidecar = json.loads(writer.path.with_suffix(".json").read_text())
     assert sidecar["log"]["complete"] is False and writer.write_errors >= 1

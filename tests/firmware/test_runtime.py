@@ -278,11 +278,10 @@ def test_the_unit_restarts_every_failure_but_a_configuration_error():
                                                    settings["ExecStart"].split()[-1]]
 
 
-def test_sigterm_on_a_full_log_disk_ends_at_once_and_the_log_reads_back_whole(tmp_path, arena, small_disk):
-    from conftest import fill
-
+def test_sigterm_on_a_full_log_disk_ends_at_once_and_the_log_reads_back_whole(tmp_path, arena, small_disk,
+                                                                            fill_disk):
     config = write_config(tmp_path, arena, log_dir=str(small_disk / "logs"))
-    fill(small_disk, leave_bytes=24 * 1024)
+    fill_disk(small_disk, leave_bytes=24 * 1024)
     runtime = start_runtime(config)
     try:
         arena.wait_status(lambda s: s["ready"])
