@@ -62,6 +62,7 @@ class MotorOutput:
         self._previous_sigterm = None
         self._sigterm_installed = False
         self._busy = False                      # inside backend.output (see _on_sigterm)
+        self._exit_pending: int | None = None   # a SIGTERM's exit status, held until the output is whole
         self._send(self._disarm_out)
 
     # --- state -------------------------------------------------------------------------
@@ -116,6 +117,9 @@ class MotorOutput:
             self.backend.output(commands)
         finally:
             self._busy = False
+            if self._exit_pending is not None:     # a SIGTERM arrived inside the output
+                status, self._exit_pending = self._exit_pending, None
+                raise SystemExit(status)
 
     def write(self, omega_rad_s: Sequence[float]) -> None:
         """Four rotor speeds [rad/s], motors 1-4; see the module docstring for the rules."""
@@ -210,4 +214,7 @@ class MotorOutput:
             if callable(previous):
                 previous(signum, frame)
             elif previous != signal.SIG_IGN:
-                raise SystemExit(128 + signum)
+                if self._busy:      # never cut an output in half (a pipelined back-end would lose
+                    self._exit_pending = 128 + signum     # count of its replies): exit when it returns
+                else:
+                    raise SystemExit(128 + signum)

@@ -144,6 +144,35 @@ def test_sigterm_inside_the_context_disarms_and_exits_with_143():
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
+class SignalledMidOutput(DryRunBackend):
+    """A back-end that receives SIGTERM half-way through one output, then finishes it: as a
+    pipelined pigpio back-end does when the signal lands between its send and its replies."""
+
+    def __init__(self):
+        super().__init__(Unit.PWM_US)
+        self.signal_on_next, self.finished = False, []
+
+    def output(self, commands):
+        if self.signal_on_next:
+            self.signal_on_next = False
+            os.kill(os.getpid(), signal.SIGTERM)        # the handler runs here, inside the output
+            self.finished.append(tuple(commands))       # … and the output still completes
+        super().output(commands)
+
+
+def test_a_sigterm_inside_an_output_lets_it_finish_then_disarms_and_exits_with_143():
+    backend = SignalledMidOutput()
+    motors = MotorOutput(backend, PWM, (0, 1, 2, 3), uri="dry-run://")
+    with pytest.raises(SystemExit) as caught, motors:
+        motors.arm()
+        backend.signal_on_next = True
+        motors.write([600.0] * 4)
+        motors.write([600.0] * 4)                      # not reached: the exit follows the output
+    assert caught.value.code == 143
+    assert len(backend.finished) == 1 and backend.records[-2].commands == backend.finished[0]
+    assert last(motors) == (1000.0,) * 4                # then close sent the disarm value
+
+
 def test_sigterm_with_a_previous_handler_disarms_refuses_to_rearm_and_chains():
     seen = []
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
