@@ -42,8 +42,6 @@ from policy.observation import (
 OBSERVE, ACTOR, STATE = "observe/", "actor/", "state/"
 STARTED = "started"
 """The state's last value: 0 at arming, 1 once the graph has run a tick."""
-IN_GRAPH = ("layout", "delta_limit", "target_trim", "int_err", "prev_action")
-"""What metadata `in_graph` may name: the parts of the observation the graph itself builds."""
 SPEC15_LAYOUT = layout("spec15")
 
 
@@ -76,7 +74,7 @@ class ObservationStage:
 
     @property
     def in_graph(self) -> tuple[str, ...]:
-        """What of the observation the graph builds (metadata `in_graph`)."""
+        """What of the observation the graph builds (metadata `in_graph`, policy.metadata.IN_GRAPH)."""
         parts = ["layout"]
         if self.delta_limit_m > 0:
             parts.append("delta_limit")
