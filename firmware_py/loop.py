@@ -154,6 +154,7 @@ class FlightLoop:
             timer.mark(POLICY)
         self._drive(decision.mode)
         timer.mark(WRITE)
+        self.estimator.command_sent(t, self.omega)     # what the motors now run at, for its prediction
         total = timer.end()
         if decision.transitions:
             self._transitions(decision)
