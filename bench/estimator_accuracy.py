@@ -44,12 +44,15 @@ SOURCE_CLOCK_OFFSET_NS = 1_700_000_000_000_000_000
 """The sender's clock reads Unix time; ours starts at 0."""
 
 
+THESIS = load_vehicle(bundled_vehicle("thesis"))
+"""The vehicle flown, and the model the vehicle prediction integrates."""
+
+
 def mocap_flight(trajectory: str = "square_z", seed: int = 0, rate_hz: float = 100.0,
                  drop_frames: float = 0.1) -> Flight:
     """The PID baseline along `trajectory`, recorded at the motion-capture rate with its noise."""
-    vehicle = load_vehicle(bundled_vehicle("thesis"))
     period = 1.0 / rate_hz
-    return fly(Model.from_vehicle(vehicle), PIDController(vehicle, PIDConfig(period_s=period)),
+    return fly(Model.from_vehicle(THESIS), PIDController(THESIS, PIDConfig(period_s=period)),
                TRAJECTORIES[trajectory], period_s=period, seed=seed, mocap_noise=MocapNoise(),
                drop_frames=drop_frames)
 
@@ -84,12 +87,15 @@ def run_estimator(flight: Flight, config: EstimatorConfig | None = None, tick_ev
     arrival = flight.t[frames] + rng.uniform(*delay_s, len(frames))
     payloads = [encode_pose(SOURCE_CLOCK_OFFSET_NS + int(round(flight.t[k] * 1e9)), int(k),
                             flight.measured_position[k], flight.measured_quat[k]) for k in frames]
-    validator, estimator = PoseValidator(), PoseEstimator(config)
+    validator, estimator = PoseValidator(), PoseEstimator(config, THESIS)
     ticks = np.arange(0, len(flight.t), tick_every)
     velocity, rates = np.zeros((len(ticks), 3)), np.zeros((len(ticks), 3))
-    j = 0
+    j = sent = 0
     for i, k in enumerate(ticks):
         t_tick = flight.t[k]
+        while sent < k:                                  # the commands of the flight's ticks before
+            estimator.command_sent(flight.t[sent], flight.command[sent])
+            sent += 1
         latest = None
         while j < len(frames) and arrival[j] <= t_tick:
             sample = validator.update(payloads[j], arrival[j])
@@ -100,6 +106,8 @@ def run_estimator(flight: Flight, config: EstimatorConfig | None = None, tick_ev
                     latest = sample
             j += 1
         estimate = estimator.update(latest, t_tick)
+        estimator.command_sent(t_tick, flight.command[k])
+        sent = k + 1
         velocity[i], rates[i] = estimate.velocity_body, estimate.rates
     true = flight.state[ticks]
     return Run(flight.t[ticks], velocity, rates, true[:, VEL], true[:, RATE], validator)

@@ -1,4 +1,4 @@
-"""Body velocities and rates from motion-capture poses alone (the build without an IMU).
+"""Body velocities and rates from motion-capture poses (the build without an IMU).
 
 Two small Kalman filters, each the same three-state model per axis, (value, rate,
 acceleration), with the acceleration decaying at time constant τ (Singer 1970,
@@ -10,14 +10,32 @@ IEEE Trans. AES-6(4)) and white jerk as process noise:
   error angle (folded into q̂ at every correction), the body rate and its derivative.
   The pose's attitude enters as the rotation vector of q̂* ⊗ q_measured.
 
+What carries the state between poses is `EstimatorConfig.prediction`:
+
+- "pose": the Singer model alone, the acceleration states hold the whole (angular)
+  acceleration, which the filter must infer from the poses (what training models);
+- "vehicle": the vehicle model (`sim.dynamics`, `estimation.model_prediction`) driven by
+  the motor commands the runtime sent (`command_sent`), so the torques and thrust are
+  known; the acceleration states then hold only what the model misses (a weak motor, a
+  gust, model error), with their own process noise (`model_*`). The input does not change
+  the covariance, so both modes share the same covariance arithmetic.
+
 The three axes of a filter share one model, one measurement noise and one dt, so they
 share one covariance: a gain is computed once per pose for all three. Poses enter at
 their own measurement time (`PoseSample.t_measured_s`), so irregular arrivals and lost
 frames only change dt. `update(sample, t_tick_s)` then predicts from the last pose to
 the tick (latency compensation; with no new pose, flying on the prediction). Beyond
-`max_predict_s` the prediction is held and the estimate is not valid. A pose far from
-the prediction restarts that filter at the pose; a pose the validator re-seated the
-stream on (`PoseSample.reseated`: a relocation, a restarted sender) restarts both.
+`max_predict_s` the prediction is held and the estimate is not valid.
+
+Innovation gates: a pose farther from the prediction than `gate_sigmas` times the
+innovation's standard deviation, and than `gate_position_m` / `gate_attitude_rad`, is
+rejected and counted (`gated_position`, `gated_attitude`): a spoofed or swapped frame
+never enters the filter. Only `reseat_frames` rejected poses in a row that agree with
+each other (their innovations within the gate of one another: one offset, the motion
+continuing) restart the filters at the last of them (`reinits`), as does a pose the
+validator re-seated the stream on (`PoseSample.reseated`, itself the end of such a run).
+The gate's deviation grows while no pose is taken, so a stream that returns after a
+dropout is taken again.
 
 Plain floats, no per-tick numpy work except the arrays of the returned estimate: this
 runs every tick of a Raspberry Pi's control loop.
@@ -52,12 +70,28 @@ class EstimatorConfig:
     max_predict_s: float = param(0.5, **POSITIVE, unit="s",
                                  doc="predict at most this far past the last pose; an older estimate is "
                                      "not valid")
-    reinit_position_m: float = param(0.5, **POSITIVE, unit="m",
-                                     doc="a pose this far from the prediction restarts the position filter "
-                                         "there")
-    reinit_attitude_rad: float = param(0.5, **POSITIVE, unit="rad",
-                                       doc="an attitude this far from the prediction restarts the attitude "
-                                           "filter there")
+    gate_sigmas: float = param(8.0, **POSITIVE,
+                               doc="a pose farther from the prediction than this many standard deviations "
+                                   "of the innovation (and than the gate_* distances) is rejected")
+    gate_position_m: float = param(0.02, **POSITIVE, unit="m",
+                                   doc="a position innovation within this distance always passes the gate")
+    gate_attitude_rad: float = param(0.05, **POSITIVE, unit="rad",
+                                     doc="an attitude innovation within this angle always passes the gate")
+    reseat_frames: int = param(5, low=2, doc="rejected poses in a row that agree with each other restart "
+                                             "the filters at the last of them")
+    prediction: str = param("pose", choices=("pose", "vehicle"),
+                            doc="between poses: 'pose' (the poses alone) or 'vehicle' (the vehicle model "
+                                "driven by the commands sent)")
+    model_position_jerk_psd: float = param(0.5, **POSITIVE, unit="m²/s⁵",
+                                           doc="vehicle prediction: spectral density of the jerk of what "
+                                               "the model misses")
+    model_attitude_jerk_psd: float = param(20.0, **POSITIVE, unit="rad²/s⁵",
+                                           doc="vehicle prediction: the same for the angular acceleration")
+    model_accel_tau_s: float = param(0.5, **POSITIVE, unit="s",
+                                     doc="vehicle prediction: what the model misses decays with this "
+                                         "time constant")
+    model_step_s: float = param(0.02, **POSITIVE, unit="s",
+                                doc="vehicle prediction: the longest integration step of the model")
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,8 +230,8 @@ class AxisModel:
     def reset(self) -> None:
         self.p = self.p0
 
-    def predict(self, dt: float) -> tuple[float, float, float]:
-        """P ← F P Fᵀ + Q over dt; returns F's (f02, f12, f22) for the states."""
+    def predicted(self, dt: float) -> tuple[float, ...]:
+        """F P Fᵀ + Q over dt, P itself unchanged."""
         f02, f12, e = singer_transition(dt, self.tau_s)
         p00, p01, p02, p11, p12, p22 = self.p
         a00 = p00 + dt * p01 + f02 * p02
@@ -208,13 +242,20 @@ class AxisModel:
         q = self.jerk_psd
         dt2 = dt * dt
         dt3 = dt2 * dt
-        self.p = (a00 + dt * a01 + f02 * a02 + q * dt3 * dt2 / 20.0,
-                  a01 + f12 * a02 + q * dt2 * dt2 / 8.0,
-                  e * a02 + q * dt3 / 6.0,
-                  a11 + f12 * a12 + q * dt3 / 3.0,
-                  e * a12 + q * dt2 / 2.0,
-                  e * e * p22 + q * dt)
-        return f02, f12, e
+        return (a00 + dt * a01 + f02 * a02 + q * dt3 * dt2 / 20.0,
+                a01 + f12 * a02 + q * dt2 * dt2 / 8.0,
+                e * a02 + q * dt3 / 6.0,
+                a11 + f12 * a12 + q * dt3 / 3.0,
+                e * a12 + q * dt2 / 2.0,
+                e * e * p22 + q * dt)
+
+    def predict(self, dt: float) -> None:
+        """P ← F P Fᵀ + Q over dt."""
+        self.p = self.predicted(dt)
+
+    def innovation_variance(self) -> float:
+        """Per axis, of a measurement of the value against the current P."""
+        return self.p[0] + self.r
 
     def correct(self) -> tuple[float, float, float]:
         """The gain K for a measurement of the value; P ← (I − K H) P."""
@@ -226,98 +267,221 @@ class AxisModel:
         return k0, k1, k2
 
 
-class PoseEstimator:
-    """Position, attitude, their rates and accelerations from poses; `update` once a tick."""
+class Motion:
+    """The estimator's state at one time: position, world velocity, acceleration, attitude,
+    body rates, angular acceleration (the acceleration states: all of it, or with the vehicle
+    prediction what the model misses), and the model's motor states (motor lag) if any."""
 
-    def __init__(self, config: EstimatorConfig | None = None):
+    __slots__ = ("t", "pos", "vel", "acc", "quat", "rate", "ang_acc", "motors")
+
+    def __init__(self, t, pos, vel, acc, quat, rate, ang_acc, motors=()):
+        self.t, self.pos, self.vel, self.acc = t, pos, vel, acc
+        self.quat, self.rate, self.ang_acc, self.motors = quat, rate, ang_acc, motors
+
+
+def _rotation(q):
+    """R(q) as nine floats, as sim.rotations.rotation_entries."""
+    qw, qx, qy, qz = q
+    ww, xx, yy, zz = qw * qw, qx * qx, qy * qy, qz * qz
+    wx, wy, wz, xy, xz, yz = qw * qx, qw * qy, qw * qz, qx * qy, qx * qz, qy * qz
+    return (ww + xx - yy - zz, 2 * (xy - wz), 2 * (xz + wy),
+            2 * (xy + wz), ww - xx + yy - zz, 2 * (yz - wx),
+            2 * (xz - wy), 2 * (yz + wx), ww - xx - yy + zz)
+
+
+def _to_body(r, v):
+    """Rᵀ v."""
+    return [r[0] * v[0] + r[3] * v[1] + r[6] * v[2], r[1] * v[0] + r[4] * v[1] + r[7] * v[2],
+            r[2] * v[0] + r[5] * v[1] + r[8] * v[2]]
+
+
+def _to_world(r, v):
+    """R v."""
+    return [r[0] * v[0] + r[1] * v[1] + r[2] * v[2], r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
+            r[6] * v[0] + r[7] * v[1] + r[8] * v[2]]
+
+
+class PoseEstimator:
+    """Position, attitude, their rates and accelerations from poses; `update` once a tick,
+    and with the vehicle prediction `command_sent` after each command."""
+
+    def __init__(self, config: EstimatorConfig | None = None, vehicle=None):
         self.config = c = config or EstimatorConfig()
-        self.position_model = AxisModel(c.position_sigma_m, c.position_jerk_psd, c.position_accel_tau_s)
-        self.attitude_model = AxisModel(c.attitude_sigma_rad, c.attitude_jerk_psd, c.attitude_accel_tau_s)
+        self.model = None
+        if c.prediction == "vehicle":
+            if vehicle is None:
+                raise ValueError("estimator.prediction 'vehicle' needs the vehicle: PoseEstimator(config, vehicle)")
+            from estimation.model_prediction import ModelPrediction
+
+            self.model = ModelPrediction(vehicle, c.model_step_s)
+            position = (c.model_position_jerk_psd, c.model_accel_tau_s)
+            attitude = (c.model_attitude_jerk_psd, c.model_accel_tau_s)
+        elif c.prediction == "pose":
+            position = (c.position_jerk_psd, c.position_accel_tau_s)
+            attitude = (c.attitude_jerk_psd, c.attitude_accel_tau_s)
+        else:
+            raise ValueError(f"estimator.prediction {c.prediction!r}: must be 'pose' or 'vehicle'")
+        self.position_model = AxisModel(c.position_sigma_m, *position)
+        self.attitude_model = AxisModel(c.attitude_sigma_rad, *attitude)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (before the first pose the estimate is not valid)."""
-        self.t_last_s: float | None = None
-        self.pos = [0.0, 0.0, 0.0]
-        self.vel = [0.0, 0.0, 0.0]
-        self.acc = [0.0, 0.0, 0.0]
-        self.quat = (1.0, 0.0, 0.0, 0.0)
-        self.rate = [0.0, 0.0, 0.0]
-        self.ang_acc = [0.0, 0.0, 0.0]
+        self.state: Motion | None = None
+        self._ahead: Motion | None = None
+        """The last prediction past the state (the vehicle model continues from it)."""
         self.position_model.reset()
         self.attitude_model.reset()
+        if self.model is not None:
+            self.model.reset()
+        self._track: tuple[int, list[float], tuple[float, float, float]] | None = None
         self.poses = 0
         self.stale = 0
         """Poses ignored because they were not newer than the last one."""
+        self.gated_position = 0
+        """Poses rejected because their position was inconsistent with the prediction."""
+        self.gated_attitude = 0
+        """Poses rejected because their attitude was (and the position was not)."""
         self.reinits = 0
-        """Filters restarted by a pose far from the prediction."""
+        """Filters restarted: on a re-seated stream, or a run of agreeing rejected poses."""
+
+    @property
+    def t_last_s(self) -> float | None:
+        """Measurement time of the last pose taken (None before the first)."""
+        return None if self.state is None else self.state.t
+
+    def command_sent(self, t_s: float, command) -> None:
+        """The motor command (four floats, the actuator's unit) sent at t_s; the vehicle
+        prediction integrates through it, the pose prediction ignores it."""
+        if self.model is not None:
+            self.model.sent(t_s, command)
+
+    def report(self) -> dict:
+        """Counters, plain data for status and logs."""
+        return {"poses": self.poses, "stale": self.stale, "gated_position": self.gated_position,
+                "gated_attitude": self.gated_attitude, "reinits": self.reinits,
+                "prediction": self.config.prediction}
+
+    # --- motion between poses ------------------------------------------------------------------
+
+    def _propagate(self, m: Motion, t: float) -> Motion:
+        """m carried to t ≥ m.t without a measurement."""
+        h = t - m.t
+        if self.model is None:
+            c = self.config
+            pf02, pf12, pe = singer_transition(h, c.position_accel_tau_s)
+            af02, af12, ae = singer_transition(h, c.attitude_accel_tau_s)
+            (x, y, z), (vn, ve, vd), (ax, ay, az) = m.pos, m.vel, m.acc
+            (p, q, r), (bx, by, bz) = m.rate, m.ang_acc
+            quat = _normalised(_mul(m.quat, _exp(h * p + af02 * bx, h * q + af02 * by, h * r + af02 * bz)))
+            return Motion(t, [x + h * vn + pf02 * ax, y + h * ve + pf02 * ay, z + h * vd + pf02 * az],
+                          [vn + pf12 * ax, ve + pf12 * ay, vd + pf12 * az], [pe * ax, pe * ay, pe * az],
+                          quat, [p + af12 * bx, q + af12 * by, r + af12 * bz], [ae * bx, ae * by, ae * bz])
+        # the vehicle model, and on top of it what it misses (Singer, superposed)
+        x = [*m.pos, *_to_body(_rotation(m.quat), m.vel), *m.quat, *m.rate, *m.motors]
+        x = self.model.integrate(x, m.t, t)
+        f02, f12, e = singer_transition(h, self.config.model_accel_tau_s)
+        (ax, ay, az), (bx, by, bz) = m.acc, m.ang_acc
+        quat = (x[6], x[7], x[8], x[9])
+        if bx != 0.0 or by != 0.0 or bz != 0.0:
+            quat = _normalised(_mul(quat, _exp(f02 * bx, f02 * by, f02 * bz)))
+        vel = _to_world(_rotation((x[6], x[7], x[8], x[9])), x[3:6])
+        return Motion(t, [x[0] + f02 * ax, x[1] + f02 * ay, x[2] + f02 * az],
+                      [vel[0] + f12 * ax, vel[1] + f12 * ay, vel[2] + f12 * az], [e * ax, e * ay, e * az],
+                      quat, [x[10] + f12 * bx, x[11] + f12 * by, x[12] + f12 * bz],
+                      [e * bx, e * by, e * bz], x[13:])
+
+    def _seat(self, t: float, position: list[float], quaternion, vel=(0.0, 0.0, 0.0),
+              rate=(0.0, 0.0, 0.0)) -> None:
+        """Begin (again) at a pose: the given motion, no acceleration, the prior covariances."""
+        motors = ()
+        if self.model is not None and self.model.motor_lag:
+            motors = list(self.model.in_force(t))
+        self.state = Motion(t, position, list(vel), [0.0, 0.0, 0.0], quaternion, list(rate),
+                            [0.0, 0.0, 0.0], motors)
+        self._ahead = None
+        self._track = None
+        self.position_model.reset()
+        self.attitude_model.reset()
+        if self.model is not None:
+            self.model.forget_before(t)
 
     # --- corrections ---------------------------------------------------------------------------
 
     def correct(self, sample: PoseSample) -> None:
-        """Take one pose at its measurement time."""
+        """Take one pose at its measurement time (or reject it at the gate)."""
         t = sample.t_measured_s
         measured_pos = sample.position.tolist()
         measured_quat = tuple(sample.quaternion.tolist())
-        if self.t_last_s is None:
-            self.t_last_s, self.pos, self.quat = t, measured_pos, measured_quat
+        if self.state is None:
+            self._seat(t, measured_pos, measured_quat)
             self.poses += 1
             return
-        if sample.reseated:
-            self._restart(t, measured_pos, measured_quat)
-            return
-        dt = t - self.t_last_s
+        last = self.state
+        dt = t - last.t
         if not dt > 0.0:
             self.stale += 1
             return
-        self.t_last_s = t
+        limit = self.config.max_predict_s
+        prior = self._propagate(last, t if self.model is None or dt <= limit else last.t + limit)
+        if sample.reseated:
+            self._restart(t, measured_pos, measured_quat, prior)
+            return
+        p_pos, p_att = self.position_model.predicted(dt), self.attitude_model.predicted(dt)
+        ex, ey, ez = measured_pos[0] - prior.pos[0], measured_pos[1] - prior.pos[1], measured_pos[2] - prior.pos[2]
+        e_att = _log_of_difference(prior.quat, measured_quat)
+        c = self.config
+        gate_pos = max(c.gate_sigmas ** 2 * (p_pos[0] + self.position_model.r), c.gate_position_m ** 2)
+        gate_att = max(c.gate_sigmas ** 2 * (p_att[0] + self.attitude_model.r), c.gate_attitude_rad ** 2)
+        pos_out = ex * ex + ey * ey + ez * ez > gate_pos
+        if pos_out or e_att[0] ** 2 + e_att[1] ** 2 + e_att[2] ** 2 > gate_att:
+            if pos_out:
+                self.gated_position += 1
+            else:
+                self.gated_attitude += 1
+            if self._extend_track([ex, ey, ez], e_att, gate_pos, gate_att):
+                self._restart(t, measured_pos, measured_quat, prior)
+            return
+        self._track = None
         self.poses += 1
-        self._correct_position(dt, measured_pos)
-        self._correct_attitude(dt, measured_quat)
+        self.position_model.p, self.attitude_model.p = p_pos, p_att
+        k0, k1, k2 = self.position_model.correct()
+        (x, y, z), (vx, vy, vz), (ax, ay, az) = prior.pos, prior.vel, prior.acc
+        prior.pos = [x + k0 * ex, y + k0 * ey, z + k0 * ez]
+        prior.vel = [vx + k1 * ex, vy + k1 * ey, vz + k1 * ez]
+        prior.acc = [ax + k2 * ex, ay + k2 * ey, az + k2 * ez]
+        k0, k1, k2 = self.attitude_model.correct()
+        ex, ey, ez = e_att
+        (p, q, r), (bx, by, bz) = prior.rate, prior.ang_acc
+        prior.quat = _normalised(_mul(prior.quat, _exp(k0 * ex, k0 * ey, k0 * ez)))
+        prior.rate = [p + k1 * ex, q + k1 * ey, r + k1 * ez]
+        prior.ang_acc = [bx + k2 * ex, by + k2 * ey, bz + k2 * ez]
+        prior.t = t
+        self.state, self._ahead = prior, None
+        if self.model is not None:
+            self.model.forget_before(t)
 
-    def _restart(self, t: float, position: list[float], quaternion: tuple[float, ...]) -> None:
-        """Both filters begin again at a pose the validator re-seated the stream on (velocity
-        and rates kept: the body did not change its motion, the stream its reference)."""
-        self.t_last_s, self.pos, self.quat = t, position, quaternion
-        self.acc, self.ang_acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-        self.position_model.reset()
-        self.attitude_model.reset()
+    def _extend_track(self, e_pos: list[float], e_att, gate_pos: float, gate_att: float) -> bool:
+        """Add a rejected pose's innovations to the run; True when the run is long enough to
+        re-seat. Poses agree when their innovations lie within the gate of each other."""
+        track = self._track
+        if track is not None:
+            count, p0, a0 = track
+            dp = (e_pos[0] - p0[0]) ** 2 + (e_pos[1] - p0[1]) ** 2 + (e_pos[2] - p0[2]) ** 2
+            da = (e_att[0] - a0[0]) ** 2 + (e_att[1] - a0[1]) ** 2 + (e_att[2] - a0[2]) ** 2
+            count = count + 1 if dp <= gate_pos and da <= gate_att else 1
+        else:
+            count = 1
+        self._track = (count, e_pos, e_att)
+        return count >= self.config.reseat_frames
+
+    def _restart(self, t: float, position: list[float], quaternion, prior: Motion) -> None:
+        """Both filters begin again at a pose (the stream was re-seated on it): velocity and
+        rates kept from the prediction (the body did not change its motion, the stream its
+        reference)."""
+        self._seat(t, position, quaternion, prior.vel, prior.rate)
         self.poses += 1
         self.reinits += 1
-
-    def _correct_position(self, dt: float, measured: list[float]) -> None:
-        f02, f12, e = self.position_model.predict(dt)
-        (x, y, z), (vx, vy, vz), (ax, ay, az) = self.pos, self.vel, self.acc
-        x, y, z = x + dt * vx + f02 * ax, y + dt * vy + f02 * ay, z + dt * vz + f02 * az
-        vx, vy, vz = vx + f12 * ax, vy + f12 * ay, vz + f12 * az
-        ax, ay, az = e * ax, e * ay, e * az
-        ex, ey, ez = measured[0] - x, measured[1] - y, measured[2] - z
-        if ex * ex + ey * ey + ez * ez > self.config.reinit_position_m ** 2:
-            self.pos, self.vel, self.acc = measured, [vx, vy, vz], [0.0, 0.0, 0.0]
-            self.position_model.reset()
-            self.reinits += 1
-            return
-        k0, k1, k2 = self.position_model.correct()
-        self.pos = [x + k0 * ex, y + k0 * ey, z + k0 * ez]
-        self.vel = [vx + k1 * ex, vy + k1 * ey, vz + k1 * ez]
-        self.acc = [ax + k2 * ex, ay + k2 * ey, az + k2 * ez]
-
-    def _correct_attitude(self, dt: float, measured: tuple[float, ...]) -> None:
-        f02, f12, e = self.attitude_model.predict(dt)
-        (p, q, r), (bx, by, bz) = self.rate, self.ang_acc
-        predicted = _mul(self.quat, _exp(dt * p + f02 * bx, dt * q + f02 * by, dt * r + f02 * bz))
-        p, q, r = p + f12 * bx, q + f12 * by, r + f12 * bz
-        bx, by, bz = e * bx, e * by, e * bz
-        ex, ey, ez = _log_of_difference(predicted, measured)
-        if ex * ex + ey * ey + ez * ez > self.config.reinit_attitude_rad ** 2:
-            self.quat, self.rate, self.ang_acc = measured, [p, q, r], [0.0, 0.0, 0.0]
-            self.attitude_model.reset()
-            self.reinits += 1
-            return
-        k0, k1, k2 = self.attitude_model.correct()
-        self.quat = _normalised(_mul(predicted, _exp(k0 * ex, k0 * ey, k0 * ez)))
-        self.rate = [p + k1 * ex, q + k1 * ey, r + k1 * ez]
-        self.ang_acc = [bx + k2 * ex, by + k2 * ey, bz + k2 * ez]
 
     # --- the tick ----------------------------------------------------------------------------
 
@@ -329,34 +493,28 @@ class PoseEstimator:
 
     def predict(self, t_tick_s: float) -> StateEstimate:
         """The state at t_tick_s from the last pose, the filters unchanged."""
-        if self.t_last_s is None:
+        last = self.state
+        if last is None:
             values = np.full(19, math.nan)
             return StateEstimate(t_tick_s, values[0:3], values[3:7], values[7:10], values[10:13],
                                  values[13:16], values[16:19], math.inf, False)
-        age = t_tick_s - self.t_last_s
+        age = t_tick_s - last.t
         limit = self.config.max_predict_s
         h = limit if age > limit else (age if age > 0.0 else 0.0)
-        pf02, pf12, _ = singer_transition(h, self.config.position_accel_tau_s)
-        af02, af12, _ = singer_transition(h, self.config.attitude_accel_tau_s)
-        (x, y, z), (vn, ve, vd), (ax, ay, az) = self.pos, self.vel, self.acc
-        (p, q, r), (bx, by, bz) = self.rate, self.ang_acc
-        x, y, z = x + h * vn + pf02 * ax, y + h * ve + pf02 * ay, z + h * vd + pf02 * az
-        turn = _exp(h * p + af02 * bx, h * q + af02 * by, h * r + af02 * bz)
-        vn, ve, vd = vn + pf12 * ax, ve + pf12 * ay, vd + pf12 * az
-        p, q, r = p + af12 * bx, q + af12 * by, r + af12 * bz
-        qw, qx, qy, qz = _normalised(_mul(self.quat, turn))
-        # v_body = Rᵀ v_world, R of (qw, qx, qy, qz) as sim.rotations.rotation_entries
-        ww, xx, yy, zz = qw * qw, qx * qx, qy * qy, qz * qz
-        wx, wy, wz, xy, xz, yz = qw * qx, qw * qy, qw * qz, qx * qy, qx * qz, qy * qz
-        r00, r01, r02 = ww + xx - yy - zz, 2 * (xy - wz), 2 * (xz + wy)
-        r10, r11, r12 = 2 * (xy + wz), ww - xx + yy - zz, 2 * (yz - wx)
-        r20, r21, r22 = 2 * (xz - wy), 2 * (yz + wx), ww - xx - yy + zz
-        u = r00 * vn + r10 * ve + r20 * vd
-        v = r01 * vn + r11 * ve + r21 * vd
-        w = r02 * vn + r12 * ve + r22 * vd
-        roll = math.atan2(r21, r22)
-        pitch = math.asin(max(-1.0, min(1.0, -r20)))
-        yaw = math.atan2(r10, r00)
-        values = np.array((x, y, z, qw, qx, qy, qz, roll, pitch, yaw, vn, ve, vd, u, v, w, p, q, r))
+        if self.model is None:
+            m = self._propagate(last, last.t + h)
+        else:                             # continue the last prediction, one command at a time
+            ahead, end = self._ahead, last.t + h
+            start = ahead if ahead is not None and ahead.t <= end else last
+            m = start if start.t == end else self._propagate(start, end)
+            self._ahead = m
+        qw, qx, qy, qz = m.quat
+        vn, ve, vd = m.vel
+        r = _rotation(m.quat)
+        u, v, w = _to_body(r, m.vel)
+        roll = math.atan2(r[7], r[8])
+        pitch = math.asin(max(-1.0, min(1.0, -r[6])))
+        yaw = math.atan2(r[3], r[0])
+        values = np.array((*m.pos, qw, qx, qy, qz, roll, pitch, yaw, vn, ve, vd, u, v, w, *m.rate))
         return StateEstimate(t_tick_s, values[0:3], values[3:7], values[7:10], values[10:13], values[13:16],
                              values[16:19], age, age <= limit)

@@ -314,6 +314,19 @@ def step(model: Model, state: np.ndarray, command: np.ndarray, dt: float, *,
     return np.array([x]) if single else np.stack(x, axis=1)
 
 
+def step_one(model: Model, x: list[float], command, dt: float, *, t: float = 0.0, substeps: int = 1,
+             vbat: float | None = None) -> list[float]:
+    """`step` for one vehicle on plain floats, without numpy's per-call cost: x a list of
+    model.dim floats, command four floats (clipped to the actuator's range), the same RK4 and
+    floor contact. Returns a new list. Not for `motor_delay`, whose command history lives in
+    the batched state (`step` keeps it)."""
+    if model.vehicle.effects.motor_delay is not None:
+        raise ValueError("step_one has no command history for motor_delay: use step")
+    lo, hi = model.cmd_min, model.cmd_max
+    cmd = [lo if c < lo else (hi if c > hi else float(c)) for c in command]
+    return _integrate(model, list(x), cmd, dt, t, substeps, vbat, True)
+
+
 def _integrate(model: Model, x, cmd_rows, duration, t, substeps: int, vbat, single: bool):
     """`substeps` RK4 steps over `duration` (a float, or [N] per row) with the command held."""
     h = duration / substeps

@@ -150,15 +150,15 @@ def test_before_the_first_pose_the_estimate_is_not_valid_and_holds_no_numbers():
     assert len(estimate.row()) == len(StateEstimate.COLUMNS)
 
 
-def test_a_pose_far_from_the_prediction_restarts_the_filter_there_and_an_older_one_is_ignored():
+def test_a_single_pose_far_from_the_prediction_is_rejected_and_an_older_one_is_ignored():
     est = PoseEstimator()
     for k in range(50):
         est.update(sample(k, 0.01 * k, (0.0, 0.0, -1.0)), 0.01 * k)
     estimate = est.update(sample(50, 0.5, (2.0, 1.0, -1.5)), 0.5)
-    assert est.reinits == 1
-    np.testing.assert_allclose(estimate.position, [2.0, 1.0, -1.5])
+    assert est.gated_position == 1 and est.reinits == 0 and est.poses == 50
+    np.testing.assert_allclose(estimate.position, [0.0, 0.0, -1.0], atol=1e-3)
     est.update(sample(10, 0.1, (0.0, 0.0, -1.0)), 0.51)
-    assert est.stale == 1 and est.poses == 51
+    assert est.stale == 1 and est.poses == 50
 
 
 def test_a_pose_the_stream_was_re_seated_on_restarts_both_filters_keeping_the_motion():
