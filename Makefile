@@ -12,12 +12,19 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The flight page's browser test drives Debian's chromium through its chromedriver: installed
+# once with apt when missing (make demo does not need it).
+BROWSER_DRIVER := /usr/bin/chromedriver
+$(BROWSER_DRIVER):
+	$$( [ "$$(id -u)" -eq 0 ] || echo sudo ) sh -c 'apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null'
+
 # The main job on a bundled default: the flight runtime flies square_z against the simulator
 # process (software in the loop, lockstep), and the report is printed.
 demo: $(STAMP)
 	$(BIN)/quad sitl --scenario square_z --lockstep --out demo/sitl
 
-test: $(STAMP)
+test: $(STAMP) $(BROWSER_DRIVER)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -3,7 +3,7 @@
     schema (configuration fields and their loader), wire (SPEC §9's messages): import nothing of ours
     sim ← schema
      ├─ estimation, policy (the training ↔ drone contract), sysid ← sim
-     ├─ drivers ← sim, wire;  discrepancy ← sysid
+     ├─ drivers ← sim, wire;  discrepancy ← sysid;  flightview (the flight page) ← sim
      ├─ training ← estimation, policy, sysid
      └─ firmware_py ← wire, estimation, policy, drivers
           sitl ← firmware_py and what it stands on
@@ -32,11 +32,12 @@ ALLOWED: dict[str, frozenset[str]] = {
     "drivers": frozenset({"schema", "sim", "wire"}),
     "sysid": frozenset({"schema", "sim"}),
     "discrepancy": frozenset({"schema", "sim", "sysid"}),
+    "flightview": frozenset({"schema", "sim"}),
     "training": frozenset({"schema", "sim", "estimation", "policy", "sysid"}),
     "firmware_py": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers"}),
     "sitl": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers", "firmware_py"}),
     "tools": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers", "sysid", "discrepancy",
-                        "training", "firmware_py", "sitl"}),
+                        "flightview", "training", "firmware_py", "sitl"}),
 }
 """Each package of the project and the other packages of the project it may import."""
 

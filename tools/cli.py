@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "discrepancy": ("tools.discrepancy_cmd", "name what the model gets wrong on measured flights"),
     "import-log": ("tools.import_log_cmd", "import a NanoBench CSV or PX4 ULog as a flight log"),
     "keys": ("tools.keys_cmd", "make the TLS certificates and the MAVLink signing key that secure the links"),
+    "view": ("tools.view_cmd", "one interactive HTML page of flight logs: 3D path, time plots, modes"),
 }
 
 
