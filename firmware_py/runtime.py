@@ -445,7 +445,7 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
             resource.close()
         raise
     loop = FlightLoop(scheduler=scheduler, link=link, validator=PoseValidator(config.mocap),
-                      estimator=PoseEstimator(config.estimator), supervisor=supervisor,
+                      estimator=PoseEstimator(config.estimator, vehicle), supervisor=supervisor,
                       controller=controller, driver=driver, log=writer, setpoint=config.setpoint,
                       geofence=config.geofence, lockstep=config.lockstep, pinger=notify.WatchdogPinger())
     runtime = Runtime(config, vehicle, period, loop, session, link, driver, writer, mavlink, metadata,
