@@ -1,6 +1,6 @@
 """The control loop: timing, I/O and logging only; the decisions are the plain objects' own.
 
-Per tick, in this order (each stage timed with `time.perf_counter_ns` into `TickTimer`):
+Per tick, in this order, each stage timed in wall and thread CPU time into `TickTimer`:
 
   pose        take the newest pose payload from the link, validate it (`PoseValidator`)
   estimate    `PoseEstimator.update(sample | None, t_tick)`: predicted to the tick time
@@ -10,10 +10,14 @@ Per tick, in this order (each stage timed with `time.perf_counter_ns` into `Tick
               PID's state vector) from the estimate and the target
   policy      the controller's output: rotor speeds [rad/s] (only when the supervisor runs it)
   write       the driver: arm/disarm on mode changes, `write(ω)` every tick
+  handoff     the log row filled in place (one preallocated array) for the background writer,
+              which formats it, and for the telemetry thread, which publishes status and MAVLink
 
-then, off the timed path, the log row (one preallocated array handed to the background writer)
-and the snapshot the telemetry thread publishes (status at `status_rate_hz`, MAVLink). No
-dict or list is built per tick except the few the links hand over (commands, transitions).
+The first six are the critical path, pose in → motors out; `handoff` only copies numbers into
+the preallocated row. After the clocks stop, the row gets this tick's timings, one copy goes
+into the log's ring and one into `published` (the telemetry thread's snapshot). Nothing is
+formatted, sent or allocated for status, MAVLink or the log on this thread; no dict or list is
+built per tick except the few the links hand over (commands, transitions).
 
 The tick time is `scheduler.t_ns` (the deadline, monotonic clock; in lockstep the simulated
 time), so a log's `t` is regular and a pose's `t_receive` is on the same clock. In lockstep a
@@ -35,8 +39,8 @@ from firmware_py.scheduler import TickTimer
 from firmware_py.supervisor import Mode
 from wire.messages import Command, pose_frame
 
-STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write")
-POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE = range(len(STAGES))
+STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write", "handoff")
+POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE, HANDOFF = range(len(STAGES))
 MODE_INDEX = {mode: i for i, mode in enumerate(Mode)}
 """A mode's number in the log's `mode` column and in MAVLink's custom_mode."""
 
@@ -44,7 +48,8 @@ _MEASURED = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "m1", "m2", "m3", "m4")
 _EXTRA = ("frame", "t_source", "pose_new", *StateEstimate.COLUMNS, "target_x", "target_y", "target_z",
           "a1", "a2", "a3", "a4", "mode", "run_policy", "jitter_us",
           *(f"{s}_us" for s in STAGES), "compute_us", "compute_p50_ms", "compute_p99_ms",
-          "deadline_misses", "rejected_poses", "compute_cpu_us", "preempted")
+          "deadline_misses", "rejected_poses", "compute_cpu_us", "preempted",
+          *(f"{s}_cpu_us" for s in STAGES))
 LOG_COLUMNS: tuple[str, ...] = _MEASURED + _EXTRA
 """The flight log's columns: SPEC §10's, then the runtime's own."""
 _COL = {name: i for i, name in enumerate(LOG_COLUMNS)}
@@ -58,6 +63,10 @@ POS_COLS, QUAT_COLS, MOTOR_COLS = _span("x", 3), _span("qw", 4), _span("m1", 4)
 EST_COLS = _span(StateEstimate.COLUMNS[0], len(StateEstimate.COLUMNS))
 TARGET_COLS, ACTION_COLS = _span("target_x", 3), _span("a1", 4)
 STAGE_COLS = _span(f"{STAGES[0]}_us", len(STAGES) + 1)          # the stages, then compute_us
+STAGE_CPU_COLS = _span(f"{STAGES[0]}_cpu_us", len(STAGES))
+_ESTIMATE_FIELDS = (("position", 3), ("quaternion", 4), ("euler", 3), ("velocity_ned", 3),
+                    ("velocity_body", 3), ("rates", 3))
+"""`StateEstimate`'s arrays in the order of its COLUMNS, then age_s and valid (`_fill_row`)."""
 
 
 class Controller(Protocol):
@@ -92,6 +101,7 @@ class FlightLoop:
         self.omega = np.zeros(4)
         self.action = np.zeros(4)
         self.row = np.zeros(len(LOG_COLUMNS))
+        self._views = _RowViews(self.row)
         self.published = np.zeros(len(LOG_COLUMNS))
         """The last tick's row, for the telemetry thread (copied in one go at the end of a tick)."""
         self.tick_stats = np.zeros(2)
@@ -126,13 +136,8 @@ class FlightLoop:
         self.estimate = estimate
         timer.mark(ESTIMATE)
         commands = self.link.take_commands()
-        extra = self.extra_commands
-        while extra:
-            command = extra.popleft()
-            if isinstance(command, Command):
-                commands.append(command)
-            else:
-                self._take_setpoint(command)
+        if self.extra_commands:
+            commands = self._take_extra(commands)
         self._follow_setpoint()
         decision = self.supervisor.update(t, estimate, commands)
         self.decision = decision
@@ -155,18 +160,34 @@ class FlightLoop:
         self._drive(decision.mode)
         timer.mark(WRITE)
         self.estimator.command_sent(t, self.omega)     # what the motors now run at, for its prediction
-        total = timer.end()
         if decision.transitions:
             self._transitions(decision)
         self.ticks += 1
-        if self.sample is not None:
-            self._fill_row(t, sample is not None, total)
+        logged = self.sample is not None
+        if logged:
+            self._fill_row(t, sample is not None)
+        timer.mark(HANDOFF)
+        timer.end()
+        if logged:
+            self._fill_timing()
             if self.log is not None:
                 self.log.append(row)
                 self.rows_logged += 1
         np.copyto(self.published, row)
         if self.pinger is not None:
             self.pinger.ping_if_due(time.monotonic())
+
+    def _take_extra(self, commands: list) -> list:
+        """The link's commands, then those MAVLink handed over (setpoints taken on the way)."""
+        commands = list(commands)
+        extra = self.extra_commands
+        while extra:
+            command = extra.popleft()
+            if isinstance(command, Command):
+                commands.append(command)
+            else:
+                self._take_setpoint(command)
+        return commands
 
     def _await_frame(self, timeout_s: float = 0.2):
         """Lockstep: the pose and the control messages the simulator announced with this tick
@@ -225,8 +246,8 @@ class FlightLoop:
             if self.on_transition is not None:
                 self.on_transition(transition)
 
-    def _fill_row(self, t: float, new_pose: bool, total_ns: int) -> None:
-        row, sample, timer = self.row, self.sample, self.timer
+    def _fill_row(self, t: float, new_pose: bool) -> None:
+        row, sample = self.row, self.sample
         row[0] = t
         row[POS_COLS] = sample.position
         row[QUAT_COLS] = sample.quaternion
@@ -240,15 +261,20 @@ class FlightLoop:
         row[_COL["mode"]] = MODE_INDEX[self.mode]
         row[_COL["run_policy"]] = self.decision.run_policy
         row[_COL["jitter_us"]] = self.scheduler.lateness_ns * 1e-3
-        row[STAGE_COLS] = timer.last()
-        row[STAGE_COLS] *= 1e-3
         row[_COL["compute_p50_ms"]] = self.tick_stats[0]
         row[_COL["compute_p99_ms"]] = self.tick_stats[1]
         row[_COL["deadline_misses"]] = self.scheduler.missed
         row[_COL["rejected_poses"]] = self.validator.rejected_total
-        cpu_ns, preempted = timer.last_cpu()
-        row[_COL["compute_cpu_us"]] = cpu_ns * 1e-3
-        row[_COL["preempted"]] = preempted
+
+    def _fill_timing(self) -> None:
+        """This tick's wall and CPU times [µs] (after the clocks stopped)."""
+        timer, views = self.timer, self._views
+        np.multiply(timer.last(), 1e-3, out=views.stages)
+        cpu = timer.last_cpu_durations()
+        np.multiply(cpu[:-1], 1e-3, out=views.stages_cpu)
+        row = self.row
+        row[_CPU] = cpu[-1] * 1e-3
+        row[_PREEMPTED] = timer.preempted[(timer.count - 1) % timer.capacity]
 
     # --- running -------------------------------------------------------------------------------
 
@@ -271,5 +297,23 @@ class FlightLoop:
             self.tick()
         return self.ticks - start
 
+
+class _RowViews:
+    """Views of the log row's column groups, made once (a slice of an array is a new object)."""
+
+    def __init__(self, row: np.ndarray):
+        self.position, self.quaternion, self.motors = row[POS_COLS], row[QUAT_COLS], row[MOTOR_COLS]
+        self.target, self.action = row[TARGET_COLS], row[ACTION_COLS]
+        self.stages, self.stages_cpu = row[STAGE_COLS], row[STAGE_CPU_COLS]
+        start, self.estimate = EST_COLS.start, []
+        for _, size in _ESTIMATE_FIELDS:
+            self.estimate.append(row[start:start + size])
+            start += size
+
+
+(_FRAME, _T_SOURCE, _POSE_NEW, _EST_AGE, _EST_VALID, _MODE, _RUN_POLICY, _JITTER, _P50, _P99, _MISSES,
+ _REJECTED, _CPU, _PREEMPTED) = (_COL[name] for name in (
+    "frame", "t_source", "pose_new", "est_age_s", "est_valid", "mode", "run_policy", "jitter_us",
+    "compute_p50_ms", "compute_p99_ms", "deadline_misses", "rejected_poses", "compute_cpu_us", "preempted"))
 
 _DISARM = (0.0, 0.0, 0.0, 0.0)          # a disarmed driver sends its own disarm value anyway

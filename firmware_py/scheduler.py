@@ -141,71 +141,90 @@ class LockstepScheduler:
 
 
 class TickTimer:
-    """Durations of each stage of the last `capacity` ticks [ns], in one preallocated ring,
-    with each tick's thread CPU time and whether it was preempted.
+    """Wall and thread CPU time of each stage of the last `capacity` ticks [ns], in
+    preallocated rings, with whether each tick was preempted.
 
     Wall time alone mixes our code's cost with the time the thread waited for a CPU (a
-    hypervisor, another process). The thread's CPU time (`time.thread_time_ns`) counts only
-    what it ran, and an involuntary context switch during the tick
-    (`getrusage(RUSAGE_THREAD).ru_nivcsw` grew) marks the tick as preempted, so its wall
-    time can be reported apart. The loop calls `begin()` at the start of a tick, `mark(i)`
-    after stage i, and `end()`; nothing but two small rusage records is allocated per tick.
-    `percentiles()` is for the status thread.
+    hypervisor, another process) or for the interpreter (another thread holding the GIL).
+    The thread's CPU time (`time.thread_time_ns`) counts only what it ran, and an involuntary
+    context switch during the tick (`getrusage(RUSAGE_THREAD).ru_nivcsw` grew) marks the tick
+    as preempted, so its wall time can be reported apart. The loop calls `begin()` at the
+    start of a tick, `mark(i)` after stage i (each reads both clocks once) and `end()` after
+    the last stage: the tick's total is the sum of its stages. Per tick this costs
+    len(stages) + 1 reads of each clock and two `getrusage` calls (measured in
+    `bench/runtime_tick.py`); nothing is kept but numbers in the rings. `percentiles()` is
+    for the status thread.
     """
 
     def __init__(self, stages: Sequence[str], capacity: int = 4096):
         self.stages = tuple(stages)
         self.capacity = capacity
         self.durations = np.zeros((capacity, len(self.stages) + 1), np.int64)   # + the total
+        """Wall time per stage, then the tick's total [ns]."""
+        self.cpu_durations = np.zeros((capacity, len(self.stages) + 1), np.int64)
+        """Thread CPU time per stage, then the tick's total [ns]."""
+        self.cpu = self.cpu_durations[:, -1]
+        """Each tick's thread CPU time [ns] (a view of `cpu_durations`)."""
         self.jitter = np.zeros(capacity, np.int64)
-        self.cpu = np.zeros(capacity, np.int64)
-        """Each tick's thread CPU time [ns]."""
         self.preempted = np.zeros(capacity, bool)
         """Whether the thread was switched out involuntarily during the tick."""
         self.count = 0
+        self._slot = 0
         self._row = self.durations[0]
+        self._cpu_row = self.cpu_durations[0]
         self._clock = time.perf_counter_ns
         self._cpu_clock = time.thread_time_ns
-        self._t0 = self._last = self._cpu0 = self._switches0 = 0
+        self._t0 = self._last = self._cpu0 = self._cpu_last = self._switches0 = 0
 
     def begin(self, lateness_ns: int = 0) -> None:
-        slot = self.count % self.capacity
+        self._slot = slot = self.count % self.capacity
         self._row = self.durations[slot]
+        self._cpu_row = self.cpu_durations[slot]
         self.jitter[slot] = lateness_ns
         self._switches0 = _involuntary_switches()
-        self._cpu0 = self._cpu_clock()
+        self._cpu0 = self._cpu_last = self._cpu_clock()
         self._t0 = self._last = self._clock()
 
     def mark(self, stage: int) -> None:
         now = self._clock()
+        cpu = self._cpu_clock()
         self._row[stage] = now - self._last
-        self._last = now
+        self._cpu_row[stage] = cpu - self._cpu_last
+        self._last, self._cpu_last = now, cpu
 
     def end(self) -> int:
-        """Close the tick; returns its total compute time [ns] (wall)."""
-        total = self._clock() - self._t0
-        slot = self.count % self.capacity
-        self.cpu[slot] = self._cpu_clock() - self._cpu0
-        self.preempted[slot] = _involuntary_switches() > self._switches0
+        """Close the tick at its last mark; returns its total wall time [ns]."""
+        total = self._last - self._t0
         self._row[-1] = total
+        self._cpu_row[-1] = self._cpu_last - self._cpu0
+        self.preempted[self._slot] = _involuntary_switches() > self._switches0
         self.count += 1
         return total
 
     def last(self) -> np.ndarray:
-        """The last finished tick's durations [ns] (a view: copy it if kept)."""
+        """The last finished tick's wall durations [ns] (a view: copy it if kept)."""
         return self.durations[(self.count - 1) % self.capacity]
 
-    def percentiles(self, q: Sequence[float] = (50.0, 99.0)) -> dict[str, list[float]]:
-        """Per stage (and 'total', 'jitter'): the q-th percentiles over the ring [ms]."""
+    def last_cpu_durations(self) -> np.ndarray:
+        """The last finished tick's thread CPU durations [ns] (a view: copy it if kept)."""
+        return self.cpu_durations[(self.count - 1) % self.capacity]
+
+    def percentiles(self, q: Sequence[float] = (50.0, 99.0), stages: bool = True) -> dict[str, list[float]]:
+        """The q-th percentiles over the ring [ms]: 'total', 'jitter', 'cpu' (the tick's CPU
+        time), 'preempted_fraction' and, with `stages`, per stage its wall ('<stage>') and
+        CPU ('<stage>_cpu') time."""
         n = min(self.count, self.capacity)
         out: dict[str, list[float]] = {}
         if n == 0:
             return out
-        values = np.percentile(self.durations[:n], q, axis=0) / 1e6
-        for i, name in enumerate((*self.stages, "total")):
-            out[name] = [float(v) for v in values[:, i]]
+        names = (*self.stages, "total")
+        columns = slice(None) if stages else slice(-1, None)
+        for suffix, ring in (("", self.durations), ("_cpu", self.cpu_durations)):
+            values = np.percentile(ring[:n, columns], q, axis=0) / 1e6
+            for i, name in enumerate(names[columns]):
+                out[name + suffix] = [float(v) for v in values[:, i]]
+        out["cpu"] = out.pop("total_cpu")
         out["jitter"] = [float(v) for v in np.percentile(np.abs(self.jitter[:n]), q) / 1e6]
-        out["cpu"] = [float(v) for v in np.percentile(self.cpu[:n], q) / 1e6]
         out["preempted_fraction"] = [float(self.preempted[:n].mean())]
         return out
 
