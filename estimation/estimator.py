@@ -310,7 +310,8 @@ class PoseEstimator:
         self.model = None
         if c.prediction == "vehicle":
             if vehicle is None:
-                raise ValueError("estimator.prediction 'vehicle' needs the vehicle: PoseEstimator(config, vehicle)")
+                raise ValueError("estimator.prediction 'vehicle' needs the vehicle: "
+                                 "PoseEstimator(config, vehicle)")
             from estimation.model_prediction import ModelPrediction
 
             self.model = ModelPrediction(vehicle, c.model_step_s)
@@ -428,7 +429,8 @@ class PoseEstimator:
             self._restart(t, measured_pos, measured_quat, prior)
             return
         p_pos, p_att = self.position_model.predicted(dt), self.attitude_model.predicted(dt)
-        ex, ey, ez = measured_pos[0] - prior.pos[0], measured_pos[1] - prior.pos[1], measured_pos[2] - prior.pos[2]
+        (x, y, z), (mx, my, mz) = prior.pos, measured_pos
+        ex, ey, ez = mx - x, my - y, mz - z
         e_att = _log_of_difference(prior.quat, measured_quat)
         c = self.config
         gate_pos = max(c.gate_sigmas ** 2 * (p_pos[0] + self.position_model.r), c.gate_position_m ** 2)

@@ -204,6 +204,11 @@ class MocapConfig:
     latency_s: float = param(0.0, **NON_NEGATIVE, unit="s",
                              doc="known fixed delay from exposure to the sender's timestamp, added to "
                                  "the prediction")
+    clock: str = param("learn", choices=("learn", "shared"),
+                       doc="'learn': the sender's clock is not ours, its offset is learnt as the least "
+                           "delay (a constant transport delay is part of it); 'shared': the sender stamps "
+                           "with the runtime's clock (SITL, PTP-synchronised hosts), so the whole delay "
+                           "is seen and predicted over")
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,10 @@ offset, so no sequence of poses walks it away. The pose's measurement time in ou
 is its source time plus that offset minus the configured fixed latency
 (`t_measured_s`), which is what the estimator predicts from. A sender whose clock steps
 (another host, a clock reset) is rejected as `stale` or `future` until the runtime
-restarts.
+restarts. The least delay is part of the learnt offset, so a constant transport delay
+is not seen; with `mocap.clock: shared` (the sender stamps with the runtime's clock: SITL,
+PTP-synchronised hosts) the offset is 0, the whole delay is seen and the estimator
+predicts over it; `stale` and `future` then bound the delay itself.
 """
 
 from __future__ import annotations
@@ -127,6 +130,8 @@ class PoseValidator:
         self._jitter = np.zeros(LATENCY_WINDOW)
         self._delay = np.zeros(LATENCY_WINDOW)
         self._count = 0
+        self._shared = self.config.clock == "shared"
+        """The sender's clock is ours: the offset stays 0."""
 
     @property
     def rejected_total(self) -> int:
@@ -140,8 +145,14 @@ class PoseValidator:
             self.rejected[exc.reason] += 1
             return None
         if self.last is None:
-            self._t0_ns, self._first_offset_s = sample.t_source_ns, sample.t_receive_s
-            self._first_receive_s = self._offset_s = sample.t_receive_s
+            reason = self._clock_reason(sample) if self._shared else None
+            if reason is not None:              # a shared clock judges the first pose too
+                self.rejected[reason] += 1
+                return None
+            self._first_receive_s = sample.t_receive_s
+            if not self._shared:
+                self._t0_ns, self._first_offset_s = sample.t_source_ns, sample.t_receive_s
+                self._offset_s = sample.t_receive_s
             return self._accept(sample, reseat=True)
         reason = self._reason(sample)
         if reason is None:
@@ -156,19 +167,26 @@ class PoseValidator:
         return None
 
     def _reason(self, sample: PoseSample) -> str | None:
-        last, cfg = self.last, self.config
+        last = self.last
         if sample.frame == last.frame or sample.t_source_ns == last.t_source_ns:
             return DUPLICATE
-        offset = self._sample_offset(sample)
-        if offset > self._offset_s + self.max_age_s:
-            return STALE
-        drift = CLOCK_DRIFT * max(sample.t_receive_s - self._first_receive_s, 0.0)
-        if offset < max(self._offset_s, self._first_offset_s - drift) - cfg.future_tolerance_s:
-            return FUTURE
+        clock = self._clock_reason(sample)
+        if clock is not None:
+            return clock
         if sample.frame < last.frame or sample.t_source_ns < last.t_source_ns:
             return OUT_OF_ORDER
         if not self._plausible(last.position, sample.position, sample.t_source_ns - last.t_source_ns):
             return JUMP
+        return None
+
+    def _clock_reason(self, sample: PoseSample) -> str | None:
+        """STALE or FUTURE against the stream's clock estimate, or None."""
+        offset = self._sample_offset(sample)
+        if offset > self._offset_s + self.max_age_s:
+            return STALE
+        drift = CLOCK_DRIFT * max(sample.t_receive_s - self._first_receive_s, 0.0)
+        if offset < max(self._offset_s, self._first_offset_s - drift) - self.config.future_tolerance_s:
+            return FUTURE
         return None
 
     def _plausible(self, a: np.ndarray, b: np.ndarray, dt_ns: int) -> bool:
@@ -194,7 +212,7 @@ class PoseValidator:
     def _accept(self, sample: PoseSample, reseat: bool) -> PoseSample:
         if not reseat:
             self.dropped_frames += sample.frame - self.last.frame - 1
-        if self.last is not None:                # the clock passed the checks: track its least delay
+        if self.last is not None and not self._shared:  # the clock passed the checks: track its least delay
             risen = self._offset_s + CLOCK_DRIFT * max(sample.t_receive_s - self._last_receive_s, 0.0)
             self._offset_s = min(risen, self._sample_offset(sample))
         self._last_receive_s = sample.t_receive_s

@@ -231,6 +231,21 @@ def test_the_clock_offset_cancels_jitter_and_measurement_times_are_in_the_runtim
     assert latency["delay_p50_s"] == pytest.approx(-1000.0, abs=0.01)
 
 
+def test_a_shared_clock_sees_a_constant_delay_that_a_learnt_offset_takes_for_the_clock():
+    """50 ms on the way for every frame; the sender stamps with our clock (SITL, PTP)."""
+    measured = {}
+    for clock in ("learn", "shared"):
+        validator = PoseValidator(MocapConfig(clock=clock))
+        samples = [validator.update(pose(k, t0_ns=0), 0.01 * k + 0.05) for k in range(100)]
+        measured[clock] = np.array([s.t_measured_s for s in samples]) - 0.01 * np.arange(100)
+    np.testing.assert_allclose(measured["shared"], 0.0, atol=1e-9)       # measured when it was stamped
+    np.testing.assert_allclose(measured["learn"], 0.05, atol=1e-9)       # the delay is the offset's
+    validator = PoseValidator(MocapConfig(clock="shared", future_tolerance_s=0.5), max_age_s=0.5)
+    assert validator.update(pose(0, t0_ns=0), 0.6) is None and validator.rejected["stale"] == 1  # first too
+    assert validator.update(pose(1, t0_ns=0), 0.4) is not None
+    assert validator.update(pose(200, t0_ns=0), 1.0) is None and validator.rejected["future"] == 1
+
+
 @pytest.mark.parametrize("payload", [None, "pose", 68, [0] * 68, object(), np.zeros(68, np.uint8)])
 def test_a_payload_that_is_not_bytes_is_rejected_as_type(payload):
     validator = PoseValidator()
