@@ -69,24 +69,27 @@ def render(data: dict) -> str:
     return re.sub(r"\{\{(\w+)\}\}", lambda m: parts[m[1]], template)     # one pass: no part is re-read
 
 
-def check_out(out: str | Path, inputs: Sequence[str | Path]) -> Path:
-    """The page's path, refused (ValueError naming it) when it is a folder or one of the inputs."""
+def check_out(out: str | Path, logs: Sequence[str | Path], keep: Sequence[str | Path] = ()) -> Path:
+    """The page's path, refused (ValueError naming it) when it is a folder, one of the logs or
+    their sidecars, or a file of `keep`."""
     out = Path(out)
     if out.is_dir():
         raise ValueError(f"{out}: is a folder; give the page's file name (e.g. {out / 'flight.html'})")
     try:
-        check_not_overwriting([out], [q for p in inputs for q in (Path(p), sidecar_path(p))])
+        check_not_overwriting([out], [q for p in logs for q in (Path(p), sidecar_path(p))] + list(keep))
     except FlightLogError as exc:
         raise ValueError(str(exc)) from None
     return out
 
 
-def write_page(out: str | Path, paths: Sequence[str | Path], config: ViewConfig = ViewConfig()) -> Path:
-    """Read the logs at `paths` and write their page to `out` (atomically); returns `out`."""
+def write_page(out: str | Path, paths: Sequence[str | Path], config: ViewConfig = ViewConfig(),
+               keep: Sequence[str | Path] = ()) -> Path:
+    """Read the logs at `paths` and write their page to `out` (atomically); returns `out`.
+    `out` must be none of the logs, their sidecars and truths, nor a file of `keep`."""
     if config.max_points < 2:
         raise ValueError(f"max_points {config.max_points}: a line needs at least 2 points")
     flights = read_flights(paths)
-    out = check_out(out, [*paths, *(f.truth.path for f in flights if f.truth is not None)])
+    out = check_out(out, [*paths, *(f.truth.path for f in flights if f.truth is not None)], keep)
     title = config.title or ", ".join(f.name for f in flights)
     text = render(payload(flights, config.max_points, title))
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -41,9 +41,11 @@ from discrepancy.holdout import score_holdout
 from discrepancy.progress import Progress
 from discrepancy.report import check_out, write
 from discrepancy.tracks import make_tracks
+from flightview.page import check_out as check_page
 from sim.dynamics import Model
 from sim.flightlog import read_log, same_file, sidecar_path
 from sim.vehicle import load_vehicle
+from tools.view_cmd import add_skip_option, write_beside
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "nominal and the extended vehicle are compared (report.json 'test'); "
                              "repeat for several")
     parser.add_argument("--no-plots", action="store_true", help="skip the residual plots (faster)")
+    add_skip_option(parser, "DIR/flight.html of the logs")
     parser.add_argument("--block", type=float, default=defaults.block_s, metavar="S",
                         help=f"length of the held-out time blocks of one log (default: {defaults.block_s:g})")
     parser.add_argument("--min-gain", type=float, default=defaults.selection.min_gain, metavar="G",
@@ -97,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
     check_logs(args.logs, args.test)
     inputs = [args.vehicle] + [q for p in args.logs + args.test for q in (p, sidecar_path(p))]
     check_out(args.out, inputs)
+    if not args.no_view:
+        check_page(Path(args.out) / "flight.html", args.logs + args.test)
     vehicle = load_vehicle(args.vehicle)
     logs = [read_log(path) for path in args.logs]
     tests = [read_log(path) for path in args.test]
@@ -116,6 +121,9 @@ def run(args: argparse.Namespace) -> int:
         from discrepancy.plots import plot
         progress("plots")
         paths.update({p.stem: p for p in plot(analysis, Path(args.out))})
+    if not args.no_view:
+        write_beside(Path(args.out) / "flight.html", args.logs + args.test,
+                     f"discrepancy: {len(args.logs) + len(args.test)} flight(s)")
     w = analysis.winner
     print(f"cause: {analysis.cause}" + (f" {w.params}, held-out gain {w.verdict.gain:.1%}" if w else "")
           + (f" — {', '.join(w.at_bound)} at the search bound: a proxy, not a measurement"

@@ -17,6 +17,7 @@ import argparse
 
 from sim.importers import ImportedFlight
 from sim.vehicle import bundled_vehicle, load_vehicle
+from tools.view_cmd import add_skip_option, write_beside
 
 FORMATS = ("nanobench", "ulog")
 
@@ -40,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--outputs", default="auto", metavar="auto|pwm|normalised",
                         help="ulog: unit of actuator_outputs: pwm (µs, 1000..2000), normalised (0..1), "
                              "or auto (pwm when the values exceed 10, default)")
+    add_skip_option(parser, "LOG.html beside the log")
 
 
 def floor_height(text: str) -> float | None:
@@ -74,4 +76,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"  dropped {count} row(s): {reason}")
     optional = side.get("optional_columns") or []
     print(f"  optional columns: {', '.join(optional) if optional else 'none'}")
+    if not args.no_view:
+        write_beside(path.with_suffix(".html"), [path], f"{args.input} ({args.format})", keep=[args.input])
     return 0

@@ -20,6 +20,7 @@ from sim.dynamics import Model
 from sim.flight import MocapNoise, fly, save_flight
 from sim.trajectories import TRAJECTORIES, get_trajectory
 from sim.vehicle import load_vehicle
+from tools.view_cmd import add_skip_option, write_beside
 
 MAX_TICKS = 1_000_000
 """The most control periods of one flight (about 5 minutes of simulation, 250 MB of arrays)."""
@@ -55,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"RK4 sub-steps per control period, 1 to {MAX_SUBSTEPS}, and at most "
                              f"{MAX_RK4_STEPS:,} in the flight (default: 1)")
     parser.add_argument("--plot", metavar="PNG", help="also write a plot of the flight")
+    add_skip_option(parser, "LOG.html beside the log")
 
 
 def print_errors(flight) -> None:
@@ -105,8 +107,10 @@ def run(args: argparse.Namespace) -> int:
                        {"pid_config": asdict(controller.config)})
     print(f"{vehicle.name} on {args.trajectory} with {args.controller}: log written to {path}")
     print_errors(flight)
+    title = f"{vehicle.name}: {args.trajectory}, {args.controller}"
+    if not args.no_view:
+        write_beside(path.with_suffix(".html"), [path], title, keep=[args.plot] if args.plot else [])
     if args.plot:
         from sim.plots import plot_flight
-        title = f"{vehicle.name}: {args.trajectory}, {args.controller}"
         print(f"plot written to {plot_flight(flight, args.plot, title=title)}")
     return 0 if flight.completed else 1

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from sitl.launch import DEFAULT_CONFIG, DEFAULT_POLICY, DEFAULT_VEHICLE, fly
 from sitl.simulator import SCENARIOS
+from tools.view_cmd import add_skip_option, write_beside
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=900.0, metavar="S",
                         help="wall-clock limit of the whole run (default 900 s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+    add_skip_option(parser, "DIR/flight.html")
 
 
 
@@ -96,5 +98,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"quad sitl: {exc}", file=sys.stderr)
         return 1
     print_report(report)
+    if not args.no_view:
+        write_beside(Path(args.out) / "flight.html", [report["flight_log"]],
+                     f"SITL {report['scenario']} ({report['controller']})")
     print(f"wrote {Path(args.out) / 'report.json'}")
     return 0 if report["completed"] else 1

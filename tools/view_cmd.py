@@ -16,6 +16,7 @@ example:
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 from flightview.page import ViewConfig, write_page
@@ -37,9 +38,11 @@ def add_skip_option(parser: argparse.ArgumentParser, where: str) -> None:
                         help=f"do not write the interactive flight page {where} (see quad view)")
 
 
-def write_beside(out: str | Path, logs: list[str | Path], title: str) -> Path:
-    """The flight page of a command's logs, written to `out`; prints where it went."""
-    path = write_page(out, logs, ViewConfig(title=title))
+def write_beside(out: str | Path, logs: list[str | Path], title: str,
+                 keep: Sequence[str | Path] = ()) -> Path:
+    """The flight page of a command's logs, written to `out` (never over a log or a file in
+    `keep`); prints where it went."""
+    path = write_page(out, logs, ViewConfig(title=title), keep=keep)
     print(f"flight page written to {path}")
     return path
 
