@@ -6,6 +6,7 @@ message always reads `FILE: KEY = VALUE: REASON`.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from collections.abc import Iterable, Mapping
@@ -25,12 +26,15 @@ class ConfigError(ValueError):
 
 def check_keys(data: Mapping[str, Any], allowed: Iterable[str], required: Iterable[str],
                source: str, prefix: str = "") -> None:
-    """Reject unknown keys and missing required keys, naming the first offender."""
+    """Reject unknown keys and missing required keys, naming the first offender (an unknown
+    key with the nearest allowed ones, difflib's "did you mean")."""
     allowed = tuple(allowed)
     for key in data:
         if key not in allowed:
+            near = difflib.get_close_matches(str(key), allowed, n=3, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(map(repr, near))}?" if near else ""
             raise ConfigError(source, prefix + str(key), data[key],
-                              f"unknown key (allowed: {', '.join(allowed)})")
+                              f"unknown key (allowed: {', '.join(allowed)}){hint}")
     for key in required:
         if key not in data:
             raise ConfigError(source, prefix + key, None, "missing required key")

@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sysid": ("tools.sysid_cmd", "system identification: testbench fit, inertia, flight-log fit"),
     "motors": ("tools.motors_cmd", "motor test: spin motors through a driver, one at a time"),
     "train": ("tools.train_cmd", "train a TD3/DDPG policy on the hover or position task"),
+    "sweep": ("tools.sweep_cmd", "sweep training options and seeds on Ray Tune (ASHA early stopping)"),
     "evaluate": ("tools.evaluate_cmd", "evaluate a policy with the thesis' protocol"),
     "export-policy": ("tools.export_policy_cmd", "export a training checkpoint to an ONNX actor"),
     "sitl": ("tools.sitl_cmd", "software in the loop: fly the flight runtime against the simulator process"),

@@ -180,7 +180,9 @@ class Monitor:
     TensorBoard logs (into `tensorboard`, a folder, unless None) and a stop request (Ctrl-C,
     or a validation that meets the target when `until_target`) honoured at the next step.
     After each periodic checkpoint (and its validation) it calls `on_checkpoint(loop)`, if
-    set: training.run saves the resumable state there."""
+    set: training.run saves the resumable state there. After each validation it calls
+    `on_validation(row, checkpoint, episode_returns)`, if set: training.sweep reports the
+    round to Ray Tune there."""
 
     def __init__(self, config: td3.TD3Config, out: Path, metadata: dict[str, Any], every: int,
                  show: bool | None, validate: bool = False, until_target: bool = False,
@@ -192,6 +194,8 @@ class Monitor:
         self.board = None if tensorboard is None else TensorBoard(tensorboard, start_steps=start,
                                                                    episodes=episodes)
         self.on_checkpoint: Callable[[td3.Loop], None] | None = None
+        self.on_validation: Callable[[dict[str, Any], Path, list[float]], None] | None = None
+        self.returns: list[float] = []
         self.stop = False
         if resumed is not None:
             self.restore(out, resumed.state)
@@ -227,13 +231,14 @@ class Monitor:
         return None if self.judge is None else self.judge.validation
 
     def __call__(self, progress: td3.Progress) -> bool:
+        self.returns = progress.episode_returns
         self.bar(progress)
         if self.board is not None:
             self.board(progress)
         path = self.saver(progress)
         if path is not None and self.judge is not None:
             self.stop = self.judge(path, progress.env_steps) or self.stop
-            self.log_validation()
+            self.log_validation(path)
         if path is not None and self.on_checkpoint is not None and progress.loop is not None:
             self.on_checkpoint(progress.loop)
         return self.stop
@@ -241,13 +246,16 @@ class Monitor:
     def validate(self, checkpoint: Path, env_steps: int) -> str:
         """Validate a checkpoint outside the schedule (the final state); the line to show."""
         text = self.validation.add(checkpoint, env_steps)
-        self.log_validation()
+        self.log_validation(checkpoint)
         return text
 
-    def log_validation(self) -> None:
+    def log_validation(self, checkpoint: Path) -> None:
+        """The last validation (of `checkpoint`) to TensorBoard and `on_validation`."""
+        row = self.validation.rows[-1]
         if self.board is not None:
-            row = self.validation.rows[-1]
             self.board.validation(row, row["env_steps"])
+        if self.on_validation is not None:
+            self.on_validation(row, checkpoint, self.returns)
 
     def close(self) -> None:
         self.bar.close()

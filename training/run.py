@@ -37,6 +37,7 @@ import json
 import math
 import platform
 import shlex
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -523,14 +524,17 @@ def write_final(out: Path, result: td3.TrainResult, metadata: dict[str, Any],
     return final, actor, best
 
 
-def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = False) -> RunResult:
-    """Train as `options` say and write every file of the module docstring into `out`."""
+def run_training(options: RunOptions, out: str | Path, *, overwrite: bool = False,
+                 on_validation: Callable[[dict[str, Any], Path, list[float]], None] | None = None
+                 ) -> RunResult:
+    """Train as `options` say and write every file of the module docstring into `out`;
+    `on_validation(row, checkpoint, episode_returns)` after each validation (Monitor)."""
     out = Path(out)
     env, config, metadata = build(options)
     prepare_out(out, overwrite)
     write_config(options, config, metadata, out)
     loop = td3.start(config, env, mirror_maps(config, metadata), options.init_from)
-    return train_and_write(options, out, loop, metadata)
+    return train_and_write(options, out, loop, metadata, on_validation=on_validation)
 
 
 def write_config(options: RunOptions, config: td3.TD3Config, metadata: dict[str, Any], out: Path) -> None:
@@ -541,7 +545,9 @@ def write_config(options: RunOptions, config: td3.TD3Config, metadata: dict[str,
 
 
 def train_and_write(options: RunOptions, out: Path, loop: td3.Loop, metadata: dict[str, Any],
-                    resumed: Resumed | None = None, resumed_at: tuple[int, ...] = ()) -> RunResult:
+                    resumed: Resumed | None = None, resumed_at: tuple[int, ...] = (),
+                    on_validation: Callable[[dict[str, Any], Path, list[float]], None] | None = None
+                    ) -> RunResult:
     """Run `loop` to its end (or a stop request), then write final.pt, actor.onnx, resume.pt,
     the CSVs, the plots and summary.json; `resumed_at`: the steps where earlier sessions stopped."""
     config = loop.config
@@ -549,6 +555,7 @@ def train_and_write(options: RunOptions, out: Path, loop: td3.Loop, metadata: di
                       options.until_target, None if options.tensorboard is False else out / "tensorboard",
                       resumed)
     monitor.on_checkpoint = lambda at: save_resume(out, at, options, metadata, monitor, resumed_at)
+    monitor.on_validation = on_validation
     try:
         with stop_on_interrupt(monitor):
             result = td3.run(loop, monitor)

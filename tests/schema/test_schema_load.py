@@ -96,6 +96,14 @@ def test_a_bad_value_is_a_config_error_naming_the_file_the_key_and_the_value(cha
     assert str(info.value).startswith(f"f.yaml: {key} = ") and reason in str(info.value)
 
 
+def test_an_unknown_key_names_the_nearest_allowed_ones():
+    with pytest.raises(ConfigError, match=r"marign_m = 1: unknown key \(allowed: .*\); did you mean 'margin_m'\?$"):
+        load(Outer, {"name": "n", "marign_m": 1}, "f.yaml")
+    with pytest.raises(ConfigError) as info:
+        load(Outer, {"name": "n", "zzz": 1}, "f.yaml")
+    assert "did you mean" not in str(info.value)
+
+
 def test_a_missing_required_key_and_a_non_mapping_are_named():
     with pytest.raises(ConfigError, match=r"^f: name: missing required key$"):
         load(Outer, {}, "f")
