@@ -90,6 +90,8 @@ def _cpu_affinity(value: Any) -> tuple[int, ...]:
 
 
 class FailsafeAction(enum.Enum):
+    LAND = "land"
+    """A flown landing (firmware_py.landing): level, sink rate limited, motors off at touchdown."""
     DESCEND = "descend"
     """A fixed thrust (a fraction of hover) for a set time, then motors off."""
     CUT = "cut"
@@ -175,12 +177,43 @@ class Geofence:
 
 @dataclass(frozen=True)
 class FailsafeConfig:
-    """What the supervisor does when the pose stays lost past failsafe_timeout_s."""
+    """What the supervisor does when the pose stays lost past failsafe_timeout_s, and how the
+    runtime lands (a `disarm` in flight and a silent ground station land whatever the action)."""
 
-    action: FailsafeAction = param(FailsafeAction.DESCEND, doc="descend or cut")
+    action: FailsafeAction = param(FailsafeAction.LAND, doc="land, descend or cut")
     thrust_fraction: float = param(0.9, **POSITIVE, high=1.5,
                                    doc="descend: each motor's thrust as a fraction of the hover thrust")
     seconds: float = param(3.0, **NON_NEGATIVE, unit="s", doc="descend: how long before the motors go off")
+    descent_rate_mps: float = param(0.7, **POSITIVE, high=2.0, unit="m/s",
+                                    doc="landing: the sink rate flown down to the floor (PX4's "
+                                        "MPC_LAND_SPEED); a blind landing drifts with its time")
+    max_tilt_rad: float = param(0.35, **POSITIVE, high=1.0, unit="rad",
+                                doc="landing: the largest tilt the landing commands (braking, holding)")
+    touchdown_s: float = param(1.0, **NON_NEGATIVE, unit="s",
+                               doc="landing without a pose: motors off once the predicted state has "
+                                   "rested on the floor this long")
+    land_timeout_s: float = param(15.0, **POSITIVE, unit="s",
+                                  doc="landing: motors off after this long whatever else is known")
+    resume_after_s: float | None = param(0.5, **NON_NEGATIVE, unit="s",
+                                         doc="a pose-loss failsafe resumes the flight once the pose has "
+                                             "been back this long; null: the landing always completes")
+
+
+@dataclass(frozen=True)
+class TumbleConfig:
+    """Tumble detection as the Crazyflie supervisor does it (isTumbledCheck in
+    bitcraze/crazyflie-firmware src/modules/src/supervisor.c, defaults from
+    src/platform/interface/platform_defaults.h): tilted beyond 60° for 1 s, or upside down
+    (body z below −0.2 g of the vertical: 101.5° of tilt) for 0.1 s, turns the motors off.
+    The Crazyflie reads the accelerometer; here the tilt is the angle between the body's z
+    axis and the vertical, from fresh poses."""
+
+    tilt_rad: float = param(math.pi / 3, **POSITIVE, high=math.pi, unit="rad",
+                            doc="a tilt beyond this for tilt_s is a tumble")
+    tilt_s: float = param(1.0, **NON_NEGATIVE, unit="s", doc="how long the tilt may last")
+    upside_down_rad: float = param(math.acos(-0.2), **POSITIVE, high=math.pi, unit="rad",
+                                   doc="a tilt beyond this for upside_down_s is a tumble (upside down)")
+    upside_down_s: float = param(0.1, **NON_NEGATIVE, unit="s", doc="how long upside down may last")
 
 
 @dataclass(frozen=True)
@@ -229,6 +262,11 @@ class RuntimeConfig:
     failsafe_timeout_s: float = param(0.5, **POSITIVE, unit="s",
                                       doc="after this without a pose, take the failsafe action")
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    tumble: TumbleConfig = field(default_factory=TumbleConfig)
+    ground_timeout_s: float | None = param(10.0, **POSITIVE, unit="s",
+                                           doc="flying this long without a command, setpoint or heartbeat "
+                                               "from the ground station lands (PX4's COM_DL_LOSS_T); "
+                                               "null: never")
     attitude_limit_rad: float = param(1.2, **POSITIVE, high=math.pi, unit="rad",
                                       doc="|roll| or |pitch| beyond this terminates the flight")
     arm_level_limit_rad: float = param(0.2, **POSITIVE, high=math.pi / 2, unit="rad",
@@ -386,11 +424,15 @@ def _check_sections(config: RuntimeConfig, data: Mapping, source: str) -> None:
     if config.zenoh.tls is None and "allow" in raw_zenoh:
         raise ConfigError(source, "zenoh.allow", raw_zenoh["allow"],
                           "names certificate common names, which needs zenoh.tls")
-    if config.failsafe.action is FailsafeAction.CUT:
+    if config.failsafe.action is not FailsafeAction.DESCEND:
         for key in ("thrust_fraction", "seconds"):
             if key in (data.get("failsafe") or {}):
                 raise ConfigError(source, f"failsafe.{key}", data["failsafe"][key],
-                                  "means nothing with action: cut")
+                                  f"means nothing with action: {config.failsafe.action.value} "
+                                  "(descend only)")
+    if config.tumble.upside_down_rad <= config.tumble.tilt_rad:
+        raise ConfigError(source, "tumble.upside_down_rad", config.tumble.upside_down_rad,
+                          f"must be above tumble.tilt_rad ({config.tumble.tilt_rad})")
 
 
 def _check_consistency(config: RuntimeConfig, data: Mapping, source: str) -> None:

@@ -5,7 +5,9 @@ Per tick, in this order, each stage timed in wall and thread CPU time into `Tick
   pose        take the newest pose payload from the link, validate it (`PoseValidator`)
   estimate    `PoseEstimator.update(sample | None, t_tick)`: predicted to the tick time
   supervise   commands (Zenoh and MAVLink) and `Supervisor.update(...)`: mode, run the policy
-              or an override, transitions
+              or an override, transitions (it is told the command in force, for its landing's
+              prediction, and whether the ground station spoke: a command, a new setpoint or
+              a heartbeat)
   observe     the controller builds its input (observation in the policy's layout, or the
               PID's state vector) from the estimate and the target
   policy      the controller's output: rotor speeds [rad/s] (only when the supervisor runs it)
@@ -41,6 +43,8 @@ from wire.messages import Command, pose_frame
 
 STAGES = ("pose", "estimate", "supervise", "observe", "policy", "write", "handoff")
 POSE, ESTIMATE, SUPERVISE, OBSERVE, POLICY, WRITE, HANDOFF = range(len(STAGES))
+GROUND_HEARTBEAT = "ground heartbeat"
+"""In `extra_commands`: the ground station is there (a MAVLink HEARTBEAT); nothing to do."""
 MODE_INDEX = {mode: i for i, mode in enumerate(Mode)}
 """A mode's number in the log's `mode` column and in MAVLink's custom_mode."""
 
@@ -136,10 +140,11 @@ class FlightLoop:
         self.estimate = estimate
         timer.mark(ESTIMATE)
         commands = self.link.take_commands()
+        heard = bool(commands) or bool(self.extra_commands)
         if self.extra_commands:
             commands = self._take_extra(commands)
-        self._follow_setpoint()
-        decision = self.supervisor.update(t, estimate, commands)
+        heard = self._follow_setpoint() or heard
+        decision = self.supervisor.update(t, estimate, commands, motors=self.omega, ground_heard=heard)
         self.decision = decision
         timer.mark(SUPERVISE)
         controller = self.controller
@@ -185,7 +190,7 @@ class FlightLoop:
             command = extra.popleft()
             if isinstance(command, Command):
                 commands.append(command)
-            else:
+            elif command is not GROUND_HEARTBEAT:
                 self._take_setpoint(command)
         return commands
 
@@ -234,11 +239,14 @@ class FlightLoop:
             return
         self.target[0], self.target[1], self.target[2] = x, y, z
 
-    def _follow_setpoint(self) -> None:
+    def _follow_setpoint(self) -> bool:
+        """Take the link's setpoint if it is a new one; whether it was."""
         setpoint = self.link.latest_setpoint()
         if setpoint is not None and setpoint is not self._setpoint_seen:
             self._setpoint_seen = setpoint
             self._take_setpoint(setpoint.position_ned)
+            return True
+        return False
 
     def _transitions(self, decision) -> None:
         for transition in decision.transitions:

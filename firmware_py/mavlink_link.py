@@ -13,8 +13,9 @@ One background thread owns the connection; the control loop only hands over data
 - The thread parses what arrives: COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (param1 1 arm, 0
   disarm) and MAV_CMD_DO_FLIGHTTERMINATION (param1 1), answered with COMMAND_ACK (ACCEPTED when
   queued for the supervisor, UNSUPPORTED or DENIED otherwise), and SET_POSITION_TARGET_LOCAL_NED
-  in MAV_FRAME_LOCAL_NED with its position used. Messages for another system are ignored,
-  anything malformed counted. `poll()` returns what arrived since the last call, without I/O.
+  in MAV_FRAME_LOCAL_NED with its position used, and a ground station's HEARTBEAT (MAV_TYPE_GCS:
+  it is there, for the runtime's ground-silence rule). Messages for another system are ignored,
+  anything malformed counted. `poll()` and `take_heartbeat()` return what arrived since the last call, without I/O.
 
 The link always speaks MAVLink 2: MAVLINK20 is set before pymavlink picks its dialect, and
 the connection never falls back to version 1 because of the first byte a peer sends.
@@ -127,6 +128,16 @@ class ReceivedSetpoint:
     """The sender's MAVLink system and component id."""
 
 
+@dataclass(frozen=True)
+class ReceivedHeartbeat:
+    """A ground station's HEARTBEAT (MAV_TYPE_GCS): it is there."""
+
+    t_receive: float
+    """time.monotonic() when it arrived."""
+    source: tuple[int, int] = (0, 0)
+    """The sender's MAVLink system and component id."""
+
+
 @dataclass
 class MavlinkCounters:
     """What the link sent, received and refused since it opened."""
@@ -135,6 +146,8 @@ class MavlinkCounters:
     received: int = 0
     commands: int = 0
     setpoints: int = 0
+    heartbeats: int = 0
+    """Ground-station HEARTBEATs."""
     rejected: int = 0
     """Malformed or unsupported commands and setpoints (answered UNSUPPORTED/DENIED)."""
     ignored: int = 0
@@ -179,6 +192,7 @@ class MavlinkLink:
         self._outbox_lock = threading.Lock()
         self._inbox = CommandInbox(inbox_size)
         self._setpoint: ReceivedSetpoint | None = None
+        self._heartbeat: ReceivedHeartbeat | None = None
         self._setpoint_lock = threading.Lock()
         self._text_id = 0
         sent = dict.fromkeys([*DEFAULT_RATES_HZ, "STATUSTEXT", "COMMAND_ACK"], 0)
@@ -204,6 +218,12 @@ class MavlinkLink:
         with self._setpoint_lock:
             setpoint, self._setpoint = self._setpoint, None
         return commands + [setpoint] if setpoint is not None else commands
+
+    def take_heartbeat(self) -> ReceivedHeartbeat | None:
+        """The newest ground-station HEARTBEAT since the last call, or None."""
+        with self._setpoint_lock:
+            heartbeat, self._heartbeat = self._heartbeat, None
+        return heartbeat
 
     def close(self) -> None:
         """Send what is queued, stop the thread, close the connection."""
@@ -338,6 +358,12 @@ class MavlinkLink:
             self._handle_command(message)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED" and self._for_us(message):
             self._handle_setpoint(message)
+        elif kind == "HEARTBEAT" and message.type == mavlink.MAV_TYPE_GCS:
+            self.counters.heartbeats += 1
+            source = (message.get_srcSystem(), message.get_srcComponent())
+            heartbeat = ReceivedHeartbeat(self._clock(), source)
+            with self._setpoint_lock:
+                self._heartbeat = heartbeat
 
     def _handle_command(self, message) -> None:
         source = (message.get_srcSystem(), message.get_srcComponent())

@@ -37,7 +37,7 @@ from estimation.estimator import EstimatorConfig, PoseEstimator, StateEstimate
 from firmware_py import notify
 from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
 from firmware_py.logwriter import BackgroundLogWriter
-from firmware_py.loop import LOG_COLUMNS, FlightLoop
+from firmware_py.loop import GROUND_HEARTBEAT, LOG_COLUMNS, FlightLoop
 from firmware_py.pose import PoseValidator
 from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler
 from firmware_py.supervisor import Mode, Supervisor, check_policy_matches
@@ -53,13 +53,6 @@ log = logging.getLogger("flight-runtime")
 PID = "pid"
 """`policy: pid` in runtime.yaml: fly the PID baseline instead of an ONNX policy."""
 PID_PERIOD_S = 0.02
-PID_ATTITUDE_OMEGA, PID_YAW_OMEGA = 6.0, 1.0
-"""Roll/pitch and yaw natural frequencies of `policy: pid` [rad/s]. The simulator's PID (12 and
-3 rad/s) is tuned on true rates. Fed with rates estimated from 50 Hz poses with 0.2° noise,
-12 rad/s oscillates and falls, and the yaw derivative turns the noise of r into ±300 rad/s of
-motor chatter (yaw torque comes from thrust differences through cτ/ct ≈ 3 mm). At 6 and
-1 rad/s square_z's steady-state errors stay within 5 mm offline (sim dynamics, this
-estimator, σ 0.5 mm and 0.2°)."""
 
 
 # --- the controller slot ---------------------------------------------------------------------
@@ -115,9 +108,7 @@ class PidController:
         from sim.controllers.pid import PIDConfig, PIDController
 
         self.name = "pid"
-        gains = PIDConfig(period_s=control_period_s, attitude_omega=PID_ATTITUDE_OMEGA,
-                          yaw_omega=PID_YAW_OMEGA)
-        self.pid = PIDController(vehicle, gains)
+        self.pid = PIDController(vehicle, PIDConfig.on_estimate(control_period_s))
         self.low, self.high = float(vehicle.actuator.min), float(vehicle.actuator.max)
         self.state = np.zeros((1, 13))
         self.target = np.zeros((1, 3))
@@ -272,6 +263,8 @@ class Runtime:
                     self.mavlink.send_telemetry(self._mavlink_snapshot(status))
                     for command in self.mavlink.poll():
                         self.loop.extra_commands.append(_mavlink_command(command))
+                    if self.mavlink.take_heartbeat() is not None:
+                        self.loop.extra_commands.append(GROUND_HEARTBEAT)
             except Exception:                          # telemetry must never take the loop down
                 log.exception("telemetry")
             next_t += period

@@ -67,8 +67,10 @@ import numpy as np
 
 from estimation.estimator import StateEstimate
 from firmware_py.config import FailsafeAction, RuntimeConfig
+from firmware_py.landing import LANDED_ALTITUDE_M, LANDED_SPEED_MPS, Landing
 from policy.metadata import PolicyMetadataError, PolicyMismatchError, check_expected, parse_metadata
 from policy.observation import layout_from_names
+from sim import rotations
 from sim.vehicle import Vehicle
 from wire.messages import Command
 
@@ -105,13 +107,23 @@ class Condition(enum.IntFlag):
     SPIN_UP_DONE = enum.auto()
     """spin_up_s have passed since the mode began, and time has moved on since."""
     FAILSAFE_CUT = enum.auto()
-    """The configured failsafe cuts the motors instead of descending."""
+    """The configured failsafe cuts the motors (never in a commanded landing: a `disarm` in
+    flight, a silent ground station)."""
     DESCENT_DONE = enum.auto()
-    """failsafe.seconds have passed since the mode began."""
+    """The time of the failsafe is up: failsafe.seconds of a fixed-thrust descent, or
+    failsafe.land_timeout_s of a flown landing, since the mode began."""
     LANDED = enum.auto()
     """A fresh pose within LANDED_ALTITUDE_M of the altitude armed at, slower than LANDED_SPEED_MPS."""
-    COMMANDED_LANDING = enum.auto()
-    """This FAILSAFE is the landing a `disarm` in flight asked for."""
+    TUMBLED = enum.auto()
+    """Fresh poses have shown a tilt beyond tumble.tilt_rad for tumble.tilt_s, or beyond
+    tumble.upside_down_rad for tumble.upside_down_s (the Crazyflie's rule; judged on a fresh pose)."""
+    POSE_RECOVERED = enum.auto()
+    """This FAILSAFE began for a lost pose, and the pose has been fresh for failsafe.resume_after_s
+    since (never in a commanded landing; never with resume_after_s null)."""
+    GROUND_SILENT = enum.auto()
+    """No command, setpoint or heartbeat from the ground station for ground_timeout_s."""
+    TOUCHDOWN = enum.auto()
+    """The landing's predicted state has rested on the floor for failsafe.touchdown_s."""
 
 
 class Reason(enum.Enum):
@@ -130,7 +142,11 @@ class Reason(enum.Enum):
     OUTSIDE_GEOFENCE = "outside the geofence ({bound}; at {x:.2f}, {y:.2f}, {z:.2f} m)"
     SPIN_UP_DONE = "spin-up done"
     MOTORS_CUT = "failsafe: motors cut"
-    DESCENT_DONE = "failsafe: descent of {failsafe_seconds} s done"
+    DESCENT_DONE = "failsafe: descent of {descent_s} s done"
+    TUMBLED = "tumbled: {tumble}"
+    POSE_RECOVERED = "pose back for {resume_after_s} s: flight resumed"
+    GROUND_SILENT = "ground station silent for {silent_s:.1f} s (limit {ground_timeout_s} s): landing"
+    TOUCHDOWN = "touchdown on the predicted state: motors off"
     RESET = "reset after termination"
 
 
@@ -149,6 +165,7 @@ _DISARM = Rule(_C.DISARM_COMMAND, Mode.DISARMED, _R.DISARM_COMMAND)
 _DISARM_LANDED = Rule(_C.DISARM_COMMAND | _C.LANDED, Mode.DISARMED, _R.DISARM_COMMAND)
 _DISARM_IN_FLIGHT = Rule(_C.DISARM_COMMAND, Mode.FAILSAFE, _R.DISARM_IN_FLIGHT)
 _TILT = Rule(_C.POSE_FRESH | _C.TILTED, Mode.TERMINATED, _R.TILTED)
+_TUMBLE = Rule(_C.POSE_FRESH | _C.TUMBLED, Mode.TERMINATED, _R.TUMBLED)
 
 RULES: dict[Mode, tuple[Rule, ...]] = {
     Mode.DISARMED: (
@@ -157,20 +174,23 @@ RULES: dict[Mode, tuple[Rule, ...]] = {
         Rule(_C.ARM_COMMAND, Mode.ARMED, _R.ARM_ACCEPTED),
     ),
     Mode.ARMED: (
-        _TERMINATE, _DISARM, _TILT,
+        _TERMINATE, _DISARM, _TILT, _TUMBLE,
         Rule(_C.POSE_LOST, Mode.DISARMED, _R.POSE_LOST_WHILE_ARMED),
         Rule(_C.POSE_FRESH | _C.OUTSIDE_GEOFENCE, Mode.DISARMED, _R.OUTSIDE_GEOFENCE),
         Rule(_C.SPIN_UP_DONE, Mode.FLYING, _R.SPIN_UP_DONE),
     ),
     Mode.FLYING: (
-        _TERMINATE, _DISARM_LANDED, _DISARM_IN_FLIGHT, _TILT,
+        _TERMINATE, _DISARM_LANDED, _DISARM_IN_FLIGHT, _TILT, _TUMBLE,
         Rule(_C.POSE_LOST, Mode.FAILSAFE, _R.POSE_LOST),
         Rule(_C.POSE_FRESH | _C.OUTSIDE_GEOFENCE, Mode.FAILSAFE, _R.OUTSIDE_GEOFENCE),
+        Rule(_C.GROUND_SILENT, Mode.FAILSAFE, _R.GROUND_SILENT),
     ),
     Mode.FAILSAFE: (
-        _TERMINATE, _DISARM_LANDED, _DISARM_IN_FLIGHT, _TILT,
-        Rule(_C.COMMANDED_LANDING | _C.LANDED, Mode.DISARMED, _R.LANDED),
+        _TERMINATE, _DISARM_LANDED, _DISARM_IN_FLIGHT, _TILT, _TUMBLE,
+        Rule(_C.LANDED, Mode.DISARMED, _R.LANDED),
+        Rule(_C.POSE_RECOVERED, Mode.FLYING, _R.POSE_RECOVERED),
         Rule(_C.FAILSAFE_CUT, Mode.DISARMED, _R.MOTORS_CUT),
+        Rule(_C.TOUCHDOWN, Mode.DISARMED, _R.TOUCHDOWN),
         Rule(_C.DESCENT_DONE, Mode.DISARMED, _R.DESCENT_DONE),
     ),
     Mode.TERMINATED: (
@@ -227,15 +247,12 @@ _TERMINATE_COMMAND, _DISARM_COMMAND, _ARM_COMMAND, _ARMING_BLOCKED, _RESET_REQUE
 _POSE_FRESH, _POSE_LOST, _TILTED, _OUTSIDE_GEOFENCE = (
     int(_C.POSE_FRESH), int(_C.POSE_LOST), int(_C.TILTED), int(_C.OUTSIDE_GEOFENCE))
 _SPIN_UP_DONE, _FAILSAFE_CUT, _DESCENT_DONE = int(_C.SPIN_UP_DONE), int(_C.FAILSAFE_CUT), int(_C.DESCENT_DONE)
-_LANDED, _COMMANDED_LANDING = int(_C.LANDED), int(_C.COMMANDED_LANDING)
+_LANDED, _TUMBLED, _POSE_RECOVERED = int(_C.LANDED), int(_C.TUMBLED), int(_C.POSE_RECOVERED)
+_GROUND_SILENT, _TOUCHDOWN = int(_C.GROUND_SILENT), int(_C.TOUCHDOWN)
 _COMMAND_CONDITIONS = {Command.TERMINATE: _TERMINATE_COMMAND, Command.DISARM: _DISARM_COMMAND,
                        Command.ARM: _ARM_COMMAND}
 
 
-LANDED_ALTITUDE_M = 0.05
-"""How far above the altitude it was armed at a vehicle still counts as landed [m]."""
-LANDED_SPEED_MPS = 0.2
-"""How fast a landed vehicle may still move [m/s] (mocap noise, a slide on touchdown)."""
 SAME_TICK_STOP = "a disarm or terminate in the same tick"
 """The arming refusal of an `arm` that follows a stop within one tick."""
 
@@ -352,7 +369,23 @@ class Supervisor:
         self.ground_altitude_m: float | None = None
         """The altitude h = −z of the last accepted arm: where the ground is (None before one)."""
         self._commanded_landing = False
-        """The current FAILSAFE began with a `disarm` in flight."""
+        """The current FAILSAFE is a landing asked for (a `disarm` in flight, a silent ground
+        station): never cut, never resumed."""
+        self._resumable = False
+        """The current FAILSAFE began for a lost pose (a returning pose may resume the flight)."""
+        self.landing = Landing(vehicle, control_period_s, config.failsafe)
+        """The flown landing (`firmware_py.landing`): its belief is kept while flying."""
+        self._flies_landing = False
+        """The current FAILSAFE flies `landing` (not the fixed-thrust descent)."""
+        self._fresh_since_s: float | None = None
+        """Since when every tick has had a fresh pose (None: the last tick had none)."""
+        self._tilted_since_s: float | None = None
+        self._upside_down_since_s: float | None = None
+        """Since when fresh poses have shown a tilt beyond tumble.tilt_rad / upside_down_rad."""
+        self._tilt_rad = 0.0
+        """The tilt of the last fresh pose [rad]."""
+        self.heard_s: float | None = None
+        """When the ground station was last heard (a command, setpoint or heartbeat; the arm)."""
         self._stopped_this_tick = False
         """A disarm or terminate was handled in this tick (an arm after it is refused)."""
         self.transitions: list[Transition] = []
@@ -362,6 +395,9 @@ class Supervisor:
         self._steady = {mode: (self._decision_in(mode, False), self._decision_in(mode, True))
                         for mode in Mode}
         """The Decision of a tick without transitions, per mode and `predicted`: shared, not rebuilt."""
+        self._landing_steady = (Decision(Mode.FAILSAFE, False, False, self.landing.command, ()),
+                                Decision(Mode.FAILSAFE, False, True, self.landing.command, ()))
+        """The same for a FAILSAFE that flies the landing (its override rewritten in place)."""
 
     # --- conditions (pure: inputs, state, configuration) ------------------------------------
 
@@ -424,7 +460,16 @@ class Supervisor:
                 conditions |= _OUTSIDE_GEOFENCE
             if self._landed(estimate):
                 conditions |= _LANDED
+            if self._tumbled(estimate.t_s):
+                conditions |= _TUMBLED
         return conditions
+
+    def _tumbled(self, now_s: float) -> bool:
+        """The tumble clocks (kept by `_watch`) have run out."""
+        tumble = self.config.tumble
+        tilted, upside_down = self._tilted_since_s, self._upside_down_since_s
+        return ((tilted is not None and now_s - tilted >= tumble.tilt_s)
+                or (upside_down is not None and now_s - upside_down >= tumble.upside_down_s))
 
     def _landed(self, estimate: StateEstimate) -> bool:
         ground = self.ground_altitude_m
@@ -437,14 +482,31 @@ class Supervisor:
 
     def _clock_conditions(self, now_s: float) -> int:
         """SPIN_UP_DONE and DESCENT_DONE from the time in the mode; FAILSAFE_CUT from the
-        configuration, except in a commanded landing (which holds COMMANDED_LANDING instead)."""
+        configuration, except in a commanded landing; TOUCHDOWN from the landing;
+        POSE_RECOVERED from the time the pose has been back; GROUND_SILENT from the time the
+        ground station was last heard."""
         in_mode_s = now_s - self.since_s
-        conditions = _COMMANDED_LANDING if self._commanded_landing else self._failsafe_cut
-        if in_mode_s >= self.config.spin_up_s and now_s > self.since_s:
+        config = self.config
+        conditions = 0 if self._commanded_landing else self._failsafe_cut
+        if in_mode_s >= config.spin_up_s and now_s > self.since_s:
             conditions |= _SPIN_UP_DONE
-        if in_mode_s >= self.config.failsafe.seconds:
+        if in_mode_s >= self._descent_s():
             conditions |= _DESCENT_DONE
+        if self._flies_landing and self.landing.touched_down(now_s):
+            conditions |= _TOUCHDOWN
+        resume_s, fresh_since = config.failsafe.resume_after_s, self._fresh_since_s
+        if (self._resumable and resume_s is not None and fresh_since is not None
+                and now_s - fresh_since >= resume_s):
+            conditions |= _POSE_RECOVERED
+        timeout, heard = config.ground_timeout_s, self.heard_s
+        if timeout is not None and heard is not None and now_s - heard > timeout:
+            conditions |= _GROUND_SILENT
         return conditions
+
+    def _descent_s(self) -> float:
+        """How long the current failsafe may last: the landing's bound, or the descent's time."""
+        failsafe = self.config.failsafe
+        return failsafe.land_timeout_s if self._flies_landing else failsafe.seconds
 
     def _reason_text(self, reason: Reason, estimate: StateEstimate | None, age_s: float,
                      refusal: str | None = None) -> str:
@@ -454,26 +516,76 @@ class Supervisor:
             return template
         config = self.config
         x, y, z = _position(estimate)
+        silent_s = math.nan if self.heard_s is None else estimate.t_s - self.heard_s
         return template.format(
             refusal=refusal, age_s=age_s, roll=float(estimate.euler[0]), pitch=float(estimate.euler[1]),
             attitude_limit_rad=config.attitude_limit_rad, failsafe_timeout_s=config.failsafe_timeout_s,
-            failsafe_seconds=config.failsafe.seconds, bound=config.geofence.violation(x, y, z), x=x, y=y, z=z)
+            descent_s=self._descent_s(), bound=config.geofence.violation(x, y, z), x=x, y=y, z=z,
+            tumble=self._tumble_text(estimate.t_s), resume_after_s=config.failsafe.resume_after_s,
+            silent_s=silent_s, ground_timeout_s=config.ground_timeout_s)
+
+    def _tumble_text(self, now_s: float) -> str:
+        tumble, tilt_deg = self.config.tumble, math.degrees(self._tilt_rad)
+        upside_down = self._upside_down_since_s
+        if upside_down is not None and now_s - upside_down >= tumble.upside_down_s:
+            return (f"upside down, {tilt_deg:.0f}° of tilt for {now_s - upside_down:.2f} s "
+                    f"(limit {math.degrees(tumble.upside_down_rad):.1f}° for {tumble.upside_down_s} s)")
+        held = 0.0 if self._tilted_since_s is None else now_s - self._tilted_since_s
+        return (f"{tilt_deg:.0f}° of tilt for {held:.2f} s "
+                f"(limit {math.degrees(tumble.tilt_rad):.0f}° for {tumble.tilt_s} s)")
 
     # --- the tick ----------------------------------------------------------------------------
 
     def update(self, now_s: float, estimate: StateEstimate, commands: Iterable[Command] = (),
-               driver_healthy: bool = True, pose_age_s: float | None = None) -> Decision:
-        """This tick's decision. pose_age_s defaults to the estimate's age."""
+               driver_healthy: bool = True, pose_age_s: float | None = None,
+               motors: np.ndarray | None = None, ground_heard: bool | None = None) -> Decision:
+        """This tick's decision. pose_age_s defaults to the estimate's age; `motors` is the
+        command in force since the last tick (the landing's prediction steps with it);
+        `ground_heard` whether the ground station spoke this tick (None: the caller does not
+        follow the ground station, and no silence is judged)."""
         self._new.clear()
         self._stopped_this_tick = False
         age_s = estimate.age_s if pose_age_s is None else pose_age_s
+        if ground_heard is None:
+            self.heard_s = None
+        elif ground_heard:
+            self.heard_s = now_s
+        fresh = estimate.valid and age_s <= self.pose_timeout_s
+        self._watch(now_s, estimate, fresh)
         for command in commands:
             self._handle(now_s, command, estimate, driver_healthy, age_s)
         pose = self._pose_conditions(estimate, age_s)
-        if self.mode is Mode.FLYING and not pose & (_POSE_FRESH | _POSE_LOST):
-            self.predicted_ticks += 1
+        mode = self.mode
+        if mode is Mode.FLYING or mode is Mode.FAILSAFE:
+            self.landing.track(now_s, estimate, fresh, motors)
+            if mode is Mode.FLYING and not pose & (_POSE_FRESH | _POSE_LOST):
+                self.predicted_ticks += 1
         self._settle(now_s, pose, estimate, age_s)
+        if self.mode is Mode.FAILSAFE and self._flies_landing:
+            self.landing.update(now_s)
         return self._decision(predicted=not pose & _POSE_FRESH)
+
+    def _watch(self, now_s: float, estimate: StateEstimate, fresh: bool) -> None:
+        """The clocks of this tick's pose: since when it has been fresh, and on a fresh pose
+        since when it has been tilted or upside down (a prediction neither starts nor stops them)."""
+        if not fresh:
+            self._fresh_since_s = None
+            return
+        if self._fresh_since_s is None:
+            self._fresh_since_s = now_s
+        tilt = float(rotations.tilt(estimate.quaternion))
+        tumble = self.config.tumble
+        self._tilt_rad = tilt
+        if tilt > tumble.tilt_rad or tilt != tilt:
+            if self._tilted_since_s is None:
+                self._tilted_since_s = now_s
+        else:
+            self._tilted_since_s = None
+        if tilt > tumble.upside_down_rad:
+            if self._upside_down_since_s is None:
+                self._upside_down_since_s = now_s
+        else:
+            self._upside_down_since_s = None
 
     def _handle(self, now_s: float, command: Any, estimate: StateEstimate, driver_healthy: bool,
                 age_s: float) -> None:
@@ -495,6 +607,7 @@ class Supervisor:
                 self.last_refusal = refusal
             elif rule.reason is Reason.ARM_ACCEPTED:
                 self.ground_altitude_m = -float(estimate.position[2])
+                self.landing.set_ground(self.ground_altitude_m)
 
     def _settle(self, now_s: float, pose: int, estimate: StateEstimate, age_s: float) -> None:
         """Step on the tick's conditions until no rule fires (at most one step per mode)."""
@@ -505,15 +618,22 @@ class Supervisor:
             self._fire(now_s, rule, self._reason_text(rule.reason, estimate, age_s))
 
     def _fire(self, now_s: float, rule: Rule, reason: str) -> None:
-        """The effects of a rule: the transition recorded; the mode's clock restarted on a change."""
+        """The effects of a rule: the transition recorded; the mode's clock restarted on a change;
+        a FAILSAFE told what it is (resumable, commanded, flown or a fixed descent)."""
         transition = Transition(now_s, self.mode, rule.to, reason)
         self._new.append(transition)
         self.transitions.append(transition)
+        landing_goes_on = rule.to is self.mode and self._flies_landing
         if rule.to is not self.mode:
             self.mode, self.since_s = rule.to, now_s
-            self._commanded_landing = False
-        if rule.reason is Reason.DISARM_IN_FLIGHT:
-            self._commanded_landing = True
+            self._commanded_landing = self._resumable = self._flies_landing = False
+            if rule.to is Mode.FAILSAFE:
+                self._resumable = rule.reason is Reason.POSE_LOST
+                self._flies_landing = self.config.failsafe.action is FailsafeAction.LAND
+        if rule.reason is Reason.DISARM_IN_FLIGHT or rule.reason is Reason.GROUND_SILENT:
+            self._commanded_landing, self._resumable, self._flies_landing = True, False, True
+        if self._flies_landing and not landing_goes_on:
+            self.landing.begin()
 
     def _decision_in(self, mode: Mode, predicted: bool, transitions: tuple[Transition, ...] = ()) -> Decision:
         if mode is Mode.FLYING:
@@ -521,12 +641,15 @@ class Supervisor:
         if mode is Mode.ARMED:
             return Decision(mode, False, predicted, self.idle, transitions)
         if mode is Mode.FAILSAFE:
-            return Decision(mode, False, predicted, self.descent, transitions)
+            override = self.landing.command if self._flies_landing else self.descent
+            return Decision(mode, False, predicted, override, transitions)
         return Decision(mode, False, predicted, None, transitions)
 
     def _decision(self, predicted: bool) -> Decision:
         if self._new:
             return self._decision_in(self.mode, predicted, tuple(self._new))
+        if self._flies_landing and self.mode is Mode.FAILSAFE:
+            return self._landing_steady[predicted]
         return self._steady[self.mode][predicted]
 
     def reset(self, now_s: float) -> None:

@@ -71,6 +71,13 @@ def from_euler(roll, pitch, yaw) -> np.ndarray:
     ], axis=-1)
 
 
+def tilt(q: np.ndarray) -> np.ndarray:
+    """The angle between the body's z axis and the vertical [rad] [...] of unit quaternions
+    [..., 4]: acos(R₃₃), R₃₃ = 1 − 2(qx² + qy²); beyond π/2 the vehicle is upside down."""
+    q = np.asarray(q, dtype=float)
+    return np.arccos(np.clip(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2), -1.0, 1.0))
+
+
 def yaw_only(q: np.ndarray) -> np.ndarray:
     """The level attitude with the same heading as q."""
     w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)

@@ -24,6 +24,7 @@ import numpy as np
 
 from firmware_py.loop import MODE_INDEX
 from firmware_py.supervisor import Mode
+from sim import rotations
 from sim.flight import ATTITUDE_LIMIT_RAD, CEILING_M, GEOFENCE_XY_M
 from sim.flightlog import read_log
 from sim.trajectories import steady_state_errors
@@ -44,12 +45,6 @@ WAYPOINT_TOLERANCE_M = 0.1
 """The steady-state error [m] a waypoint may have and still count as reached and held."""
 HOLD_WINDOW_S = 1.0
 """The end of the flight judged as a hold of its last target [s] (SPEC §7's window)."""
-
-
-def _tilt(quaternion: np.ndarray) -> np.ndarray:
-    """Angle between body z and the vertical [rad] for (N, 4) quaternions qw, qx, qy, qz."""
-    qx, qy = quaternion[:, 1], quaternion[:, 2]
-    return np.arccos(np.clip(1.0 - 2.0 * (qx**2 + qy**2), -1.0, 1.0))
 
 
 def end_of_flight(*, armed: bool, refusal: str | None, terminated: dict | None, within_limits: bool,
@@ -136,7 +131,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
                "mode": e.get("to_mode", e.get("mode")), "from": e.get("from_mode"), "reason": e.get("reason")}
               for e in summary.get("events", [])]
     terminated = [e for e in events if e["mode"] == Mode.TERMINATED.name and e["from"] != e["mode"]]
-    tilt = _tilt(truth.quaternion[flown]) if flown.any() else np.zeros(0)
+    tilt = rotations.tilt(truth.quaternion[flown]) if flown.any() else np.zeros(0)
     max_tilt = _finite(tilt.max()) if tilt.size else None
     hold = flown & (tau >= flown_s - HOLD_WINDOW_S)
     target = truth.stack(("target_x", "target_y", "target_z"))

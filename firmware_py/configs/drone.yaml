@@ -14,7 +14,7 @@ control_period_s: null
 geofence: {x_m: [-2.5, 2.5], y_m: [-2.5, 2.5], altitude_m: [0, 2.5]}
 pose_timeout_s: 0.04
 failsafe_timeout_s: 0.5
-failsafe: {action: descend, thrust_fraction: 0.9, seconds: 3}
+failsafe: {action: land}             # a flown landing; or {action: descend, …}, {action: cut}
 attitude_limit_rad: 1.2
 arm_level_limit_rad: 0.2
 log_dir: /var/log/quadrl

@@ -13,7 +13,7 @@ control_period_s: null                # the policy's own (0.02 s for the thesis 
 geofence: {x_m: [-3, 3], y_m: [-3, 3], altitude_m: [0, 3]}
 pose_timeout_s: 0.04
 failsafe_timeout_s: 0.5
-failsafe: {action: descend, thrust_fraction: 0.9, seconds: 3}
+failsafe: {action: land}             # a flown landing; or {action: descend, …}, {action: cut}
 attitude_limit_rad: 1.2
 log_dir: ../../logs/sitl
 mavlink: null

@@ -47,6 +47,17 @@ class PIDConfig:
     max_horizontal_acc_mps2: float = 4.0
     max_vertical_acc_mps2: float = 4.0
 
+    @classmethod
+    def on_estimate(cls, period_s: float, **changes) -> PIDConfig:
+        """The tuning for rates estimated from motion-capture poses (the flight runtime's
+        `policy: pid` and its landing): roll/pitch at 6 rad/s, yaw at 1 rad/s. The defaults (12
+        and 3 rad/s) are tuned on true rates; fed with rates estimated from 50 Hz poses with
+        0.2° noise, 12 rad/s oscillates and falls, and the yaw derivative turns the noise of r
+        into ±300 rad/s of motor chatter (yaw torque comes from thrust differences through
+        cτ/ct ≈ 3 mm). At 6 and 1 rad/s square_z's steady-state errors stay within 5 mm offline
+        (sim dynamics, the runtime's estimator, σ 0.5 mm and 0.2°)."""
+        return cls(**{"period_s": period_s, "attitude_omega": 6.0, "yaw_omega": 1.0, **changes})
+
 
 @dataclass(frozen=True)
 class Gains:

@@ -91,7 +91,10 @@ def test_keys_left_out_take_their_documented_defaults(config_dir):
     assert config.pose_timeout_s is None and config.pose_timeout_for(0.02) == pytest.approx(0.04)
     assert config.pose_timeout_for(0.004) == pytest.approx(0.02)          # two 100 Hz mocap frames
     assert default_config(mocap={"rate_hz": 500}).pose_timeout_for(0.004) == pytest.approx(0.008)
-    assert config.failsafe.action is FailsafeAction.DESCEND and config.failsafe_timeout_s == 0.5
+    assert config.failsafe.action is FailsafeAction.LAND and config.failsafe_timeout_s == 0.5
+    assert config.failsafe.descent_rate_mps == 0.7 and config.failsafe.resume_after_s == 0.5
+    assert config.ground_timeout_s == 10.0 and config.tumble.tilt_rad == pytest.approx(math.pi / 3)
+    assert config.tumble.upside_down_rad == pytest.approx(math.acos(-0.2)) and config.tumble.tilt_s == 1.0
     assert config.mavlink is None and config.lockstep is False and config.status_rate_hz == 10.0
     assert config.setpoint == DEFAULT_SETPOINT_NED == (0.0, 0.0, -1.0)
     assert config.arm_level_limit_rad == 0.2 and config.cpu_affinity is None
@@ -133,7 +136,11 @@ BAD = [
     ("pose_timeout_s", -1, "pose_timeout_s", "must be positive"),
     ("failsafe_timeout_s", math.inf, "failsafe_timeout_s", "finite number"),
     ("failsafe_timeout_s", 0.8, "failsafe_timeout_s", "must not exceed estimator.max_predict_s"),
-    ("failsafe__action", "land", "failsafe.action", "'descend' or 'cut'"),
+    ("failsafe__action", "hover", "failsafe.action", "'land', 'descend' or 'cut'"),
+    ("failsafe__descent_rate_mps", 0.0, "failsafe.descent_rate_mps", "must be positive"),
+    ("failsafe__resume_after_s", -1, "failsafe.resume_after_s", "must not be negative"),
+    ("ground_timeout_s", 0, "ground_timeout_s", "must be positive"),
+    ("tumble__upside_down_rad", 1.0, "tumble.upside_down_rad", "above tumble.tilt_rad"),
     ("failsafe__thrust_fraction", 2.0, "failsafe.thrust_fraction", "at most 1.5"),
     ("failsafe__seconds", -1, "failsafe.seconds", "must not be negative"),
     ("attitude_limit_rad", 4.0, "attitude_limit_rad", "at most"),

@@ -102,7 +102,8 @@ TABLE = [
     (Mode.FAILSAFE, AIRBORNE, [DISARM], Mode.FAILSAFE, "disarm command in flight: landing"),
     (Mode.FAILSAFE, AIRBORNE, [DISARM, ARM, ARM], Mode.FAILSAFE, "disarm command in flight: landing"),
     (Mode.FAILSAFE, GOOD, [TERMINATE], Mode.TERMINATED, "terminate command"),
-    (Mode.FAILSAFE, GOOD, [], Mode.FAILSAFE, None),                     # a good pose does not end it
+    (Mode.FAILSAFE, AIRBORNE, [], Mode.FAILSAFE, None),                 # a good pose in the air goes on
+    (Mode.FAILSAFE, GOOD, [], Mode.DISARMED, "landed: motors off"),     # on the ground it ends
     (Mode.FAILSAFE, TILTED_FLY, [], Mode.TERMINATED, "attitude beyond the limit"),
     (Mode.TERMINATED, GOOD, [ARM], Mode.TERMINATED, "arm refused: terminated"),
     (Mode.TERMINATED, GOOD, [DISARM], Mode.TERMINATED, None),
@@ -301,11 +302,11 @@ def test_a_stop_and_an_arm_in_one_tick_never_leave_the_motors_running(vehicle, s
 
 @pytest.mark.parametrize("failsafe", [{"action": "cut"}, {"action": "descend", "thrust_fraction": 0.9,
                                                                  "seconds": 3.0}])
-def test_a_disarm_in_flight_descends_without_cutting_and_turns_the_motors_off_at_touchdown(vehicle, failsafe):
+def test_a_disarm_in_flight_lands_without_cutting_and_turns_the_motors_off_at_touchdown(vehicle, failsafe):
     sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe=failsafe)
     decision = sup.update(t, estimate(t, **AIRBORNE), [DISARM])
     assert decision.mode is Mode.FAILSAFE and not decision.motors_off
-    np.testing.assert_array_equal(decision.override, sup.descent)
+    assert decision.override is sup.landing.command                     # flown, whatever the action
     heights = np.linspace(1.0, 0.02, 40)
     for k, h in enumerate(heights[1:], start=1):                        # sinking at 1.2 m/s
         now = t + k * PERIOD
@@ -317,14 +318,16 @@ def test_a_disarm_in_flight_descends_without_cutting_and_turns_the_motors_off_at
     assert decision.transitions[-1].reason == "landed: motors off"
 
 
-def test_a_disarm_in_flight_without_a_pose_still_ends_after_the_descent(vehicle):
+def test_a_disarm_in_flight_without_a_pose_still_ends_on_the_predicted_touchdown(vehicle):
+    """0.98 m up, sinking at descent_rate_mps (0.7 m/s) on the model's prediction, then resting
+    touchdown_s (1 s) on the floor: off after about 3 s, well before land_timeout_s."""
     sup, t = supervisor_in(Mode.FLYING, vehicle, failsafe={"action": "cut"})
     sup.update(t, estimate(t, **AIRBORNE), [DISARM])
     modes = [sup.update(t + k * PERIOD, estimate(t + k * PERIOD, **AIRBORNE, age=k * PERIOD)).mode
-             for k in range(1, 200)]
+             for k in range(1, 400)]
     end = modes.index(Mode.DISARMED) + 1
-    assert 3.0 - 1e-9 <= end * PERIOD <= 3.0 + PERIOD and set(modes[:end - 1]) == {Mode.FAILSAFE}
-    assert sup.transitions[-1].reason == "failsafe: descent of 3.0 s done"
+    assert 0.98 / 0.7 + 1.0 <= end * PERIOD <= 4.0 and set(modes[:end - 1]) == {Mode.FAILSAFE}
+    assert sup.transitions[-1].reason == "touchdown on the predicted state: motors off"
 
 
 def test_a_cut_failsafe_after_a_commanded_landing_cuts_again(vehicle):

@@ -4,8 +4,6 @@ against an expectation written out here."""
 
 from __future__ import annotations
 
-import itertools
-
 import pytest
 
 from firmware_py.supervisor import Condition, Mode, Reason, next_rule
@@ -31,12 +29,16 @@ SINGLE: dict[Mode, dict[Condition, tuple[Mode, Reason]]] = {
         C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
         C.DISARM_COMMAND: (FAILSAFE, R.DISARM_IN_FLIGHT),
         C.POSE_LOST: (FAILSAFE, R.POSE_LOST),
+        C.GROUND_SILENT: (FAILSAFE, R.GROUND_SILENT),         # a silent ground station lands
     },
     FAILSAFE: {                                           # a lost pose changes nothing: the descent completes
         C.TERMINATE_COMMAND: (TERMINATED, R.TERMINATE_COMMAND),
         C.DISARM_COMMAND: (FAILSAFE, R.DISARM_IN_FLIGHT),         # recorded; the descent goes on
         C.FAILSAFE_CUT: (DISARMED, R.MOTORS_CUT),
         C.DESCENT_DONE: (DISARMED, R.DESCENT_DONE),
+        C.LANDED: (DISARMED, R.LANDED),                           # any failsafe ends on the ground
+        C.POSE_RECOVERED: (FLYING, R.POSE_RECOVERED),
+        C.TOUCHDOWN: (DISARMED, R.TOUCHDOWN),
     },
     TERMINATED: {
         C.ARM_COMMAND: (TERMINATED, R.ARM_REFUSED),
@@ -66,12 +68,33 @@ COMBINED: list[tuple[Condition, dict[Mode, tuple[Mode, Reason] | None]]] = [
     (C.DISARM_COMMAND | C.LANDED, {
         DISARMED: STAY, ARMED: (DISARMED, R.DISARM_COMMAND), FLYING: (DISARMED, R.DISARM_COMMAND),
         FAILSAFE: (DISARMED, R.DISARM_COMMAND), TERMINATED: STAY}),
-    (C.COMMANDED_LANDING | C.LANDED, {
+    (C.LANDED | C.POSE_RECOVERED | C.FAILSAFE_CUT | C.TOUCHDOWN | C.DESCENT_DONE | C.POSE_FRESH, {
         DISARMED: STAY, ARMED: STAY, FLYING: STAY, FAILSAFE: (DISARMED, R.LANDED), TERMINATED: STAY}),
-    (C.COMMANDED_LANDING | C.LANDED | C.FAILSAFE_CUT | C.DESCENT_DONE | C.POSE_FRESH, {
-        DISARMED: STAY, ARMED: STAY, FLYING: STAY, FAILSAFE: (DISARMED, R.LANDED), TERMINATED: STAY}),
-    (C.COMMANDED_LANDING | C.DESCENT_DONE, {
-        DISARMED: STAY, ARMED: STAY, FLYING: STAY, FAILSAFE: (DISARMED, R.DESCENT_DONE), TERMINATED: STAY}),
+    # a pose back resumes before the cut, the touchdown or the time-out; the touchdown before the time-out
+    (C.POSE_RECOVERED | C.FAILSAFE_CUT | C.TOUCHDOWN | C.DESCENT_DONE, {
+        DISARMED: STAY, ARMED: STAY, FLYING: STAY, FAILSAFE: (FLYING, R.POSE_RECOVERED), TERMINATED: STAY}),
+    (C.TOUCHDOWN | C.DESCENT_DONE, {
+        DISARMED: STAY, ARMED: STAY, FLYING: STAY, FAILSAFE: (DISARMED, R.TOUCHDOWN), TERMINATED: STAY}),
+    # a tumble (judged on a fresh pose) terminates wherever the motors run; the instant tilt limit first
+    (C.POSE_FRESH | C.TUMBLED, {
+        DISARMED: STAY, ARMED: (TERMINATED, R.TUMBLED), FLYING: (TERMINATED, R.TUMBLED),
+        FAILSAFE: (TERMINATED, R.TUMBLED), TERMINATED: STAY}),
+    (C.POSE_FRESH | C.TILTED | C.TUMBLED, {
+        DISARMED: STAY, ARMED: (TERMINATED, R.TILTED), FLYING: (TERMINATED, R.TILTED),
+        FAILSAFE: (TERMINATED, R.TILTED), TERMINATED: STAY}),
+    (C.POSE_FRESH | C.TUMBLED | C.POSE_LOST | C.LANDED | C.GROUND_SILENT | C.POSE_RECOVERED, {
+        DISARMED: STAY, ARMED: (TERMINATED, R.TUMBLED), FLYING: (TERMINATED, R.TUMBLED),
+        FAILSAFE: (TERMINATED, R.TUMBLED), TERMINATED: STAY}),
+    # silence lands after a lost pose and the geofence have had their say
+    (C.GROUND_SILENT | C.POSE_LOST, {
+        DISARMED: STAY, ARMED: (DISARMED, R.POSE_LOST_WHILE_ARMED), FLYING: (FAILSAFE, R.POSE_LOST),
+        FAILSAFE: STAY, TERMINATED: STAY}),
+    (C.GROUND_SILENT | C.POSE_FRESH | C.OUTSIDE_GEOFENCE, {
+        DISARMED: STAY, ARMED: (DISARMED, R.OUTSIDE_GEOFENCE), FLYING: (FAILSAFE, R.OUTSIDE_GEOFENCE),
+        FAILSAFE: STAY, TERMINATED: STAY}),
+    (C.GROUND_SILENT | C.DISARM_COMMAND | C.LANDED, {
+        DISARMED: STAY, ARMED: (DISARMED, R.DISARM_COMMAND), FLYING: (DISARMED, R.DISARM_COMMAND),
+        FAILSAFE: (DISARMED, R.DISARM_COMMAND), TERMINATED: STAY}),
     (C.TERMINATE_COMMAND | C.DISARM_COMMAND | C.ARM_COMMAND, {
         DISARMED: (TERMINATED, R.TERMINATE_COMMAND), ARMED: (TERMINATED, R.TERMINATE_COMMAND),
         FLYING: (TERMINATED, R.TERMINATE_COMMAND), FAILSAFE: (TERMINATED, R.TERMINATE_COMMAND),
@@ -124,13 +147,12 @@ def test_conditions_together_and_the_rule_that_wins(mode, conditions, expected):
 
 @pytest.mark.parametrize("mode", [DISARMED, ARMED, FLYING, FAILSAFE])
 def test_terminate_wins_over_every_combination_of_the_other_conditions(mode):
-    others = [c for c in Condition if c is not C.TERMINATE_COMMAND]
-    for count in range(len(others) + 1):
-        for chosen in itertools.combinations(others, count):
-            conditions = C.TERMINATE_COMMAND
-            for condition in chosen:
-                conditions |= condition
-            assert outcome_of(mode, conditions) == (TERMINATED, R.TERMINATE_COMMAND), conditions
+    terminate = int(C.TERMINATE_COMMAND)
+    others = [int(c) for c in Condition if c is not C.TERMINATE_COMMAND]
+    assert terminate == 1 and others == [2 ** i for i in range(1, len(others) + 1)]
+    for subset in range(2 ** len(others)):           # every combination of the others, as plain ints
+        rule = next_rule(mode, terminate | subset << 1)
+        assert (rule.to, rule.reason) == (TERMINATED, R.TERMINATE_COMMAND), Condition(terminate | subset << 1)
 
 
 def test_plain_ints_and_condition_flags_find_the_same_rule():
