@@ -229,10 +229,10 @@ def test_a_policy_for_another_vehicle_is_refused_at_arming_naming_the_key(tmp_pa
 
 
 @pytest.mark.parametrize("scenario, duration, expected", [
-    # FAILSAFE is final: the returning pose does not bring FLYING back (the descent holds equal
-    # thrust without attitude control, so the tilt the vehicle had when the pose went grows; if
-    # the returning pose shows it beyond the attitude limit, TERMINATED follows: checked below)
-    ("dropout", 11.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING"), ("FLYING", "FAILSAFE")]),
+    # the land failsafe flies level on its prediction; the pose back for failsafe.resume_after_s
+    # resumes the flight
+    ("dropout", 11.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING"), ("FLYING", "FAILSAFE"),
+                       ("FAILSAFE", "FLYING")]),
     ("dropout_short", 8.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
     ("latency_spike", 8.5, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
     ("weak_motor", 9.0, [("DISARMED", "ARMED"), ("ARMED", "FLYING")]),
@@ -241,9 +241,6 @@ def test_a_policy_for_another_vehicle_is_refused_at_arming_naming_the_key(tmp_pa
 def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenario, duration, expected):
     report = sitl(tmp_path, "--scenario", scenario, "--policy", "pid", "--duration", str(duration))
     seen = modes(report)
-    if scenario == "dropout" and seen[3:]:
-        assert seen[3:] == [("FAILSAFE", "TERMINATED")], report["events"]
-        seen = seen[:3]
     assert seen == expected, report["events"]
     events = {e["mode"]: e for e in report["events"]}
     if scenario == "dropout":
@@ -252,11 +249,10 @@ def test_each_fault_gives_the_supervisor_transitions_it_should(tmp_path, scenari
         # 0.5 s after the last pose; the runtime logs ARMED when it takes the command, which
         # may be a tick or two after the frame that sent it (so ±2 control periods)
         assert 6.46 <= events["FAILSAFE"]["t"] - armed <= 6.6
-        terminated = events.get("TERMINATED")
-        if terminated is not None:
-            assert terminated["t"] - armed >= 7.0 and "attitude beyond the limit" in terminated["reason"]
-        assert not report["completed"]          # a descent without attitude control loses the vehicle
-        assert report["terminated_at_s"] == (None if terminated is None else terminated["t"])
+        resumed = [e for e in report["events"] if e["from"] == "FAILSAFE" and e["mode"] == "FLYING"][0]
+        assert resumed["reason"] == "pose back for 0.5 s: flight resumed"
+        assert 7.46 <= resumed["t"] - armed <= 7.6
+        assert report["completed"] and report["terminated_at_s"] is None
     else:
         assert report["steady_state_error_m"][0] is None                          # (20 s segment)
         # completed only when the last second is held within 0.1 m of the target: the PID does not
