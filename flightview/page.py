@@ -69,6 +69,14 @@ def render(data: dict) -> str:
     return re.sub(r"\{\{(\w+)\}\}", lambda m: parts[m[1]], template)     # one pass: no part is re-read
 
 
+def embedded_data(page: str) -> dict:
+    """The payload a page carries (what its script draws), read back from the page's text."""
+    found = re.search(r'<script id="flight-data" type="application/json">(.*?)</script>', page, re.S)
+    if found is None:
+        raise ValueError("not a flight page: no flight-data element")
+    return json.loads(found.group(1))
+
+
 def check_out(out: str | Path, logs: Sequence[str | Path], keep: Sequence[str | Path] = ()) -> Path:
     """The page's path, refused (ValueError naming it) when it is a folder, one of the logs or
     their sidecars, or a file of `keep`."""

@@ -8,6 +8,7 @@ import json
 
 import pytest
 
+from flightview.page import embedded_data
 from sim.effects import CATALOGUE
 from sim.flightlog import FlightLogError
 from sim.vehicle import bundled_vehicle, load_vehicle
@@ -47,6 +48,11 @@ def test_it_writes_the_spec_report_the_summary_the_extended_vehicle_and_the_plot
     assert "motor_lag" in summary and "gain" in summary
     pngs = sorted(p.name for p in written.glob("residuals_*.png"))
     assert "residuals_motor_lag.png" in pngs and "residuals_drag.png" in pngs and len(pngs) >= 8
+
+
+def test_it_writes_the_flight_page_of_its_logs(written):
+    [log] = embedded_data((written / "flight.html").read_text())["logs"]
+    assert log["description"].startswith("simulated") and log["rows"] > 1000
 
 
 def _rewrite(src, dst, transform):

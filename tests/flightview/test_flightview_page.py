@@ -9,16 +9,9 @@ import numpy as np
 import pytest
 from flightview_logs import WAYPOINTS, write_imported, write_sitl
 
-from flightview.page import ViewConfig, read_flights, write_page
+from flightview.page import ViewConfig, embedded_data, read_flights, write_page
 from flightview.payload import payload
 from sim.flightlog import FlightLogError
-
-
-def embedded(page: str) -> dict:
-    """The JSON the page draws from."""
-    found = re.search(r'<script id="flight-data" type="application/json">(.*?)</script>', page, re.S)
-    assert found, "no data element"
-    return json.loads(found.group(1))
 
 
 def panel_ids(data: dict) -> dict[str, list[str]]:
@@ -87,7 +80,7 @@ def test_the_page_is_one_file_that_asks_for_nothing_and_embeds_its_data(sitl_log
     assert not re.search(r"\b(src|href)\s*=", page)                          # and nothing links out
     assert set(re.findall(r"https?://[^\s\"')]+", page)) == {"http://www.w3.org/2000/svg"}   # a namespace
     assert "<title>a &lt;/script&gt; title</title>" in page
-    data = embedded(page)
+    data = embedded_data(page)
     assert data["title"] == "a </script> title"                              # escaped as <\/ inside the JSON
     assert data == payload(read_flights([sitl_log]), ViewConfig().max_points, "a </script> title")
     assert out.stat().st_size < 600_000

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from flightview.page import embedded_data
 from sim.flightlog import read_log
 from tools.import_log_cmd import add_arguments, run
 
@@ -33,6 +34,17 @@ def test_a_nanobench_csv_becomes_a_log_with_the_crazyflie_in_its_sidecar(tmp_pat
     assert log.sidecar["vehicle"]["name"] == "crazyflie21"
     assert log.sidecar["floor_height_m"] == pytest.approx(0.05)
     assert log["z"][0] == pytest.approx(0.0)
+
+
+def test_the_import_writes_its_flight_page_beside_the_log_unless_told_not_to(tmp_path, capsys):
+    source = write_csv(tmp_path / "B0.csv", flying_rows(20))
+    assert quad_import_log(["--format", "nanobench", str(source), "--out", str(tmp_path / "b0.csv")]) == 0
+    assert f"flight page written to {tmp_path / 'b0.html'}" in capsys.readouterr().out
+    [log] = embedded_data((tmp_path / "b0.html").read_text())["logs"]
+    assert log["name"] == "b0" and log["rows"] == 20 and log["description"].startswith("import, nanobench")
+    assert quad_import_log(["--format", "nanobench", str(source), "--out", str(tmp_path / "c.csv"),
+                            "--no-view"]) == 0
+    assert not (tmp_path / "c.html").exists()
 
 
 def test_an_explicit_floor_height_is_used_and_a_bad_one_is_refused(tmp_path):
