@@ -255,24 +255,28 @@ class FlightLoop:
                 self.on_transition(transition)
 
     def _fill_row(self, t: float, new_pose: bool) -> None:
-        row, sample = self.row, self.sample
+        """Everything but the timings, copied into the preallocated row's views."""
+        row, views, sample, estimate = self.row, self._views, self.sample, self.estimate
         row[0] = t
-        row[POS_COLS] = sample.position
-        row[QUAT_COLS] = sample.quaternion
-        row[MOTOR_COLS] = self.omega
-        row[_COL["frame"]] = sample.frame
-        row[_COL["t_source"]] = sample.t_source_ns * 1e-9
-        row[_COL["pose_new"]] = new_pose
-        row[EST_COLS] = self.estimate.row()
-        row[TARGET_COLS] = self.target
-        row[ACTION_COLS] = self.action
-        row[_COL["mode"]] = MODE_INDEX[self.mode]
-        row[_COL["run_policy"]] = self.decision.run_policy
-        row[_COL["jitter_us"]] = self.scheduler.lateness_ns * 1e-3
-        row[_COL["compute_p50_ms"]] = self.tick_stats[0]
-        row[_COL["compute_p99_ms"]] = self.tick_stats[1]
-        row[_COL["deadline_misses"]] = self.scheduler.missed
-        row[_COL["rejected_poses"]] = self.validator.rejected_total
+        views.position[:] = sample.position
+        views.quaternion[:] = sample.quaternion
+        views.motors[:] = self.omega
+        row[_FRAME] = sample.frame
+        row[_T_SOURCE] = sample.t_source_ns * 1e-9
+        row[_POSE_NEW] = new_pose
+        for view, (name, _) in zip(views.estimate, _ESTIMATE_FIELDS):
+            view[:] = getattr(estimate, name)
+        row[_EST_AGE] = estimate.age_s
+        row[_EST_VALID] = estimate.valid
+        views.target[:] = self.target
+        views.action[:] = self.action
+        row[_MODE] = MODE_INDEX[self.mode]
+        row[_RUN_POLICY] = self.decision.run_policy
+        row[_JITTER] = self.scheduler.lateness_ns * 1e-3
+        row[_P50] = self.tick_stats[0]
+        row[_P99] = self.tick_stats[1]
+        row[_MISSES] = self.scheduler.missed
+        row[_REJECTED] = self.validator.rejected_total
 
     def _fill_timing(self) -> None:
         """This tick's wall and CPU times [µs] (after the clocks stopped)."""

@@ -72,26 +72,28 @@ class PolicyController:
         self.policy = policy
         self.name = f"policy {policy.path}"
         self.observer = ObservationBuilder.from_metadata(policy.metadata, control_period_s)
-        self.state = policy.initial_state(1)
+        from policy.loader import SingleStep     # onnxruntime only when a policy flies
+
+        self.step = SingleStep(policy)
+        """The graph bound to preallocated input, state and output arrays: no allocation a tick."""
+        self.state = self.step.state
         self.action = np.zeros(4, np.float32)
-        self._obs = None
         self._trim = slice(policy.state_layout.index("trim_x"), policy.state_layout.index("trim_x") + 3) \
             if "trim_x" in policy.state_layout else None
 
     def reset(self) -> None:
         self.observer.reset()
         self.action[:] = 0.0
-        self.state[:] = self.policy.state_init
+        self.step.reset()
 
     def observe(self, estimate: StateEstimate, target: np.ndarray) -> None:
-        self._obs = self.observer.update(estimate, target, self.action)
+        self.observer.update(estimate, target, self.action, out=self.step.obs)
 
     def act(self) -> np.ndarray:
-        action, state = self.policy.step(self._obs, self.state if self.policy.state_dim else None)
-        self.action[:] = action[0]
-        if state is not None:
-            self.state[:] = state
-        return self.policy.rotor_speeds(self.action)
+        step = self.step
+        step.run()
+        self.action[:] = step.action[0]
+        return step.rotor_speeds()
 
     @property
     def trim_offset(self) -> list[float] | None:

@@ -81,6 +81,64 @@ class Policy:
         return self.action_low_rad_s + (a + 1.0) / 2.0 * (self.action_high_rad_s - self.action_low_rad_s)
 
 
+class SingleStep:
+    """`Policy.step` for one vehicle, tick after tick, without allocating: the graph's inputs
+    and outputs are bound once to preallocated arrays (onnxruntime's IOBinding), so a tick
+    writes `obs`, calls `run()` and reads `action`; the state carries over by itself.
+
+        step = SingleStep(policy)
+        step.obs[0] = observation               # float32 [1, obs_dim]
+        step.run()                              # step.action [1, 4]; step.state is the next state
+        omega = step.rotor_speeds()             # [4] rad/s, a preallocated array
+
+    The same numbers as `step` and `rotor_speeds` (a test compares the bits) at about two
+    thirds of `session.run`'s cost (no dict of inputs, no output arrays, no per-call checks)."""
+
+    def __init__(self, policy: Policy):
+        self.policy = policy
+        self.obs = np.zeros((1, policy.obs_dim), np.float32)
+        self.state = policy.initial_state(1).astype(np.float32)
+        self.action = np.zeros((1, ACTION_DIM), np.float32)
+        self.omega = np.zeros(ACTION_DIM)
+        self._state_next = np.zeros_like(self.state)
+        self._low, self._span = policy.action_low_rad_s, policy.action_high_rad_s - policy.action_low_rad_s
+        self._binding = binding = policy.session.io_binding()
+        _bind(binding, "obs", self.obs, output=False)
+        _bind(binding, "action", self.action, output=True)
+        if policy.state_dim:
+            _bind(binding, "state", self.state, output=False)
+            _bind(binding, "state_next", self._state_next, output=True)
+        self._run = policy.session.run_with_iobinding
+
+    def reset(self) -> None:
+        """The state at arming (metadata state_init)."""
+        self.state[:] = self.policy.state_init
+
+    def run(self) -> None:
+        """`action` for `obs` and `state`; `state` becomes the graph's next state."""
+        self._run(self._binding)
+        if self.policy.state_dim:
+            np.copyto(self.state, self._state_next)
+
+    def rotor_speeds(self) -> np.ndarray:
+        """`Policy.rotor_speeds` of `action`, into `omega` (same operations, same bits)."""
+        low, span, omega, action = self._low, self._span, self.omega, self.action[0]
+        for i in range(ACTION_DIM):
+            a = float(action[i])
+            a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)     # np.clip; NaN stays NaN
+            omega[i] = low + (a + 1.0) / 2.0 * span
+        return omega
+
+
+def _bind(binding: ort.IOBinding, name: str, array: np.ndarray, output: bool) -> None:
+    """Bind a graph input or output to `array`'s memory (it must outlive the binding)."""
+    value = ort.OrtValue.ortvalue_from_numpy(array)
+    if output:
+        binding.bind_ortvalue_output(name, value)
+    else:
+        binding.bind_ortvalue_input(name, value)
+
+
 def session_options() -> ort.SessionOptions:
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1

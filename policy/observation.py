@@ -141,13 +141,15 @@ def limit_delta(delta: np.ndarray, limit: float) -> np.ndarray:
 
 
 def observe(spec: Layout, position, velocity, euler, rates, target, *,
-            int_err=None, prev_action=None, delta_limit: float = 0.0, dtype=np.float32) -> np.ndarray:
+            int_err=None, prev_action=None, delta_limit: float = 0.0, dtype=np.float32,
+            out: np.ndarray | None = None) -> np.ndarray:
     """Observations [N, spec.dim] from arrays [N, 3] (prev_action [N, 4]).
 
     position, target: world NED [m]; velocity: body (u, v, w) [m/s]; euler: (φ, θ, ψ)
     [rad]; rates: body (p, q, r) [rad/s]; int_err: ∫(target − position) dt [m s];
     prev_action: the last normalised action. The extras are needed only if the layout
     holds them. delta_limit: the observed Δ's length limit (limit_delta; 0: off).
+    out: an array [N, spec.dim] to fill and return instead of a new one of `dtype`.
     """
     position = np.atleast_2d(np.asarray(position, dtype=float))
     values = {
@@ -160,11 +162,16 @@ def observe(spec: Layout, position, velocity, euler, rates, target, *,
         "int_err": int_err,
         "prev_action": prev_action,
     }
-    out = np.empty((position.shape[0], spec.dim), dtype=dtype)
+    if out is None:
+        out = np.empty((position.shape[0], spec.dim), dtype=dtype)
+    start = 0
     for group in spec.groups:
-        if values[group] is None:
+        value = values[group]
+        if value is None:
             raise ValueError(f"layout {spec.name!r} needs {group!r}")
-        out[:, spec.slice(group)] = values[group]
+        stop = start + len(GROUPS[group])
+        out[:, start:stop] = value
+        start = stop
     return out
 
 
@@ -389,17 +396,20 @@ class ObservationBuilder:
                                            self.control_period_s, self.integral_limit_m_s,
                                            self.integral_radius_m)
 
-    def observe(self, position, velocity, euler, rates, target, prev_action=None) -> np.ndarray:
+    def observe(self, position, velocity, euler, rates, target, prev_action=None,
+                out: np.ndarray | None = None) -> np.ndarray:
         """Observations [N, dim] float32 in the layout's order (arrays [N, 3]; prev_action [N, 4],
-        the action applied at the previous tick, needed only if the layout holds it)."""
+        the action applied at the previous tick, needed only if the layout holds it); into
+        `out` [N, dim] when given."""
         return observe(self.layout, position, velocity, euler, rates, self.policy_target(target),
-                       int_err=self.int_err, prev_action=prev_action, delta_limit=self.delta_limit_m)
+                       int_err=self.int_err, prev_action=prev_action, delta_limit=self.delta_limit_m, out=out)
 
-    def update(self, estimate, target_ned, last_action=None) -> np.ndarray:
+    def update(self, estimate, target_ned, last_action=None, out: np.ndarray | None = None) -> np.ndarray:
         """The runtime's tick for one vehicle: `advance` (not on the first tick after `reset`),
-        then `observe`. estimate: position, velocity_body, euler, rates (a StateEstimate);
-        last_action: the action applied at the previous tick (clipped to [−1, 1]; None or NaN
-        count as zero, as after a reset)."""
+        then `observe` (into `out` [1, dim] when given: the policy's bound input). estimate:
+        position, velocity_body, euler, rates (a StateEstimate); last_action: the action
+        applied at the previous tick (clipped to [−1, 1]; None or NaN count as zero, as after a
+        reset), read only if the layout holds it."""
         target = np.asarray(target_ned, dtype=float)[None, :3]
         if self.rig_position is None:
             position, velocity = estimate.position[None], estimate.velocity_body[None]
@@ -410,9 +420,12 @@ class ObservationBuilder:
             self._fresh = False
         else:
             self.advance(position, target)
-        previous = self._prev
-        if last_action is None:
-            previous[:] = 0.0
-        else:
-            previous[0] = np.clip(np.nan_to_num(np.asarray(last_action, dtype=float), nan=0.0), -1.0, 1.0)
-        return self.observe(position, velocity, estimate.euler[None], estimate.rates[None], target, previous)
+        previous = None
+        if self.layout.has("prev_action"):
+            previous = self._prev
+            if last_action is None:
+                previous[:] = 0.0
+            else:
+                previous[0] = np.clip(np.nan_to_num(np.asarray(last_action, dtype=float), nan=0.0), -1.0, 1.0)
+        return self.observe(position, velocity, estimate.euler[None], estimate.rates[None], target, previous,
+                            out=out)
