@@ -134,7 +134,8 @@ def param_space(sweep: Sweep) -> dict[str, Any]:
 
 def tuner(sweep: Sweep, storage: str):
     """The Tuner of the sweep: our trainable with its resources, ASHA on the metric, every
-    reported checkpoint kept with its score, the trial folders synced to the storage."""
+    reported checkpoint kept with its score, the trial folders synced to the storage, a
+    worker process that has imported torch reused by the next trial."""
     from ray import tune
     from ray.tune.schedulers import ASHAScheduler
 
@@ -146,7 +147,8 @@ def tuner(sweep: Sweep, storage: str):
     return tune.Tuner(
         trainable, param_space=param_space(sweep),
         tune_config=tune.TuneConfig(metric=sweep.metric, mode=sweep.mode, scheduler=scheduler,
-                                    num_samples=sweep.samples, max_concurrent_trials=sweep.max_concurrent),
+                                    num_samples=sweep.samples, max_concurrent_trials=sweep.max_concurrent,
+                                    reuse_actors=True),
         run_config=tune.RunConfig(
             name=sweep.name, storage_path=storage, verbose=1,
             checkpoint_config=tune.CheckpointConfig(checkpoint_score_attribute=sweep.metric,
