@@ -40,9 +40,9 @@ from firmware_py.logwriter import BackgroundLogWriter
 from firmware_py.loop import GROUND_HEARTBEAT, LOG_COLUMNS, FlightLoop
 from firmware_py.pose import PoseValidator
 from firmware_py.scheduler import FixedRateScheduler, LockstepScheduler
-from firmware_py.supervisor import Mode, Supervisor, check_policy_matches
+from firmware_py.supervisor import Mode, Supervisor
 from firmware_py.zenoh_link import ZenohLink, open_session
-from policy.metadata import PolicyMetadataError, left_to_consumer
+from policy.metadata import PolicyMetadataError
 from policy.observation import ObservationBuilder
 from sim.errors import ConfigError, read_yaml
 from sim.vehicle import Vehicle, load_vehicle
@@ -63,7 +63,7 @@ class PolicyController:
     leaves part of it to its consumer is refused (PolicyMetadataError naming what)."""
 
     def __init__(self, policy, control_period_s: float):
-        missing = left_to_consumer(policy.metadata)
+        missing = policy.metadata.left_to_consumer()
         if missing:
             raise PolicyMetadataError(
                 f"{policy.path}: the graph leaves {'; '.join(missing)} to the code that flies it; "
@@ -395,12 +395,11 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
 
         try:
             policy = load_policy(config.policy)
-            metadata = policy.metadata
             period = config.control_period_s or policy.control_period_s
             controller = PolicyController(policy, period)
         except PolicyMetadataError as exc:
             raise ConfigError(config.source, "policy", str(config.policy), str(exc)) from None
-        refusal = check_policy_matches(metadata, vehicle, config)
+        refusal = policy.metadata.mismatch(vehicle, config.control_period_s)
     session = open_session(config.zenoh)
     resources: list = [session]
     try:

@@ -49,7 +49,7 @@ than the pose timeout, never on a long prediction. A FAILSAFE does not end by it
 the pose returns: the descent completes (a `disarm` ends it only once landed).
 
 Arming checks, in order: policy metadata matches vehicle and configuration
-(`check_policy_matches`), not TERMINATED, a fresh pose, level (|roll|, |pitch| ≤
+(`PolicyMetadata.mismatch`), not TERMINATED, a fresh pose, level (|roll|, |pitch| ≤
 arm_level_limit_rad), at rest (speed ≤ LANDED_SPEED_MPS: a vehicle the failsafe left
 disarmed while still falling is not re-armed in the air), driver healthy, inside the
 geofence; `arming_refusal` names the first that fails.
@@ -68,8 +68,6 @@ import numpy as np
 from estimation.estimator import StateEstimate
 from firmware_py.config import FailsafeAction, RuntimeConfig
 from firmware_py.landing import LANDED_ALTITUDE_M, LANDED_SPEED_MPS, Landing
-from policy.metadata import PolicyMetadataError, PolicyMismatchError, check_expected, parse_metadata
-from policy.observation import layout_from_names
 from sim import rotations
 from sim.vehicle import Vehicle
 from wire.messages import Command
@@ -291,46 +289,6 @@ class Decision:
     @property
     def motors_off(self) -> bool:
         return self.mode is Mode.DISARMED or self.mode is Mode.TERMINATED
-
-
-class PolicyMismatch(str):
-    """Why a policy does not fit: the message names the key; `.key` is the key alone."""
-
-    key: str
-
-    def __new__(cls, key: str, message: str) -> PolicyMismatch:
-        self = super().__new__(cls, message)
-        self.key = key
-        return self
-
-
-def check_policy_matches(metadata: dict[str, Any], vehicle: Vehicle,
-                         config: RuntimeConfig) -> PolicyMismatch | None:
-    """None when the policy's metadata (parsed, as `Policy.metadata`, or the raw strings) fits
-    the vehicle and the configuration; otherwise the first key that differs: vehicle_sha256,
-    action_low_rad_s / action_high_rad_s (the vehicle's command range), control_period_s
-    (when the configuration fixes one), obs_layout (a layout this runtime can build)."""
-    if isinstance(metadata.get("obs_layout"), str):
-        try:
-            metadata = parse_metadata(metadata)
-        except PolicyMetadataError as exc:
-            return PolicyMismatch("metadata", f"policy metadata is invalid: {exc}")
-    expected: dict[str, Any] = {"vehicle_sha256": vehicle.sha256(),
-                                "action_low_rad_s": vehicle.actuator.min,
-                                "action_high_rad_s": vehicle.actuator.max}
-    if config.control_period_s is not None:
-        expected["control_period_s"] = config.control_period_s
-    for key, want in expected.items():
-        try:
-            check_expected(metadata, {key: want}, "policy")
-        except PolicyMismatchError as exc:
-            return PolicyMismatch(key, str(exc))
-    try:
-        layout_from_names(",".join(metadata["obs_layout"]))
-    except (ValueError, KeyError):
-        return PolicyMismatch("obs_layout", f"policy: metadata obs_layout {metadata.get('obs_layout')!r} "
-                                            "is no layout this runtime can build")
-    return None
 
 
 def _readonly(values) -> np.ndarray:

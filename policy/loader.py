@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from policy.metadata import PolicyFileError, PolicyMetadataError, check_expected, parse_metadata
+from policy.metadata import PolicyFileError, PolicyMetadata, PolicyMetadataError
 
 ACTION_DIM = 4
 
@@ -25,16 +25,16 @@ ACTION_DIM = 4
 class Policy:
     """A single-threaded onnxruntime session of one actor and its checked metadata."""
 
-    def __init__(self, session: ort.InferenceSession, metadata: dict[str, Any], path: Path):
+    def __init__(self, session: ort.InferenceSession, metadata: PolicyMetadata, path: Path):
         self.session, self.metadata, self.path = session, metadata, path
-        self.obs_layout: tuple[str, ...] = metadata["obs_layout"]
+        self.obs_layout = metadata.obs_layout
         self.obs_dim = len(self.obs_layout)
-        self.action_low_rad_s: float = metadata["action_low_rad_s"]
-        self.action_high_rad_s: float = metadata["action_high_rad_s"]
-        self.control_period_s: float = metadata["control_period_s"]
-        self.state_layout: tuple[str, ...] = metadata["state_layout"]
+        self.action_low_rad_s = metadata.action_low_rad_s
+        self.action_high_rad_s = metadata.action_high_rad_s
+        self.control_period_s = metadata.control_period_s
+        self.state_layout = metadata.state_layout
         self.state_dim = len(self.state_layout)
-        self.state_init = np.asarray(metadata["state_init"], np.float32)
+        self.state_init = np.asarray(metadata.state_init, np.float32)
         self._one = np.zeros((1, self.obs_dim), np.float32)   # the per-tick input, reused
         self._outputs = ("action", "state_next") if self.state_dim else ("action",)
 
@@ -165,11 +165,11 @@ def load_policy(path: str | Path, expected: dict[str, Any] | None = None,
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise PolicyFileError(f"{source}: not an ONNX model onnxruntime can load ({reason})") from None
     try:
-        metadata = parse_metadata(dict(session.get_modelmeta().custom_metadata_map))
+        metadata = PolicyMetadata.parse(session.get_modelmeta().custom_metadata_map)
     except PolicyMetadataError as exc:
         raise PolicyMetadataError(f"{source}: {exc}") from None
     inputs, outputs = session.get_inputs(), session.get_outputs()
-    stateful = bool(metadata["state_layout"])
+    stateful = bool(metadata.state_layout)
     want_in, want_out = (["obs", "state"], ["action", "state_next"]) if stateful else (["obs"], ["action"])
     if [i.name for i in inputs] != want_in or [o.name for o in outputs] != want_out:
         why = " (metadata state_layout names its state)" if stateful else ""
@@ -179,16 +179,16 @@ def load_policy(path: str | Path, expected: dict[str, Any] | None = None,
         raise PolicyMetadataError(f"{source}: every input and output must be float32 "
                                   f"({[t.type for t in (*inputs, *outputs)]})")
     if stateful:
-        size = len(metadata["state_layout"])
+        size = len(metadata.state_layout)
         shapes = (inputs[1].shape, outputs[1].shape)
         if any(len(shape) != 2 or shape[1] != size for shape in shapes):
             raise PolicyMetadataError(f"{source}: metadata state_layout has {size} names but the graph's "
                                       f"state and state_next are {shapes[0]}, {shapes[1]}")
     obs_shape, action_shape = inputs[0].shape, outputs[0].shape
-    if len(obs_shape) != 2 or obs_shape[1] != len(metadata["obs_layout"]):
-        raise PolicyMetadataError(f"{source}: metadata obs_layout has {len(metadata['obs_layout'])} names "
+    if len(obs_shape) != 2 or obs_shape[1] != len(metadata.obs_layout):
+        raise PolicyMetadataError(f"{source}: metadata obs_layout has {len(metadata.obs_layout)} names "
                                   f"but the graph input obs is {obs_shape}")
     if len(action_shape) != 2 or action_shape[1] != ACTION_DIM:
         raise PolicyMetadataError(f"{source}: the graph output action is {action_shape}, not [N, 4]")
-    check_expected(metadata, expected or {}, source)
+    metadata.expect(expected or {}, source)
     return Policy(session, metadata, path)

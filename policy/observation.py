@@ -31,11 +31,14 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from policy.metadata import PolicyMetadata
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "position": ("x", "y", "z"),
@@ -289,20 +292,6 @@ def resolve_layout(spec: str | Sequence[str] | Layout) -> Layout:
     return layout(spec)
 
 
-def task_config_of(metadata: dict[str, Any]) -> dict[str, Any]:
-    """A policy metadata's task_config as a mapping ({} if absent or not a JSON object)."""
-    raw = metadata.get("task_config")
-    if isinstance(raw, dict):
-        return raw
-    if isinstance(raw, str):
-        try:
-            value = json.loads(raw)
-        except ValueError:
-            return {}
-        return value if isinstance(value, dict) else {}
-    return {}
-
-
 class ObservationBuilder:
     """The observations of N vehicles [N, dim] and the state they carry between ticks.
 
@@ -353,26 +342,30 @@ class ObservationBuilder:
         self._prev = np.zeros((1, 4))
 
     @classmethod
-    def from_metadata(cls, metadata: dict[str, Any], control_period_s: float | None = None,
+    def from_metadata(cls, metadata: PolicyMetadata, control_period_s: float | None = None,
                       n: int = 1) -> ObservationBuilder:
-        """The builder a policy's metadata asks for: its obs_layout, its period (unless the
-        runtime runs another), its integral, Δ limit and trim unless its graph applies them
-        (metadata in_graph) and, for the hover task, the rig."""
-        task_config = task_config_of(metadata)
-        in_graph = metadata.get("in_graph", ())
-        if isinstance(in_graph, str):
-            in_graph = tuple(part.strip() for part in in_graph.split(","))
-        period = control_period_s if control_period_s is not None else float(metadata["control_period_s"])
+        """The builder a policy's metadata asks for (`for_task` of its layout, period — unless
+        the runtime runs another —, task, task_config, target_trim and in_graph)."""
+        period = control_period_s if control_period_s is not None else metadata.control_period_s
+        return cls.for_task(metadata.obs_layout, period, metadata.task, metadata.task_config,
+                            metadata.target_trim, metadata.in_graph, n)
+
+    @classmethod
+    def for_task(cls, obs_layout: str | Sequence[str], control_period_s: float, task: str,
+                 task_config: Mapping[str, Any], target_trim: TargetTrim | None = None,
+                 in_graph: Sequence[str] = (), n: int = 1) -> ObservationBuilder:
+        """The builder of a policy trained on `task` with `task_config` (a TaskConfig's
+        to_dict()): its integral, its Δ limit and `target_trim` unless the graph applies them
+        (`in_graph`, SPEC §8 v2) and, for the hover task, the rig."""
         rig = None
-        if str(metadata.get("task", "")) == "hover":
+        if task == "hover":
             rig = tuple(task_config.get("hover_position_m", DEFAULT_RIG_POSITION))
         limit = float(task_config.get("integral_limit_m_s", DEFAULT_INTEGRAL_LIMIT_M_S))
         cap = float(task_config.get("delta_limit_m", 0.0))
-        trim = TargetTrim.from_value(metadata.get("target_trim"))
-        return cls(metadata["obs_layout"], period, n, integral_limit_m_s=limit,
+        return cls(obs_layout, control_period_s, n, integral_limit_m_s=limit,
                    integral_radius_m=float(task_config.get("integral_radius_m", 0.0)),
                    delta_limit_m=0.0 if "delta_limit" in in_graph else cap,
-                   target_trim=None if "target_trim" in in_graph else trim, rig_position=rig)
+                   target_trim=None if "target_trim" in in_graph else target_trim, rig_position=rig)
 
     def reset(self, index=None) -> None:
         """Vehicles `index` (None: all) start as a training episode starts: no integral, no trim."""

@@ -85,7 +85,7 @@ def check_inputs(args) -> Scenario:
     scenario = get_scenario(args.scenario, args.segment_s)
     if args.policy != "pid":
         from policy.loader import load_policy
-        task = load_policy(args.policy).metadata["task"]     # PolicyFileError naming a bad file
+        task = load_policy(args.policy).metadata.task     # PolicyFileError naming a bad file
         if task not in scenario.policy_tasks:
             raise ValueError(f"{args.policy}: the policy was trained for the {task!r} task, not the "
                              f"{scenario.task!r} task of scenario {scenario.name!r} (fly it with a "

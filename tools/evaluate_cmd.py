@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         report = evaluate.position_report(flights, args.controller)
     wall = time.perf_counter() - clock
     report.update({"policy": None if pid else str(args.policy),
-                   "policy_metadata": None if pid else {k: setup.policy.metadata[k] for k in
+                   "policy_metadata": None if pid else {k: getattr(setup.policy.metadata, k) for k in
                                                         ("task", "reward", "vehicle_sha256", "train_steps",
                                                          "seed", "control_period_s")},
                    "vehicle": setup.vehicle_path, "vehicle_sha256": setup.vehicle.sha256(),

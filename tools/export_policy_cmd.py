@@ -59,9 +59,9 @@ def run(args: argparse.Namespace) -> int:
     policy = load_policy(path)
     meta = policy.metadata
     print(f"{path}: obs [N, {policy.obs_dim}] ({','.join(policy.obs_layout)}) → action [N, 4], "
-          f"{meta['action_low_rad_s']:g}…{meta['action_high_rad_s']:g} rad/s every "
-          f"{meta['control_period_s']:g} s; task {meta['task']}, reward {meta['reward']}, "
-          f"{meta['train_steps']} steps, seed {meta['seed']}")
+          f"{meta.action_low_rad_s:g}…{meta.action_high_rad_s:g} rad/s every "
+          f"{meta.control_period_s:g} s; task {meta.task}, reward {meta.reward}, "
+          f"{meta.train_steps} steps, seed {meta.seed}")
     if policy.state_dim:
         print(f"  state [N, {policy.state_dim}] ({','.join(policy.state_layout)}): "
               f"feed state_next back as state")

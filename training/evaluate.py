@@ -24,7 +24,6 @@ policy's training-time measurement chain (noise, latency, estimated velocities) 
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, replace
@@ -83,35 +82,30 @@ def open_setup(task: str, policy_path: str | Path | None, vehicle_path: str | Pa
         return Setup(None, vehicle, vehicle_path, (), {})
     policy = load_policy(policy_path)
     meta = policy.metadata
-    if meta["task"] != task:
-        raise ValueError(f"{policy_path}: the policy was trained for the {meta['task']!r} task, "
-                         f"not {task!r} (quad evaluate {meta['task']} …)")
+    if meta.task != task:
+        raise ValueError(f"{policy_path}: the policy was trained for the {meta.task!r} task, "
+                         f"not {task!r} (quad evaluate {meta.task} …)")
     layout_from_names(",".join(policy.obs_layout))      # ValueError for a layout we cannot build
     warnings = []
-    if meta["vehicle_sha256"] != vehicle.sha256():
+    if meta.vehicle_sha256 != vehicle.sha256():
         warnings.append(f"the policy was trained on another vehicle (vehicle_sha256 "
-                        f"{meta['vehicle_sha256'][:12]}…) than {vehicle_path} ({vehicle.sha256()[:12]}…): "
+                        f"{meta.vehicle_sha256[:12]}…) than {vehicle_path} ({vehicle.sha256()[:12]}…): "
                         f"a robustness evaluation")
     act = vehicle.actuator
-    if (meta["action_low_rad_s"], meta["action_high_rad_s"]) != (float(act.min), float(act.max)):
+    if (meta.action_low_rad_s, meta.action_high_rad_s) != (float(act.min), float(act.max)):
         warnings.append(f"the policy's action range "
-                        f"{meta['action_low_rad_s']:g}…{meta['action_high_rad_s']:g} differs from the "
+                        f"{meta.action_low_rad_s:g}…{meta.action_high_rad_s:g} differs from the "
                         f"vehicle's actuator {float(act.min):g}…{float(act.max):g}; "
                         f"actions are mapped onto the vehicle's")
-    try:
-        trained = json.loads(meta.get("task_config", "{}"))
-    except json.JSONDecodeError:
-        trained = {}
-    trim = TargetTrim.from_value(meta.get("target_trim"))     # load_policy has checked it
-    return Setup(policy, vehicle, vehicle_path, tuple(warnings), trained if isinstance(trained, dict) else {},
-                 meta["vehicle_sha256"] == vehicle.sha256(), trim)
+    return Setup(policy, vehicle, vehicle_path, tuple(warnings), dict(meta.task_config),
+                 meta.vehicle_sha256 == vehicle.sha256(), meta.target_trim)
 
 
 def with_trim(setup: Setup, trim: TargetTrim) -> Setup:
     """The setup flying its policy with `trim` instead of its own target_trim: a self-contained
     policy's graph rebuilt around the same actor (training.export.rewrapped)."""
     policy = setup.policy
-    if policy.metadata.get("in_graph"):                 # the trim is part of the graph
+    if policy.metadata.in_graph:                 # the trim is part of the graph
         import onnx
 
         from training.export import rewrapped, set_metadata
@@ -129,7 +123,7 @@ def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: An
     if sensing not in SENSING:
         raise ValueError(f"sensing {sensing!r}: must be one of {', '.join(SENSING)}")
     env, policy = setup.trained_config, setup.policy
-    in_graph = policy.metadata.get("in_graph", ())
+    in_graph = policy.metadata.in_graph
     kw: dict[str, Any] = dict(vehicle=setup.vehicle_path,
                               layout=layout_from_names(",".join(policy.obs_layout)).name,
                               control_period_s=policy.control_period_s)

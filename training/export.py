@@ -5,7 +5,7 @@ The actor's graph is written node by node from its weights (no tracing): `obs` f
 layers → tanh → action scale and bias → `action` float32 [N, 4]. A mirror-symmetric actor
 (training.symmetry) runs its layers on the stacked mirror images and averages the answers. The batch axis is
 dynamic. `metadata_props` carry the keys of SPEC §8, checked with the runtime's own
-`policy.metadata.parse_metadata` before anything is written, plus the training config.
+`policy.metadata.PolicyMetadata.parse` before anything is written, plus the training config.
 
 `tools.export_policy_cmd` is its command line.
 """
@@ -22,7 +22,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from policy.metadata import parse_metadata
+from policy.metadata import PolicyMetadata
 from policy.observation import Layout, TargetTrim, artifact_layout, layout_from_names
 from sim.flightlog import same_file
 from training.artifact_graph import ObservationStage, inner_actor, self_contained
@@ -148,10 +148,10 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
     meta |= ckpt.metadata
     meta |= metadata
     strings = {key: as_text(value) for key, value in meta.items()}
-    parsed = parse_metadata(strings)
+    parsed = PolicyMetadata.parse(strings)
     obs_dim = int(ckpt.actor.obs_mean.shape[0])
-    if len(parsed["obs_layout"]) != obs_dim:
-        raise ValueError(f"metadata obs_layout has {len(parsed['obs_layout'])} names but the actor "
+    if len(parsed.obs_layout) != obs_dim:
+        raise ValueError(f"metadata obs_layout has {len(parsed.obs_layout)} names but the actor "
                          f"takes {obs_dim} observations")
     trained = known_layout(strings["obs_layout"])
     if trained is None or native_layout:
@@ -166,8 +166,8 @@ def export_policy(checkpoint_path: str | Path, out_path: str | Path, metadata: d
 
 
 def save_artifact(model: onnx.ModelProto, metadata: dict[str, str], out_path: str | Path) -> Path:
-    """Check `metadata` as the runtime will (policy.metadata.parse_metadata), set it, write."""
-    parse_metadata(metadata)
+    """Check `metadata` as the runtime will (policy.metadata.PolicyMetadata.parse), set it, write."""
+    PolicyMetadata.parse(metadata)
     set_metadata(model, metadata)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)

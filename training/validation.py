@@ -160,7 +160,7 @@ def validate_policy(policy_path: str | Path) -> dict[str, Any]:
     """`validate_hover` or `validate_position`, as the policy's task says."""
     from policy.loader import load_policy
 
-    task = load_policy(policy_path).metadata["task"]
+    task = load_policy(policy_path).metadata.task
     return validate_hover(policy_path) if task == "hover" else validate_position(policy_path)
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from estimation.estimator import StateEstimate
 from firmware_py.config import default_config
-from firmware_py.supervisor import Condition, Decision, Mode, PolicyMismatch, Supervisor, check_policy_matches
+from firmware_py.supervisor import Condition, Decision, Mode, Supervisor
 from sim import rotations
 from sim.vehicle import bundled_vehicle, load_vehicle
 from wire.messages import Command
@@ -371,42 +371,6 @@ def test_transitions_are_plain_data_for_logs_and_status(vehicle):
                         "reason": "arm command: checks passed"}
     assert "DISARMED -> ARMED" in str(sup.transitions[0])
     assert sup.report()["mode"] == "FLYING" and sup.report()["transitions"] == 2
-
-
-def metadata(vehicle, **changes) -> dict[str, str]:
-    meta = {"obs_layout": LAYOUT, "action_low_rad_s": "100", "action_high_rad_s": "750",
-            "control_period_s": "0.02", "task": "position", "reward": "type2",
-            "vehicle_sha256": vehicle.sha256(), "train_steps": "1000", "seed": "0",
-            "producer_version": "quadrl test"}
-    return meta | changes
-
-
-def test_a_policy_that_fits_the_vehicle_and_configuration_matches(vehicle):
-    assert check_policy_matches(metadata(vehicle), vehicle, default_config()) is None
-    assert check_policy_matches(metadata(vehicle), vehicle, default_config(control_period_s=0.02)) is None
-
-
-@pytest.mark.parametrize("changes, config, key", [
-    ({"vehicle_sha256": "0" * 64}, {}, "vehicle_sha256"),
-    ({"action_low_rad_s": "0"}, {}, "action_low_rad_s"),
-    ({"action_high_rad_s": "800"}, {}, "action_high_rad_s"),
-    ({}, {"control_period_s": 0.004}, "control_period_s"),
-    ({"obs_layout": "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz,a1,a2,a3,a4,ix,iy,iz"}, {}, "obs_layout"),
-    ({"obs_layout": "x,y,z,bogus"}, {}, "metadata"),
-    ({"seed": "zero"}, {}, "metadata"),
-])
-def test_a_policy_that_does_not_fit_is_refused_naming_the_key(vehicle, changes, config, key):
-    mismatch = check_policy_matches(metadata(vehicle, **changes), vehicle, default_config(**config))
-    assert isinstance(mismatch, PolicyMismatch) and mismatch.key == key
-    assert key in mismatch or key == "metadata"
-
-
-def test_parsed_metadata_as_the_loader_gives_it_is_checked_the_same_way(vehicle):
-    from policy.metadata import parse_metadata
-
-    parsed = parse_metadata(metadata(vehicle, vehicle_sha256="f" * 64))
-    mismatch = check_policy_matches(parsed, vehicle, default_config())
-    assert mismatch.key == "vehicle_sha256" and "f" * 64 in mismatch and vehicle.sha256() in mismatch
 
 
 def test_an_update_is_cheap(vehicle):

@@ -1,7 +1,6 @@
 """The bundled policies meet the training targets (a reduced episode count; bench/ has the full
 protocol) and carry metadata the runtime accepts for the bundled thesis vehicle."""
 
-import json
 from pathlib import Path
 
 import pytest
@@ -25,9 +24,9 @@ THESIS_SHA = load_vehicle(bundled_vehicle("thesis")).sha256()
 def test_the_hover_policy_is_for_the_bundled_vehicle_at_50_hz():
     policy = load_policy(MODELS / "hover.onnx")
     meta = policy.metadata
-    assert meta["task"] == "hover" and meta["vehicle_sha256"] == THESIS_SHA
-    assert meta["control_period_s"] == pytest.approx(0.02)
-    assert (meta["action_low_rad_s"], meta["action_high_rad_s"]) == (100.0, 750.0)
+    assert meta.task == "hover" and meta.vehicle_sha256 == THESIS_SHA
+    assert meta.control_period_s == pytest.approx(0.02)
+    assert (meta.action_low_rad_s, meta.action_high_rad_s) == (100.0, 750.0)
 
 
 def test_the_hover_policy_recovers_from_80_degrees_every_time_within_a_second():
@@ -52,14 +51,14 @@ SPEC15_NAMES = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
 
 def test_the_position_policy_is_for_the_bundled_vehicle_sees_what_it_was_trained_on_and_is_trimmed():
     meta = load_policy(MODELS / "position.onnx").metadata
-    assert meta["task"] == "position" and meta["reward"] == "type2"
-    assert meta["vehicle_sha256"] == THESIS_SHA and meta["control_period_s"] == pytest.approx(0.02)
-    assert ",".join(meta["obs_layout"]) == SPEC15_NAMES                  # it takes SPEC §6's 15 values
-    assert meta["trained_obs_layout"] == "u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"  # and picks these (relative)
-    task = meta["task_config"]
-    task = json.loads(task) if isinstance(task, str) else task
+    assert meta.task == "position" and meta.reward == "type2"
+    assert meta.vehicle_sha256 == THESIS_SHA and meta.control_period_s == pytest.approx(0.02)
+    assert ",".join(meta.obs_layout) == SPEC15_NAMES                  # it takes SPEC §6's 15 values
+    trained = meta.strings["trained_obs_layout"]
+    assert trained == "u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"                 # and picks these (relative)
+    task = meta.task_config
     assert task["delta_limit_m"] == 0.5 and task["runtime_estimator"]
-    assert json.loads(meta["target_trim"]) == {"gain_xy_per_s": 0.4, "gain_z_per_s": 2.0,
+    assert meta.target_trim.to_dict() == {"gain_xy_per_s": 0.4, "gain_z_per_s": 2.0,
                                                "radius_m": 0.5, "limit_m": 0.3}
 
 

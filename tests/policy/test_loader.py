@@ -40,7 +40,7 @@ def valid_model(tmp_path):
 def test_a_valid_policy_loads_with_typed_metadata_and_acts_on_one_and_many_observations(valid_model):
     policy = load_policy(valid_model)
     assert policy.obs_layout == tuple(LAYOUT.split(",")) and policy.control_period_s == 0.02
-    assert policy.metadata["train_steps"] == 150000
+    assert policy.metadata.train_steps == 150000
     one, many = policy.act(np.zeros(15)), policy.act(np.ones((5, 15)))
     assert one.shape == (1, 4) and many.shape == (5, 4) and one.dtype == np.float32
     np.testing.assert_array_equal(policy.act(np.ones((1, 15))), many[:1])
@@ -111,7 +111,7 @@ def test_the_loader_refuses_a_mismatch_with_the_runtime_naming_key_expected_and_
 def test_matching_expectations_compare_by_value_not_by_text(valid_model):
     policy = load_policy(valid_model, expected={"control_period_s": "0.020", "vehicle_sha256": SHA,
                                                 "obs_layout": LAYOUT.split(","), "seed": 0})
-    assert policy.metadata["seed"] == 0
+    assert policy.metadata.seed == 0
 
 
 def test_rotor_speeds_map_minus_one_to_low_and_one_to_high_linearly_and_clip(valid_model):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from estimation.estimator import StateEstimate
+from policy.metadata import PolicyMetadata
 from policy.observation import (
     DEFAULT_INTEGRAL_LIMIT_M_S,
     DEFAULT_RIG_POSITION,
@@ -53,11 +54,8 @@ def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta
                   integral_radius_m=radius, target_trim=trim or TargetTrim())
     obs, _ = env.reset(seed=3)
     fleet = env.fleet
-    metadata = {"obs_layout": layout(name).obs_layout(), "control_period_s": env.config.control_period_s,
-                "task": "position", "task_config": env.config.to_dict()}
-    if trim:
-        metadata["target_trim"] = json.dumps(trim.to_dict())      # as the artifact carries it
-    builder = ObservationBuilder.from_metadata(metadata)
+    builder = ObservationBuilder.for_task(layout(name).obs_layout(), env.config.control_period_s, "position",
+                                          env.config.to_dict(), trim)
     if delta_limit:
         assert np.linalg.norm(obs[layout(name).slice("delta")]) == pytest.approx(delta_limit)
     builder.reset()
@@ -85,9 +83,8 @@ def test_observations_equal_those_of_a_training_episode_step_by_step(name, delta
 def test_the_hover_rig_observes_the_rig_point_and_no_velocity_as_training_does():
     env = QuadEnv("hover", layout="spec15+int_err")
     obs, _ = env.reset(seed=1)
-    meta = {"obs_layout": layout("spec15+int_err").obs_layout(), "control_period_s": "0.02", "task": "hover",
-            "task_config": json.dumps(env.config.to_dict())}
-    builder = ObservationBuilder.from_metadata(meta)
+    builder = ObservationBuilder.for_task(layout("spec15+int_err").obs_layout(), 0.02, "hover",
+                                          env.config.to_dict())
     assert builder.rig_position is not None
     for _ in range(10):
         pos, vel, euler, rates = (a[0] for a in env.fleet._kinematics)
@@ -145,14 +142,33 @@ def test_layouts_resolve_from_a_name_the_metadata_names_or_a_sequence():
         resolve_layout("x,y,z")
 
 
+ARTIFACT = {"action_low_rad_s": "100", "action_high_rad_s": "750", "reward": "type2",
+            "vehicle_sha256": "ab" * 32, "train_steps": "10", "seed": "0", "producer_version": "test"}
+"""The keys of an artifact's metadata the observation does not read."""
+
+
 def test_from_metadata_takes_the_layout_period_and_integral_limit():
-    meta = {"obs_layout": layout("spec15+int_err").obs_layout(), "control_period_s": 0.004,
-            "task": "position", "task_config": json.dumps({"integral_limit_m_s": 0.7})}
-    builder = ObservationBuilder.from_metadata(meta)
+    meta = ARTIFACT | {"obs_layout": layout("spec15+int_err").obs_layout(), "control_period_s": "0.004",
+                       "task": "position", "task_config": json.dumps({"integral_limit_m_s": 0.7})}
+    builder = ObservationBuilder.from_metadata(PolicyMetadata.parse(meta))
     assert builder.layout.name == "spec15+int_err" and builder.control_period_s == 0.004
     assert builder.integral_limit_m_s == 0.7 and builder.rig_position is None
-    assert ObservationBuilder.from_metadata(meta | {"task_config": "not json"}).integral_limit_m_s == 2.0
-    assert ObservationBuilder.from_metadata(meta, control_period_s=0.02).control_period_s == 0.02
+    assert ObservationBuilder.from_metadata(PolicyMetadata.parse(meta | {"task_config": "{}"})
+                                            ).integral_limit_m_s == 2.0
+    parsed = PolicyMetadata.parse(meta)
+    assert ObservationBuilder.from_metadata(parsed, control_period_s=0.02).control_period_s == 0.02
+
+
+def test_a_self_contained_policy_leaves_its_limit_and_trim_to_the_graph():
+    trim = json.dumps(TargetTrim(gain_xy_per_s=0.2, gain_z_per_s=0.5).to_dict())
+    meta = ARTIFACT | {"obs_layout": layout("spec15").obs_layout(), "control_period_s": "0.02",
+                       "task": "position", "task_config": json.dumps({"delta_limit_m": 0.5}),
+                       "target_trim": trim}
+    outside = ObservationBuilder.from_metadata(PolicyMetadata.parse(meta))
+    assert outside.delta_limit_m == 0.5 and outside.target_trim.enabled
+    in_graph = PolicyMetadata.parse(meta | {"in_graph": "delta_limit,target_trim"})
+    inside = ObservationBuilder.from_metadata(in_graph)
+    assert inside.delta_limit_m == 0.0 and not inside.target_trim.enabled
 
 
 def test_a_bad_period_or_limit_is_refused_naming_it():

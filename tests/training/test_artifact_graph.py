@@ -6,7 +6,6 @@ self-contained form of one."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -17,7 +16,7 @@ import torch
 
 from firmware_py.runtime import PolicyController
 from policy.loader import load_policy
-from policy.metadata import PolicyMetadataError, left_to_consumer
+from policy.metadata import PolicyMetadataError
 from policy.observation import LAYOUTS, ObservationBuilder, TargetTrim
 from tools.cli import export_policy_main
 from training.artifact_graph import inner_actor
@@ -62,9 +61,9 @@ def test_the_graph_flies_as_the_observation_builder_and_the_actor_do(tmp_path, n
     its trim and integral within 1e-5 of the builder's."""
     path, actor, metadata = trained_checkpoint(tmp_path, name, options["task_config"], options["trim"])
     policy = load_policy(export_policy(path, tmp_path / "actor.onnx", {}))
-    assert policy.obs_layout == tuple(SPEC15.split(",")) and left_to_consumer(policy.metadata) == []
-    as_exported = metadata | {"task_config": json.dumps(options["task_config"])}
-    reference = ObservationBuilder.from_metadata(as_exported)
+    assert policy.obs_layout == tuple(SPEC15.split(",")) and policy.metadata.left_to_consumer() == []
+    reference = ObservationBuilder.for_task(metadata["obs_layout"], float(metadata["control_period_s"]),
+                                            metadata["task"], options["task_config"], options["trim"])
     state = policy.initial_state(1)
     rng = np.random.default_rng(7)
     position, last_action, worst = np.array([0.0, 0.0, -1.0]), None, 0.0
@@ -102,7 +101,7 @@ def test_the_runtime_refuses_an_artifact_that_leaves_its_observation_to_the_cons
         tmp_path, capsys):
     path, _, _ = trained_checkpoint(tmp_path, "relative", {"delta_limit_m": 0.5}, TRIM)
     native = export_policy(path, tmp_path / "native.onnx", {}, native_layout=True)
-    left = left_to_consumer(load_policy(native).metadata)
+    left = load_policy(native).metadata.left_to_consumer()
     assert len(left) == 3 and "trim" in left[2] and "Δ length limit" in left[1]
     with pytest.raises(PolicyMetadataError, match=r"--upgrade .*native\.onnx"):
         PolicyController(load_policy(native), 0.02)
@@ -114,12 +113,12 @@ def test_the_runtime_refuses_an_artifact_that_leaves_its_observation_to_the_cons
     for key in ("in_graph", "state_layout", "state_init"):
         meta.pop(key)
     save_artifact(bare, meta, tmp_path / "bare.onnx")
-    assert left_to_consumer(load_policy(tmp_path / "bare.onnx").metadata) != []
+    assert load_policy(tmp_path / "bare.onnx").metadata.left_to_consumer() != []
     up = str(tmp_path / "up.onnx")
     assert export_policy_main(["--upgrade", str(tmp_path / "bare.onnx"), "--out", up]) == 0
     assert "state [N, 4] (trim_x,trim_y,trim_z,started)" in capsys.readouterr().out
     upgraded, fresh = load_policy(tmp_path / "up.onnx"), load_policy(v1)
-    assert left_to_consumer(upgraded.metadata) == []
+    assert upgraded.metadata.left_to_consumer() == []
     PolicyController(upgraded, 0.02)
     obs = np.random.default_rng(3).normal(0, 0.2, (64, 15)).astype(np.float32)
     s1, s2 = upgraded.initial_state(64), fresh.initial_state(64)
@@ -135,10 +134,10 @@ def test_an_evaluation_with_other_trim_gains_rebuilds_the_graph_around_the_same_
     path, _, _ = trained_checkpoint(tmp_path, "relative", {"delta_limit_m": 0.5}, TRIM)
     setup = evaluate.open_setup("position", export_policy(path, tmp_path / "actor.onnx", {}))
     other = evaluate.with_trim(setup, replace(TRIM, gain_z_per_s=0.5))
-    assert other.policy.metadata["state_layout"] == setup.policy.metadata["state_layout"]
-    assert json.loads(other.policy.metadata["target_trim"])["gain_z_per_s"] == 0.5
+    assert other.policy.metadata.state_layout == setup.policy.metadata.state_layout
+    assert other.policy.metadata.target_trim.gain_z_per_s == 0.5
     off = evaluate.with_trim(setup, TargetTrim())
-    assert off.policy.state_dim == 0 and "target_trim" not in off.policy.metadata["in_graph"]
+    assert off.policy.state_dim == 0 and "target_trim" not in off.policy.metadata.in_graph
     obs = np.zeros((1, 15), np.float32)
     obs[0, 14] = -0.2                                    # 20 cm below the target: the z trim moves
     _, s = setup.policy.step(obs, setup.policy.initial_state(1))

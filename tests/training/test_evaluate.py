@@ -6,6 +6,7 @@ import contextlib
 import io
 import json
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -184,7 +185,8 @@ class Recorder:
 
     def __init__(self, layout: str, action, climb: int = 0):
         self.obs_layout = LAYOUTS[layout].names
-        self.control_period_s, self.path, self.metadata = 0.02, "recorder", {}
+        self.control_period_s, self.path = 0.02, "recorder"
+        self.metadata = SimpleNamespace(in_graph=())     # it builds no part of its observation
         self.action, self.climb, self.seen = np.asarray(action, np.float32), climb, []
 
     def initial_state(self, n):

@@ -62,7 +62,7 @@ def test_a_relative_policy_takes_the_spec_observation_and_picks_its_own_values(t
     path, actor = checkpoint(tmp_path, metadata=TASK_META | {"obs_layout": trained})
     policy = load_policy(export_policy(path, tmp_path / "actor.onnx", {}))
     assert policy.obs_layout == tuple(LAYOUT.split(",")) and policy.obs_dim == 15
-    assert policy.metadata["trained_obs_layout"] == trained
+    assert policy.metadata.strings["trained_obs_layout"] == trained
     integral = "ix" in trained
     assert policy.state_layout == (("ix", "iy", "iz", "started") if integral else ())
     obs = np.random.default_rng(2).normal(0.0, 3.0, (500, 15)).astype(np.float32)
@@ -78,7 +78,8 @@ def test_a_relative_policy_takes_the_spec_observation_and_picks_its_own_values(t
     moved[:, ignored] += 100.0                                   # x, y (and z) do not matter
     assert np.array_equal(policy.step(moved, policy.initial_state(500))[0], action)
     native = load_policy(export_policy(path, tmp_path / "native.onnx", {}, native_layout=True))
-    assert native.obs_layout == tuple(trained.split(",")) and "trained_obs_layout" not in native.metadata
+    assert native.obs_layout == tuple(trained.split(","))
+    assert "trained_obs_layout" not in native.metadata.strings
     assert native.state_dim == 0 and np.abs(native.act(full[:, columns]) - expected).max() < 1e-5
 
 
@@ -116,7 +117,7 @@ def test_metadata_props_carry_the_spec_keys_the_task_and_the_training_config(tmp
 def test_the_metadata_argument_overrides_the_checkpoints(tmp_path):
     path, _ = checkpoint(tmp_path)
     policy = load_policy(export_policy(path, tmp_path / "actor.onnx", {"task": "position", "seed": 5}))
-    assert policy.metadata["task"] == "position" and policy.metadata["seed"] == 5
+    assert policy.metadata.task == "position" and policy.metadata.seed == 5
 
 
 def test_export_refuses_metadata_missing_a_key_and_names_it(tmp_path):
@@ -153,7 +154,7 @@ def test_averaged_export_writes_the_target_actor_and_says_so(tmp_path):
     for averaged, expected, name in ((False, trained, "trained"), (True, average, "averaged")):
         policy = load_policy(export_policy(path, tmp_path / f"{name}.onnx", {}, averaged=averaged))
         assert np.abs(policy.act(obs) - expected).max() < 1e-5
-        assert policy.metadata["exported_actor"] == name
+        assert policy.metadata.strings["exported_actor"] == name
     assert main([str(path), "--out", str(tmp_path / "cli.onnx"), "--averaged"]) == 0
     assert np.abs(load_policy(tmp_path / "cli.onnx").act(obs) - average).max() < 1e-5
 
@@ -164,7 +165,7 @@ def test_the_export_policy_command_writes_a_loadable_policy_and_reports_it(tmp_p
     with contextlib.redirect_stdout(out):
         code = main([str(path), "--out", str(tmp_path / "a.onnx"), "--meta", "reward=type2"])
     assert code == 0 and "reward type2" in out.getvalue() and "[N, 15]" in out.getvalue()
-    assert load_policy(tmp_path / "a.onnx").metadata["reward"] == "type2"
+    assert load_policy(tmp_path / "a.onnx").metadata.reward == "type2"
 
 
 def test_the_export_policy_command_reports_a_bad_metadata_argument_in_one_line(tmp_path, capsys):

@@ -22,9 +22,7 @@ def test_the_policy_sees_exactly_what_the_runtime_s_estimator_and_observer_make_
     for k in range(WARMUP_TICKS):
         t = (k - WARMUP_TICKS + 1) * dt
         estimator.update(PoseSample(0, 0, position, quat, t), t)
-    builder = ObservationBuilder.from_metadata(
-        {"obs_layout": layout(name).obs_layout(), "control_period_s": dt, "task": "position",
-         "task_config": env.config.to_dict()})
+    builder = ObservationBuilder.for_task(layout(name).obs_layout(), dt, "position", env.config.to_dict())
     builder.reset()
     estimate = estimator.predict(0.0)
     rng = np.random.default_rng(1)

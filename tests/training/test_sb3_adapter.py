@@ -128,7 +128,7 @@ def test_that_an_sb3_policy_exports_and_loads_as_a_quadrl_artifact(trained_sb3, 
                                  metadata=metadata)
     assert load_checkpoint(checkpoint).config.actor_hidden == (16, 12)
     policy = load_policy(export_policy(checkpoint, tmp_path / "sb3.onnx", {}))
-    assert policy.metadata["task"] == "hover" and policy.metadata["train_steps"] == 400
+    assert policy.metadata.task == "hover" and policy.metadata.train_steps == 400
     obs = random_obs()
     expected, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(policy.act(obs), expected, atol=1e-5)

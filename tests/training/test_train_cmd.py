@@ -135,9 +135,9 @@ def test_the_python_api_trains_a_single_env_with_robustness_options_and_records_
     done = run_training(options, tmp_path)
     assert done.result.env_steps == 400 and done.result.step_rewards.shape == (400, 1)
     meta = load_policy(done.actor).metadata
-    assert meta["reward"] == "type1" and meta["trained_obs_layout"].split(",")[-3:] == ["ix", "iy", "iz"]
-    assert meta["state_layout"] == ("ix", "iy", "iz", "started")      # the integral lives in the graph
-    task = json.loads(meta["task_config"])
+    assert meta.reward == "type1" and meta.strings["trained_obs_layout"].split(",")[-3:] == ["ix", "iy", "iz"]
+    assert meta.state_layout == ("ix", "iy", "iz", "started")      # the integral lives in the graph
+    task = meta.task_config
     assert task["estimated_velocities"] and task["noise"]["latency_ticks"] == 1
     assert task["randomisation"]["mass_rel"] == 0.1 and task["noise"]["position_sigma_m"] == 0.0005
     command = json.loads((tmp_path / "config.json").read_text())["command"]
@@ -154,7 +154,7 @@ def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_c
     ckpt = load_checkpoint(tmp_path / "final.pt")
     assert ckpt.config.smooth_temporal == 0.1 and ckpt.config.smooth_spatial == 0.02
     assert ckpt.config.actor_lr == ckpt.config.critic_lr == 3e-4
-    task = json.loads(load_policy(tmp_path / "actor.onnx").metadata["task_config"])
+    task = dict(load_policy(tmp_path / "actor.onnx").metadata.task_config)
     assert task["integral_limit_m_s"] == 0.3 and task["target_z_m"] == [-2.7, -0.3]
     assert task["floor"] == "carry" and task["delta_limit_m"] == 0.5 and task["integral_radius_m"] == 0.2
     assert task["start_z_m"] == -1.0
@@ -178,10 +178,10 @@ def test_a_trim_is_recorded_for_deployment_and_leaves_the_learner_as_it_was(tmp_
     a, b = plain.actor.state_dict(), trimmed.actor.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     meta = load_policy(tmp_path / "trimmed" / "actor.onnx").metadata
-    assert json.loads(meta["target_trim"]) == {"gain_xy_per_s": 0.12, "gain_z_per_s": 2.0,
+    assert meta.target_trim.to_dict() == {"gain_xy_per_s": 0.12, "gain_z_per_s": 2.0,
                                                "radius_m": 0.5, "limit_m": 0.3}
-    assert "target_trim" not in load_policy(tmp_path / "plain" / "actor.onnx").metadata
-    assert json.loads(meta["task_config"])["target_trim"]["gain_xy_per_s"] == 0.0    # the learner's
+    assert "target_trim" not in load_policy(tmp_path / "plain" / "actor.onnx").metadata.strings
+    assert meta.task_config["target_trim"]["gain_xy_per_s"] == 0.0    # the learner's
     command = json.loads((tmp_path / "trimmed" / "config.json").read_text())["command"]
     assert "--trim 0.12 2.0 --trim-radius 0.5 " in command
 
@@ -189,7 +189,7 @@ def test_a_trim_is_recorded_for_deployment_and_leaves_the_learner_as_it_was(tmp_
 def test_trim_in_training_trims_the_learner_s_episodes(tmp_path):
     assert quad("position", *TINY, "--checkpoint-every", 0, "--trim", 0.5, 1.0, "--trim-in-training",
                 "--out", tmp_path) == 0
-    task = json.loads(load_policy(tmp_path / "actor.onnx").metadata["task_config"])
+    task = dict(load_policy(tmp_path / "actor.onnx").metadata.task_config)
     assert task["target_trim"]["gain_z_per_s"] == 1.0
     assert "--trim 0.5 1.0 --" in json.loads((tmp_path / "config.json").read_text())["command"]
     assert "--trim-in-training" in json.loads((tmp_path / "config.json").read_text())["command"]
@@ -204,7 +204,7 @@ def test_a_stop_request_ends_training_early_and_still_writes_everything(tmp_path
     monkeypatch.setattr(train_run, "Monitor", StopAt500)
     done = run_training(RunOptions(task="hover", steps=2000, learning_starts=100, progress=False), tmp_path)
     assert done.summary["stopped_early"] and done.result.env_steps == 512
-    assert load_policy(done.actor).metadata["train_steps"] == 512
+    assert load_policy(done.actor).metadata.train_steps == 512
     assert len(rows(tmp_path / "steps.csv")) == 1 + 32
 
 
@@ -255,7 +255,7 @@ def test_fine_tuning_starts_from_the_checkpoint_and_says_so(hover_run, tmp_path)
         assert all(torch.equal(before[name][k], after[name][k]) for k in before[name]), name
     assert after["metadata"]["init_from"] == str(start)
     assert after["metadata"]["init_env_steps"] == before["env_steps"]
-    assert load_policy(out / "actor.onnx").metadata["init_from"] == str(start)
+    assert load_policy(out / "actor.onnx").metadata.strings["init_from"] == str(start)
     command = json.loads((out / "config.json").read_text())["command"]
     assert f"--init-from {start}" in command
 
@@ -288,8 +288,8 @@ def test_a_control_period_keeps_the_run_the_same_in_seconds(tmp_path):
     assert quad("hover", *TINY, "--checkpoint-every", 0, "--control-period", 0.004, "--updates-per-step", 0.5,
                 "--out", tmp_path) == 0
     meta = load_policy(tmp_path / "actor.onnx").metadata
-    task = json.loads(meta["task_config"])
-    assert float(meta["control_period_s"]) == 0.004
+    task = meta.task_config
+    assert meta.control_period_s == 0.004
     assert task["control_period_s"] == 0.004 and task["episode_steps"] == 2500      # 10 s, as SPEC's 500
     ckpt = load_checkpoint(tmp_path / "final.pt")
     assert ckpt.config.gamma == pytest.approx(0.99 ** 0.2)                          # a 2 s horizon still
