@@ -102,6 +102,9 @@ def write_page(out: str | Path, paths: Sequence[str | Path], config: ViewConfig 
     text = render(payload(flights, config.max_points, title))
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_name(f".{out.name}.partial")
-    partial.write_text(text)
-    os.replace(partial, out)
+    try:
+        partial.write_text(text)
+        os.replace(partial, out)
+    finally:
+        partial.unlink(missing_ok=True)      # a failed write (a full disk) leaves no stray file
     return out

@@ -114,9 +114,14 @@ def euler(axis: int) -> Callable[[Sources], np.ndarray]:
 
 @dataclass(frozen=True)
 class Panel:
+    """One time plot: a quantity, every log's traces of it."""
+
     group: str
+    """The heading it is shown under (a group's panels are consecutive in PANELS)."""
     id: str
+    """Its name in the page (`data-panel`)."""
     label: str
+    """The quantity and its unit, as the panel shows it."""
     traces: tuple[Trace, ...]
 
 
