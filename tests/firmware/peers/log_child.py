@@ -33,7 +33,8 @@ def main() -> None:
 
     def on_sigterm(signum, frame):
         writer.close()
-        print(f"closed {writer.rows_appended} {writer.parts[0]}", flush=True)
+        sys.stdout.write(f"\nclosed {writer.rows_appended} {writer.parts[0]}\n")   # on a line of its own,
+        sys.stdout.flush()                       # even when the signal cut an `appended` line
         sys.exit(0)
 
     signal.signal(signal.SIGTERM, on_sigterm)
@@ -42,7 +43,8 @@ def main() -> None:
     while True:
         writer.append(row(k, rate_hz))
         k += 1
-        print(f"appended {writer.rows_appended}", flush=True)
+        sys.stdout.write(f"appended {writer.rows_appended}\n")          # one write: one whole line
+        sys.stdout.flush()
         delay = start + k / rate_hz - time.monotonic()
         if delay > 0:
             time.sleep(delay)
