@@ -4,9 +4,12 @@ The PID baseline flies square_z at 100 Hz (`sim.flight.fly`); its motion-capture
 (σ 0.5 mm, 0.2°, 10 % lost) are encoded as SPEC §9 messages that arrive 2–5 ms late and
 go through the runtime's own `PoseValidator` into `PoseEstimator`. The control loop ticks
 at 50 Hz and, like the runtime's latest-value channel, sees only the newest pose that has
-arrived by each tick; `all_poses` feeds every pose instead. Figures: RMSE of u, v, w and
-p, q, r at the ticks against the true state (the largest component), and the cost of one
-`update` with and without a new pose.
+arrived by each tick; `all_poses` feeds every pose instead. The cases (`CASES`): the pose
+prediction and the vehicle prediction (fed the PID's commands as they were sent), each also
+with 50 ms of constant delay, which a shared clock shows and a learnt offset hides.
+Figures: RMSE of u, v, w and p, q, r at the ticks against the true state (the largest
+component), and the median cost of a tick's `update` and `command_sent`, with and without a
+new pose.
 
 Run with no arguments; `--json OUT` also writes the figures as one flat JSON object.
 """
@@ -31,6 +34,7 @@ from estimation.estimator import (
     EstimatorConfig,  # noqa: E402
     PoseEstimator,  # noqa: E402
 )
+from firmware_py.config import MocapConfig  # noqa: E402
 from firmware_py.pose import PoseValidator  # noqa: E402
 from sim.controllers.pid import PIDConfig, PIDController  # noqa: E402
 from sim.dynamics import Model  # noqa: E402
@@ -68,6 +72,11 @@ class Run:
     true_velocity: np.ndarray
     true_rates: np.ndarray
     validator: PoseValidator
+    estimator: PoseEstimator
+    cost_ns: np.ndarray
+    """Per tick: the estimator's `update` and `command_sent` [ns of this thread's CPU time]."""
+    new_pose: np.ndarray
+    """Per tick: whether a pose arrived."""
 
     def rmse(self, start_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Per-component RMSE of (u, v, w) and (p, q, r) over the ticks from start_s."""
@@ -76,20 +85,30 @@ class Run:
         rates = np.sqrt(np.mean((self.rates[keep] - self.true_rates[keep]) ** 2, axis=0))
         return vel, rates
 
+    def cost_us(self) -> tuple[float, float]:
+        """Median cost of a tick with a new pose and of one without [µs]."""
+        return (float(np.median(self.cost_ns[self.new_pose])) * 1e-3,
+                float(np.median(self.cost_ns[~self.new_pose])) * 1e-3)
+
 
 def run_estimator(flight: Flight, config: EstimatorConfig | None = None, tick_every: int = 2,
                   delay_s: tuple[float, float] = (0.002, 0.005), all_poses: bool = False,
-                  seed: int = 0) -> Run:
+                  seed: int = 0, mocap: MocapConfig | None = None) -> Run:
     """Feed the flight's arrived frames to validator and estimator, tick every `tick_every`
-    frames (50 Hz at 100 Hz frames)."""
+    frames (50 Hz at 100 Hz frames), and the flight's motor commands as they were sent. With
+    `mocap.clock` shared the frames are stamped with the estimator's clock, else with one
+    SOURCE_CLOCK_OFFSET_NS ahead."""
     rng = np.random.default_rng(seed)
+    mocap = mocap or MocapConfig()
+    offset_ns = 0 if mocap.clock == "shared" else SOURCE_CLOCK_OFFSET_NS
     frames = np.flatnonzero(flight.logged)
     arrival = flight.t[frames] + rng.uniform(*delay_s, len(frames))
-    payloads = [encode_pose(SOURCE_CLOCK_OFFSET_NS + int(round(flight.t[k] * 1e9)), int(k),
+    payloads = [encode_pose(offset_ns + int(round(flight.t[k] * 1e9)), int(k),
                             flight.measured_position[k], flight.measured_quat[k]) for k in frames]
-    validator, estimator = PoseValidator(), PoseEstimator(config, THESIS)
+    validator, estimator = PoseValidator(mocap), PoseEstimator(config, THESIS)
     ticks = np.arange(0, len(flight.t), tick_every)
     velocity, rates = np.zeros((len(ticks), 3)), np.zeros((len(ticks), 3))
+    cost, new_pose = np.zeros(len(ticks), dtype=np.int64), np.zeros(len(ticks), dtype=bool)
     j = sent = 0
     for i, k in enumerate(ticks):
         t_tick = flight.t[k]
@@ -105,56 +124,45 @@ def run_estimator(flight: Flight, config: EstimatorConfig | None = None, tick_ev
                 else:
                     latest = sample
             j += 1
+        start = time.thread_time_ns()
         estimate = estimator.update(latest, t_tick)
         estimator.command_sent(t_tick, flight.command[k])
+        cost[i], new_pose[i] = time.thread_time_ns() - start, latest is not None
         sent = k + 1
         velocity[i], rates[i] = estimate.velocity_body, estimate.rates
     true = flight.state[ticks]
-    return Run(flight.t[ticks], velocity, rates, true[:, VEL], true[:, RATE], validator)
+    return Run(flight.t[ticks], velocity, rates, true[:, VEL], true[:, RATE], validator, estimator, cost,
+               new_pose)
 
 
-def update_cost_us(flight: Flight, repeats: int = 3) -> tuple[float, float]:
-    """Mean cost of one `update` with a new pose and without one [µs]."""
-    validator, estimator = PoseValidator(), PoseEstimator()
-    frames = np.flatnonzero(flight.logged)
-    samples = [validator.update(encode_pose(int(round(flight.t[k] * 1e9)), int(k),
-                                            flight.measured_position[k],
-                                            flight.measured_quat[k]), flight.t[k])
-               for k in frames]
-    samples = [s for s in samples if s is not None]
-    best_with, best_without = np.inf, np.inf
-    for _ in range(repeats):
-        estimator.reset()
-        start = time.perf_counter()
-        for s in samples:
-            estimator.update(s, s.t_measured_s + 0.004)
-        best_with = min(best_with, (time.perf_counter() - start) / len(samples))
-        start = time.perf_counter()
-        for s in samples:
-            estimator.update(None, s.t_measured_s + 0.014)
-        best_without = min(best_without, (time.perf_counter() - start) / len(samples))
-    return best_with * 1e6, best_without * 1e6
+CASES = {
+    "pose": (EstimatorConfig(), None, (0.002, 0.005)),
+    "vehicle": (EstimatorConfig(prediction="vehicle"), None, (0.002, 0.005)),
+    "pose, 50 ms late, clock learnt": (EstimatorConfig(), None, (0.05, 0.05)),
+    "vehicle, 50 ms late, clock learnt": (EstimatorConfig(prediction="vehicle"), None, (0.05, 0.05)),
+    "pose, 50 ms late, clock shared": (EstimatorConfig(), MocapConfig(clock="shared"), (0.05, 0.05)),
+    "vehicle, 50 ms late, clock shared": (EstimatorConfig(prediction="vehicle"), MocapConfig(clock="shared"),
+                                          (0.05, 0.05)),
+}
+"""The bench's cases: (estimator tuning, motion-capture settings, delivery delay range [s])."""
 
 
 def main(argv=None) -> int:
     args = bench_parser(__doc__).parse_args(argv)
     flight = mocap_flight()
-    latest = run_estimator(flight)
-    every = run_estimator(flight, all_poses=True)
-    with_pose, without_pose = update_cost_us(flight)
-    (vel, rate), (vel_all, rate_all) = latest.rmse(), every.rmse()
-    figures = {
-        "vel_rmse_mps": float(vel.max()), "rate_rmse_radps": float(rate.max()),
-        "vel_rmse_all_poses_mps": float(vel_all.max()), "rate_rmse_all_poses_radps": float(rate_all.max()),
-        "update_with_pose_us": with_pose, "update_without_pose_us": without_pose,
-    }
-    print("estimator on square_z, PID at 100 Hz, mocap σ 0.5 mm / 0.2°, 10 % lost, ticks 50 Hz "
-          f"({cpu_name()})")
-    print(f"{'poses fed':<22}{'u v w RMSE [m/s]':>28}{'p q r RMSE [rad/s]':>28}")
-    for name, (v, r) in (("latest per tick", (vel, rate)), ("every pose", (vel_all, rate_all))):
-        print(f"{name:<22}{' '.join(f'{x:8.4f}' for x in v):>28}{' '.join(f'{x:8.4f}' for x in r):>28}")
+    print("estimator on square_z, PID at 100 Hz, mocap σ 0.5 mm / 0.2°, 10 % lost, ticks 50 Hz, "
+          f"the newest arrived pose per tick ({cpu_name()})")
+    print(f"{'prediction, delay':<36}{'u v w RMSE [m/s]':>27}{'p q r RMSE [rad/s]':>27}"
+          f"{'tick µs (pose / none)':>24}")
+    figures = {}
+    for name, (config, mocap, delay) in CASES.items():
+        run = run_estimator(flight, config, delay_s=delay, mocap=mocap)
+        (vel, rate), (with_pose, without_pose) = run.rmse(), run.cost_us()
+        figures[name] = {"vel_rmse_mps": float(vel.max()), "rate_rmse_radps": float(rate.max()),
+                         "tick_with_pose_us": with_pose, "tick_without_pose_us": without_pose}
+        print(f"{name:<36}{' '.join(f'{x:8.4f}' for x in vel):>27}{' '.join(f'{x:8.4f}' for x in rate):>27}"
+              f"{f'{with_pose:.1f} / {without_pose:.1f}':>24}")
     print("targets: 0.05 m/s, 0.1 rad/s per component")
-    print(f"update cost: {with_pose:.1f} µs with a pose, {without_pose:.1f} µs without")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1))
     return 0

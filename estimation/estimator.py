@@ -82,10 +82,10 @@ class EstimatorConfig:
     prediction: str = param("pose", choices=("pose", "vehicle"),
                             doc="between poses: 'pose' (the poses alone) or 'vehicle' (the vehicle model "
                                 "driven by the commands sent)")
-    model_position_jerk_psd: float = param(0.5, **POSITIVE, unit="m²/s⁵",
+    model_position_jerk_psd: float = param(0.1, **POSITIVE, unit="m²/s⁵",
                                            doc="vehicle prediction: spectral density of the jerk of what "
                                                "the model misses")
-    model_attitude_jerk_psd: float = param(20.0, **POSITIVE, unit="rad²/s⁵",
+    model_attitude_jerk_psd: float = param(2.0, **POSITIVE, unit="rad²/s⁵",
                                            doc="vehicle prediction: the same for the angular acceleration")
     model_accel_tau_s: float = param(0.5, **POSITIVE, unit="s",
                                      doc="vehicle prediction: what the model misses decays with this "
@@ -442,6 +442,10 @@ class PoseEstimator:
             else:
                 self.gated_attitude += 1
             if self._extend_track([ex, ey, ez], e_att, gate_pos, gate_att):
+                if pos_out:                      # the run's last pose is taken after all
+                    self.gated_position -= 1
+                else:
+                    self.gated_attitude -= 1
                 self._restart(t, measured_pos, measured_quat, prior)
             return
         self._track = None
@@ -505,9 +509,10 @@ class PoseEstimator:
         h = limit if age > limit else (age if age > 0.0 else 0.0)
         if self.model is None:
             m = self._propagate(last, last.t + h)
-        else:                             # continue the last prediction, one command at a time
+        else:       # continue the last prediction where a command began (the same integration)
             ahead, end = self._ahead, last.t + h
-            start = ahead if ahead is not None and ahead.t <= end else last
+            start = ahead if ahead is not None and (ahead.t == end or ahead.t < end
+                                                    and self.model.changes_at(ahead.t)) else last
             m = start if start.t == end else self._propagate(start, end)
             self._ahead = m
         qw, qx, qy, qz = m.quat

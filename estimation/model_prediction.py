@@ -74,6 +74,13 @@ class ModelPrediction:
             current = command
         return current
 
+    def changes_at(self, t_s: float) -> bool:
+        """Whether a command begins exactly at t_s (an integration is split there anyway)."""
+        for t, _ in reversed(self.commands):
+            if t <= t_s:
+                return t == t_s
+        return False
+
     def integrate(self, x: list[float], t0: float, t1: float) -> list[float]:
         """The state x (model.dim floats, `sim.state` layout) at t0 carried to t1 ≥ t0 through
         the commands in force, split where a command changes; at most max_step_s per RK4 step."""

@@ -3,11 +3,8 @@ square_z flight, steps, dropouts, prediction, frames and cost."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,28 +12,7 @@ import pytest
 from estimation.estimator import EstimatorConfig, PoseEstimator, PoseSample, StateEstimate, singer_transition
 from sim import rotations
 
-ROOT = Path(__file__).resolve().parents[2]
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
-
-
-def load_bench():
-    """bench/estimator_accuracy.py: the flight, the message path and the RMSE, shared with the bench."""
-    path = ROOT / "bench" / "estimator_accuracy.py"
-    spec = importlib.util.spec_from_file_location("bench_estimator_accuracy", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module                     # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def bench():
-    return load_bench()
-
-
-@pytest.fixture(scope="module")
-def square_z_flight(bench):
-    return bench.mocap_flight("square_z", seed=0)
 
 
 def sample(k: int, t: float, position, quaternion=LEVEL) -> PoseSample:
