@@ -19,3 +19,5 @@ log_dir: ../../logs/sitl
 mavlink: null
 lockstep: true                        # tick on the simulator's frames: deterministic
 status_rate_hz: 10
+mocap: {clock: shared}                # the simulator stamps poses with the runtime's clock: delays are seen
+estimator: {prediction: vehicle}      # between poses and over the delay: the vehicle model, the commands sent
