@@ -131,6 +131,10 @@ class ZenohAllow:
                                   doc="mocap/<body>/pose")
     status: tuple[str, ...] = param(DEFAULT_ALLOW["status"], check=_common_names,
                                     doc="quad/<body>/status (what the runtime publishes)")
+    clock: tuple[str, ...] = param(DEFAULT_ALLOW["clock"], check=_common_names,
+                                   doc="sitl/<body>/clock (SITL lockstep: the simulator's frames)")
+    motors: tuple[str, ...] = param(DEFAULT_ALLOW["motors"], check=_common_names,
+                                    doc="sitl/<body>/motors (what the runtime sends the SITL simulator)")
 
 
 @dataclass(frozen=True)
@@ -283,6 +287,8 @@ class RuntimeConfig:
                                              doc="the 32-byte MAVLink 2 signing key file (the file's "
                                                  "mavlink.signing_key); None: unsigned")
     lockstep: bool = param(False, doc="SITL: tick on each arriving pose instead of the wall clock")
+    insecure: bool = param(False, doc="fly a hardware driver without zenoh.tls and mavlink.signing_key "
+                                      "(anyone on the network then commands the motors)")
     status_rate_hz: float = param(10.0, low=5.0, high=1000.0, unit="Hz",
                                   doc="how often quad/<body>/status is published (SPEC §9: at least 5 Hz)")
     log_rotate_mb: float = param(100.0, **POSITIVE, unit="MiB",
@@ -343,6 +349,7 @@ def parse_runtime_config(data: Any, source: str = "<memory>", base_dir: str | Pa
                      mavlink_signing_key=_signing_key(signing_key, source, base, check_files))
     _check_sections(config, data, source)
     _check_consistency(config, data, source)
+    _check_secured(config, source)
     return config
 
 
@@ -454,6 +461,33 @@ def _check_consistency(config: RuntimeConfig, data: Mapping, source: str) -> Non
                           f"must be below attitude_limit_rad ({config.attitude_limit_rad})")
     if config.geofence.violation(*config.setpoint) is not None:
         raise ConfigError(source, "setpoint", list(config.setpoint), "lies outside the geofence")
+
+
+SIMULATED_DRIVERS = ("sim", "dry-run")
+"""Drivers that move no motor; every other one (pwm+pigpio, pwm+sysfs, pwm+pca9685,
+dshot+serial, and any added later) is hardware."""
+
+
+def missing_security(config: RuntimeConfig) -> list[str]:
+    """The keys a hardware driver still needs (SPEC §15 v2): zenoh.tls, and
+    mavlink.signing_key when a MAVLink endpoint is configured; [] for a simulated driver."""
+    if config.driver.split("://", 1)[0] in SIMULATED_DRIVERS:
+        return []
+    missing = [] if config.zenoh.tls is not None else ["zenoh.tls"]
+    if config.mavlink is not None and config.mavlink_signing_key is None:
+        missing.append("mavlink.signing_key")
+    return missing
+
+
+def _check_secured(config: RuntimeConfig, source: str) -> None:
+    """Secure by default: a hardware driver without TLS or signing is refused unless the
+    file says `insecure: true`."""
+    missing = missing_security(config)
+    if missing and not config.insecure:
+        raise ConfigError(source, "driver", config.driver,
+                          f"a hardware driver flies real motors and needs {' and '.join(missing)} "
+                          "(quad keys init / quad keys mavlink write the files; docs/security.md), "
+                          "or `insecure: true` to fly without them")
 
 
 def load_runtime_config(path: str | Path, check_files: bool = True) -> RuntimeConfig:

@@ -45,6 +45,12 @@ STATUS_KEYS = ("mode", "t", "pose_age_s", "tick_p99_ms", "rejected_messages")
 
 ENDPOINT = re.compile(r"[a-z][a-z0-9\-]*/\S+")
 """A Zenoh endpoint: PROTOCOL/ADDRESS, e.g. tcp/192.168.1.10:7447."""
+MAX_MESSAGE_BYTES = 64 * 1024
+"""Zenoh's receive limit (`transport/link/rx/max_message_size`, 1 GiB by default): a larger
+message arriving from any peer is dropped while it is reassembled, so one put cannot grow
+the runtime by its size. Every SPEC §9 message is under 2 KiB."""
+
+
 def check_endpoint(endpoint: Any) -> str:
     """`endpoint` if it reads PROTOCOL/ADDRESS; else a ValueError naming it (zenoh's own
     error for `192.168.1.20:7447` names neither the option nor the form)."""
@@ -60,7 +66,7 @@ def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequen
     """A zenoh.Config with explicit endpoints; multicast scouting off unless asked for.
 
     `listen` is always set, also when empty: a Zenoh peer left without one listens on
-    `tcp/[::]:0`, every interface. With `tls` (root_ca_certificate, certificate,
+    `tcp/[::]:0`, every interface. No message over MAX_MESSAGE_BYTES is received. With `tls` (root_ca_certificate, certificate,
     private_key: a ZenohTls or a mapping) the links are mutual TLS and Zenoh's access
     control applies `allow` (the common names that may publish each key, see `access_control`).
     """
@@ -75,6 +81,7 @@ def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequen
     config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
     config.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
     config.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    config.insert_json5("transport/link/rx/max_message_size", json.dumps(MAX_MESSAGE_BYTES))
     if tls is not None:
         config.insert_json5("transport/link/tls", json.dumps(tls_settings(tls)))
         config.insert_json5("access_control", json.dumps(access_control(allow or {}, key_prefix)))
@@ -111,10 +118,14 @@ def tls_settings(tls: Any) -> dict[str, Any]:
 
 
 ALLOW_KEYS = {"command": ("quad", "command"), "setpoint": ("quad", "setpoint"),
-              "pose": ("mocap", "pose"), "status": ("quad", "status")}
-"""`allow`'s entries → the SPEC §9 key (kind, leaf) each one guards."""
-DEFAULT_ALLOW = {"command": ("ground",), "setpoint": ("ground",), "pose": ("mocap",), "status": ("drone",)}
-"""Who may publish each key when `allow` names nobody for it."""
+              "pose": ("mocap", "pose"), "status": ("quad", "status"),
+              "clock": ("sitl", "clock"), "motors": ("sitl", "motors")}
+"""`allow`'s entries → the key (kind, leaf) each one guards: SPEC §9's, and SITL's frame
+clock and motor commands (wire.messages)."""
+DEFAULT_ALLOW = {"command": ("ground",), "setpoint": ("ground",), "pose": ("mocap",), "status": ("drone",),
+                 "clock": ("mocap",), "motors": ("drone",)}
+"""Who may publish each key when `allow` names nobody for it. SITL's simulator is the motion
+capture and sends its frame clock from the session of its poses, so the clock is `mocap`'s."""
 DECLARATIONS = ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber",
                 "liveliness_token", "liveliness_query", "query", "reply"]
 

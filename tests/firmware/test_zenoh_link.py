@@ -116,7 +116,7 @@ def test_malformed_and_hostile_poses_are_counted_and_never_taken(sessions, link)
     key = link.keys["pose"]
     routed(ground, link, key, pose(0), "poses_received")       # the route exists before the test
     assert link.take_pose() is not None
-    deliver(ground, key, (b"", pose(1)[:-1], pose(1) + b"\0", b"\xff" * (4 << 20)))
+    deliver(ground, key, (b"", pose(1)[:-1], pose(1) + b"\0", b"\xff" * (60 << 10)))   # under Zenoh's limit
     wait_for(lambda: link.counters.poses_rejected == 4, "4 rejected poses")
     assert link.take_pose() is None
     routed(ground, link, key, pose(7), "poses_received")       # and the link still works
