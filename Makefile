@@ -12,6 +12,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# What the demo needs alone (the runtime, the simulator, matplotlib for its plots): a first
+# `make demo` installs no torch, SB3 or RotorPy. After `make test` it finds them all there.
+DEMO_STAMP := $(VENV)/.demo-installed
+$(DEMO_STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[demo]'
+	touch $(DEMO_STAMP)
+
 # The flight page's browser test drives Debian's chromium through its chromedriver: installed
 # once with apt when missing (make demo does not need it).
 BROWSER_DRIVER := /usr/bin/chromedriver
@@ -21,7 +30,7 @@ $(BROWSER_DRIVER):
 
 # The main job on a bundled default: the flight runtime flies square_z against the simulator
 # process (software in the loop, lockstep), and the report is printed.
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/quad sitl --scenario square_z --lockstep --out demo/sitl
 
 test: $(STAMP) $(BROWSER_DRIVER)
