@@ -5,7 +5,8 @@ only motor_gains, torque_bias, motor_delay and mocap_misalignment.
 
 Each row: the thesis vehicle with one hidden effect, flown by the PID baseline (designed
 for the nominal vehicle) with motion-capture noise (0.5 mm, 0.2°) and 5 % lost frames,
-seed 1; the tool gets the log and the nominal vehicle. Printed: the named cause, the
+seed 1; the tool gets the log and the nominal vehicle. `--second` runs the tests' effects at
+a second magnitude on a second plan, `--combinations` several effects at once. Printed: the named cause, the
 largest relative parameter error over the hidden parameters, the held-out gain, the
 confusions and the time. `--quick` runs one magnitude per effect on one plan.
 Run with no arguments; `--json OUT` also writes the table as JSON (one object per row).
@@ -44,6 +45,30 @@ MAGNITUDES = {
     "mocap_misalignment": [{"roll_rad": 0.03, "pitch_rad": -0.02, "yaw_rad": 0.0},
                            {"roll_rad": -0.02, "pitch_rad": 0.035, "yaw_rad": 0.0}],
 }
+SECOND = [
+    ("drag", {"d_xy": 1.25}, "dash"),                        # 0.49 N s/m per kg
+    ("motor_lag", {"tau_s": 0.035}, "dash"),
+    ("ground_effect", {"rotor_radius_m": 0.12}, "hops"),
+    ("thrust_gain", {"k": 0.96}, "dash"),
+    ("motor_imbalance", {"motor": 4, "k": 0.92}, "dash"),
+    ("com_offset", {"dx_m": 0.01, "dy_m": 0.0}, "dash"),
+    ("inertia", {"ixx": 0.045, "iyy": 0.045}, "dash"),
+    ("external_force", {"fx_n": 1.0, "fy_n": 0.0, "fz_n": 0.0}, "dash"),
+    ("battery_sag", {"s_per_s": 6e-4}, "dash"),              # 2.9 % over 48 s
+    ("motor_gains", {"k": [0.96, 1.0, 1.05, 1.02]}, "dash"),
+    ("torque_bias", {"tx_nm": -0.025, "ty_nm": 0.0, "tz_nm": 0.02}, "dash"),
+    ("motor_delay", {"delay_s": 0.025}, "dash"),
+    ("mocap_misalignment", {"roll_rad": -0.02, "pitch_rad": 0.035, "yaw_rad": 0.0}, "dash"),
+]
+"""Every effect at the second magnitude of the tests, on a second plan (`--second`)."""
+COMBINATIONS = [
+    ({"drag": {"d_xy": 1.25}, "motor_lag": {"tau_s": 0.035}}, "dash"),
+    ({"motor_gains": {"k": [0.96, 1.0, 1.05, 1.02]}, "drag": {"d_xy": 0.8},
+      "motor_delay": {"delay_s": 0.02}}, "dash"),
+    ({"torque_bias": {"tx_nm": -0.025, "ty_nm": 0.02, "tz_nm": 0.0}, "thrust_gain": {"k": 0.96}},
+     "square_z_30s"),
+]
+"""Several effects at once at a second magnitude (`--combinations`): every one must be named, none extra."""
 PLANS = ("square_z", "square", "z", "liftoff", "dash", "hops")
 NEW = ("motor_gains", "torque_bias", "motor_delay", "mocap_misalignment")
 
@@ -60,11 +85,42 @@ def relative_error(found: dict, true: dict) -> float:
     return worst
 
 
+def sweep_cases(args) -> None:
+    """The --second and --combinations cases: every hidden effect named, none extra, within 15 %."""
+    nominal = load_vehicle(bundled_vehicle("thesis"))
+    cases = ([({effect: params}, plan) for effect, params, plan in SECOND] if args.second else []) \
+        + (COMBINATIONS if args.combinations else [])
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for effects, plan in cases:
+            path = Path(folder) / "flight.csv"
+            write_synthetic_log(path, hidden(nominal, effects), nominal, plan, seed=1)
+            clock = time.perf_counter()
+            result = analyse([read_log(path)], nominal)
+            wall = time.perf_counter() - clock
+            found = {c.effect: c.params for c in result.causes}
+            errors = {e: relative_error(found[e], p) if e in found else float("nan")
+                      for e, p in effects.items()}
+            ok = sorted(found) == sorted(effects) and all(v <= 0.15 for v in errors.values())
+            rows.append({"hidden": effects, "plan": plan, "named": list(found), "max_relative_error": errors,
+                         "gain": result.gain, "correct": ok, "seconds": wall})
+            print(f"{'+'.join(effects):<40}{plan:<14}named {'+'.join(found) or 'none':<40}"
+                  f"err {', '.join(f'{v:.3f}' for v in errors.values())}  gain {result.gain:.3f}  "
+                  f"{'ok' if ok else 'WRONG'} / {wall:.0f} s")
+    print(f"all named, none extra, within 15 %: {sum(r['correct'] for r in rows)}/{len(rows)}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
 def main() -> None:
     parser = bench_parser(__doc__)
     parser.add_argument("--quick", action="store_true", help="one magnitude per effect, square_z only")
     parser.add_argument("--new", action="store_true", help="only the four effects of the second round")
+    parser.add_argument("--second", action="store_true", help="only the tests' effects at a second magnitude")
+    parser.add_argument("--combinations", action="store_true", help="only several effects at once")
     args = parser.parse_args()
+    if args.second or args.combinations:
+        return sweep_cases(args)
     nominal = load_vehicle(bundled_vehicle("thesis"))
     rows = []
     plans = ("square_z",) if args.quick else PLANS

@@ -6,34 +6,30 @@
    ranked by its penalised held-out equation error; the best form of each effect (drag
    linear or quadratic, which motor is weak) goes on.
 3. The `refine` best effects are refitted by output error on 2 s training windows.
-4. Nominal and every effect are scored on 1 s held-out windows (`selection`); the cause
-   is named, or `none`; confusions are listed.
-5. The cause is refitted on all windows: the parameters that are reported and written.
+4. Nominal and every effect are scored on 1 s held-out windows (`selection`); the first
+   cause is named, or `none`; confusions are listed.
+5. Forward selection (`causes`): further effects are added one at a time while the next one
+   improves the held-out prediction of the model with the earlier ones significantly.
+6. The named causes are refitted jointly on all windows: the parameters that are reported
+   and written.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from discrepancy.candidates import Candidate, bound_limited, candidates, with_vbat_range
+from discrepancy.candidates import candidates, with_vbat_range
+from discrepancy.causes import CandidateResult, Cause, next_cause, refit_jointly, standard_errors
 from discrepancy.equation import EquationConfig
-from discrepancy.fitting import EquationStage, equation_stage, fit_all_data, output_stage
+from discrepancy.fitting import EquationStage, equation_stage, output_stage
 from discrepancy.holdout import HoldoutResult
+from discrepancy.learned import LearnedResidual
 from discrepancy.progress import bar
 from discrepancy.residuals import Kinematics, SmoothingConfig, kinematics
-from discrepancy.selection import (
-    HeldOut,
-    SelectionConfig,
-    Verdict,
-    confused_with,
-    held_out,
-    judge,
-    significant,
-)
+from discrepancy.selection import HeldOut, SelectionConfig, confused_with, held_out, judge, significant
 from discrepancy.shooting import Block, ShootingConfig, Windows, cut_windows, flight_blocks
 from discrepancy.tracks import Track, TrackConfig, make_tracks
 from sim.dynamics import Model
@@ -60,58 +56,13 @@ class AnalysisConfig:
     refine: int = 4
     """How many effects (best by equation error) are refined by output error."""
     min_share: float = 0.08
-    """A parameter of the cause that carries less than this share of its held-out gain is
+    """A parameter of a cause that carries less than this share of its held-out gain is
     dropped (held at "no effect"): e.g. an inertia axis the flight does not excite."""
-
-
-@dataclass
-class CandidateResult:
-    """One effect's fit and held-out evidence."""
-
-    candidate: Candidate
-    equation: EquationStage
-    theta_groups: np.ndarray
-    """[groups, P] parameters used on each held-out group."""
-    refined: bool
-    held: HeldOut
-    verdict: Verdict
-    params: dict = field(default_factory=dict)
-    """Parameters to report: mean over groups (the winner: refitted on all data)."""
-    standard_errors: dict = field(default_factory=dict)
-    """Per parameter; None for a parameter at its bound (the curvature there measures nothing)."""
-    at_bound: list[str] = field(default_factory=list)
-    """Parameters that ended at a search bound (`candidates.bound_limited`)."""
-
-    @property
-    def proxy(self) -> bool:
-        """A cause with a bound-limited parameter stands for something the vocabulary cannot say."""
-        return bool(self.at_bound)
-
-
-def standard_errors(candidate: Candidate, information_inverse: np.ndarray, variance: float,
-                    at_bound: list[str]) -> dict[str, float | None]:
-    """Standard errors of the free parameters with the bound-limited ones held where they are.
-
-    Holding parameters b fixed leaves the free ones f the covariance (I_ff)⁻¹ = C_ff − C_fb C_bb⁻¹ C_bf
-    (C = I⁻¹); a parameter at its bound gets None: the fit would have gone on.
-    """
-    names = candidate.names
-    free = [i for i, n in enumerate(names) if n not in at_bound]
-    held = [i for i, n in enumerate(names) if n in at_bound]
-    cov = np.asarray(information_inverse, dtype=float)
-    out: dict[str, float | None] = {n: None for n in names}
-    if not free:
-        return out
-    c_ff = cov[np.ix_(free, free)]
-    if held:
-        try:
-            c_fb = cov[np.ix_(free, held)]
-            c_ff = c_ff - c_fb @ np.linalg.solve(cov[np.ix_(held, held)], c_fb.T)
-        except np.linalg.LinAlgError:
-            c_ff = np.full_like(c_ff, np.inf)
-    se = np.sqrt(np.maximum(np.diag(c_ff) * variance, 0.0)) * candidate.scale()[free]
-    out.update({names[i]: float(e) for i, e in zip(free, se)})
-    return out
+    max_causes: int = 4
+    """Forward selection names at most this many effects."""
+    refine_next: int = 2
+    """At each later step, how many effects (best by joint equation error) are refined by
+    output error and scored."""
 
 
 @dataclass
@@ -127,6 +78,7 @@ class Analysis:
     """Best form of every effect, best first."""
     cause: str
     winner: CandidateResult | None
+    """The first cause's step-1 result (its params, errors and bounds those of the joint refit)."""
     confused: list[str]
     extended: Vehicle
     wall_s: float
@@ -134,6 +86,26 @@ class Analysis:
     notes: list[str] = field(default_factory=list)
     holdout: HoldoutResult | None = None
     """The extended vehicle on test flights kept out of everything (`holdout.score_holdout`)."""
+    causes: list[Cause] = field(default_factory=list)
+    """Every named effect, in the order forward selection named them."""
+    steps: list[list[CandidateResult]] = field(default_factory=list)
+    """Every forward step's scored effects after the first (best first)."""
+    learned: LearnedResidual | None = None
+    """The ridge residual beside the causes, once computed (`report.learned`)."""
+
+    @property
+    def final(self) -> HeldOut:
+        """Held-out errors of the model with every named cause (the nominal's when none)."""
+        return self.causes[-1].result.held if self.causes else self.nominal
+
+    @property
+    def gain(self) -> float:
+        """Held-out gain of all the named causes together."""
+        return self.causes[-1].gain if self.causes else 0.0
+
+    @property
+    def cause_names(self) -> list[str]:
+        return [c.effect for c in self.causes]
 
 
 def _families(stages: list[EquationStage]) -> list[EquationStage]:
@@ -144,30 +116,6 @@ def _families(stages: list[EquationStage]) -> list[EquationStage]:
         if name not in best or s.score < best[name].score:
             best[name] = s
     return sorted(best.values(), key=lambda s: s.score)
-
-
-def _drop_idle_parameters(winner: CandidateResult, vehicle: Vehicle, windows: Windows, nominal: HeldOut,
-                          config: AnalysisConfig, progress=lambda message: None
-                          ) -> tuple[Candidate, np.ndarray, list[str]]:
-    """The cause without the parameters whose "no effect" value predicts the held-out data as well."""
-    cand, theta = winner.candidate, winner.theta_groups
-    if len(cand.params) < 2:
-        return cand, theta.mean(axis=0), []
-    explained = nominal.sse.sum() - winner.held.sse.sum()
-    keep, dropped, shares = [], [], []
-    for i, p in enumerate(cand.params):
-        reset = theta.copy()
-        reset[:, i] = p.start
-        held = held_out(vehicle, cand, reset, windows, config.shooting, reference=nominal)
-        share = (held.sse.sum() - winner.held.sse.sum()) / explained if explained > 0 else 0.0
-        (keep if share >= config.min_share else dropped).append(i)
-        shares.append(f"{p.name} {share:.1%}")
-    progress(f"share of the held-out gain per parameter of {cand.effect}: {', '.join(shares)}")
-    if not keep:
-        return cand, theta.mean(axis=0), []
-    fixed = dict(cand.fixed) | {cand.params[i].name: cand.params[i].start for i in dropped}
-    reduced = dataclasses.replace(cand, params=tuple(cand.params[i] for i in keep), fixed=fixed)
-    return reduced, theta.mean(axis=0)[keep], [cand.params[i].name for i in dropped]
 
 
 def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = AnalysisConfig(),
@@ -221,30 +169,32 @@ def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = An
 
     passing = [r for r in results if significant(r.verdict, config.selection)]
     winner = passing[0] if passing else None
-    extended, confused, notes = vehicle, [], []
+    extended, confused, notes, causes, steps = vehicle, [], [], [], []
     if winner is not None:
-        reduced, theta0, dropped = _drop_idle_parameters(winner, vehicle, score_windows, nominal, config,
-                                                         progress)
-        if dropped:
-            notes.append(f"{', '.join(dropped)} of {winner.candidate.effect} carried less than "
-                         f"{config.min_share:.0%} of its held-out gain and stay at no effect")
-            progress(notes[-1])
-        progress(f"refit of {reduced.effect} on all {fit_windows.count} fit windows")
-        fit = fit_all_data(reduced, vehicle, fit_windows, theta0, config.shooting, progress=progress)
-        theta = fit.theta[0]
-        winner.params = reduced.report_params(theta)
-        winner.at_bound = bound_limited(reduced, theta)
-        if winner.at_bound:
-            notes.append(f"{', '.join(winner.at_bound)} of {winner.candidate.effect} ended at the search "
-                         "bound: a proxy for an effect outside the vocabulary, not a measurement")
-            progress(notes[-1])
-        dof = max(int(fit_windows.mask.sum()) * 6 - fit.nuisances.size - len(theta), 1)
-        winner.standard_errors = standard_errors(reduced, fit.information_inverse, 2.0 * fit.cost / dof,
-                                                 winner.at_bound)
-        extended = reduced.validated(vehicle, theta)
         confused = confused_with((winner.candidate.effect, winner.held),
                                  [(r.candidate.effect, r.held, r.verdict) for r in results],
                                  config.selection)
+        named, confusions = [winner], [confused]
+        fit = (vehicle, data, blocks, groups, fit_windows, score_windows)
+        while len(named) < config.max_causes:
+            progress(f"looking for cause {len(named) + 1} beside {named[-1].candidate.label}")
+            best, scored = next_cause(named[-1], families, named[-1].held, nominal, fit, config, progress)
+            steps.append(scored)
+            if best is None:
+                progress("no further effect improves the held-out prediction significantly")
+                break
+            named.append(best)
+            confusions.append(confused_with((best.added.effect, best.held),
+                                            [(r.added.effect, r.held, r.verdict) for r in scored],
+                                            config.selection))
+        causes, extended, notes = refit_jointly(named, nominal, confusions, vehicle, fit_windows,
+                                                score_windows, config, progress)
+        first = causes[0]
+        winner.params, winner.at_bound = first.params, first.at_bound
+        winner.standard_errors = first.standard_errors
     return Analysis(vehicle, logs, tracks, kins, blocks, score_windows, nominal, results,
                     winner.candidate.effect if winner else NO_EFFECT, winner, confused, extended,
-                    time.perf_counter() - clock, config, notes)
+                    time.perf_counter() - clock, config, notes, causes=causes, steps=steps)
+
+
+__all__ = ["Analysis", "AnalysisConfig", "CandidateResult", "Cause", "analyse", "standard_errors"]

@@ -108,6 +108,94 @@ class Candidate:
         return {k: _plain(k, v) for k, v in full.items() if v is not None}
 
 
+@dataclass(frozen=True)
+class Combination:
+    """Several candidates fitted as one: theta is their parameters one after another.
+
+    It has a Candidate's interface (parameters, bounds, scales, `effects`, `vehicle`,
+    `validated`), so the equation and output-error fits take it as they take one effect;
+    `split` gives each part its own slice of theta. `first` holds start values for every
+    part but the last (the causes already found, at their fitted values); the last part
+    is started on its own grid.
+    """
+
+    parts: tuple[Candidate, ...]
+    first: tuple[float, ...] = ()
+
+    @property
+    def effect(self) -> str:
+        return "+".join(p.effect for p in self.parts)
+
+    @property
+    def label(self) -> str:
+        return "+".join(p.label for p in self.parts)
+
+    @property
+    def params(self) -> tuple[Param, ...]:
+        return tuple(q for p in self.parts for q in p.params)
+
+    @property
+    def names(self) -> list[str]:
+        return [q.name for q in self.params]
+
+    @property
+    def grid(self) -> tuple[tuple[float, ...], ...]:
+        last = self.parts[-1]
+        head = self.first or tuple(float(v) for p in self.parts[:-1] for v in p.start())
+        tails = last.grid or (tuple(float(v) for v in last.start()),)
+        return tuple(head + tuple(t) for t in tails)
+
+    def start(self) -> np.ndarray:
+        return np.concatenate([p.start() for p in self.parts])
+
+    def lower(self) -> np.ndarray:
+        return np.concatenate([p.lower() for p in self.parts])
+
+    def upper(self) -> np.ndarray:
+        return np.concatenate([p.upper() for p in self.parts])
+
+    def scale(self) -> np.ndarray:
+        return np.concatenate([p.scale() for p in self.parts])
+
+    def slices(self) -> list[slice]:
+        out, at = [], 0
+        for p in self.parts:
+            out.append(slice(at, at + len(p.params)))
+            at += len(p.params)
+        return out
+
+    def split(self, theta) -> list:
+        """Each part's share of theta: a list of per-parameter values (rows), or an array [..., P]."""
+        if isinstance(theta, list):
+            return [theta[s] for s in self.slices()]
+        theta = np.asarray(theta, dtype=float)
+        return [theta[..., s] for s in self.slices()]
+
+    def effects(self, base: Effects, theta) -> Effects:
+        for part, values in zip(self.parts, self.split(theta)):
+            base = part.effects(base, values)
+        return base
+
+    def vehicle(self, vehicle: Vehicle, theta) -> Vehicle:
+        return dataclasses.replace(vehicle, effects=self.effects(vehicle.effects, theta))
+
+    def validated(self, vehicle: Vehicle, theta) -> Vehicle:
+        for part, values in zip(self.parts, self.split(theta)):
+            vehicle = part.validated(vehicle, values)
+        return vehicle
+
+
+def parts_of(candidate) -> tuple[Candidate, ...]:
+    """The single candidates a candidate or a Combination is made of."""
+    return candidate.parts if isinstance(candidate, Combination) else (candidate,)
+
+
+def combine(candidates, first=()) -> Candidate | Combination:
+    """One candidate as itself, several as a Combination (nested ones flattened)."""
+    parts = tuple(p for c in candidates for p in parts_of(c))
+    return parts[0] if len(parts) == 1 else Combination(parts, tuple(float(v) for v in first))
+
+
 def _plain(key: str, value):
     """A parameter as plain Python: the motor number an int, a vector a list of floats."""
     if key == "motor":
@@ -216,5 +304,5 @@ def with_vbat_range(candidate: Candidate, vbat: np.ndarray) -> Candidate:
     return dataclasses.replace(candidate, params=(Param("v_ref", mid, 0.5 * lo, 2.0 * hi, 0.01 * mid),))
 
 
-__all__ = ["Candidate", "Param", "bound_limited", "candidates", "flat_params", "new_candidates",
-           "with_vbat_range"]
+__all__ = ["Candidate", "Combination", "Param", "bound_limited", "candidates", "combine", "flat_params",
+           "new_candidates", "parts_of", "with_vbat_range"]

@@ -63,7 +63,7 @@ def score_holdout(analysis: Analysis, logs: list[FlightLog]) -> HoldoutResult:
         extended = nominal
     else:
         extended = held_out(analysis.extended, None, None, windows, shooting, reference=nominal)
-    n_params = len(analysis.winner.standard_errors) if analysis.winner else 0
+    n_params = sum(len(c.standard_errors) for c in analysis.causes)
     return HoldoutResult([str(log.path) for log in logs], windows, nominal, extended,
                       judge(nominal, extended, n_params))
 

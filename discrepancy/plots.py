@@ -2,8 +2,9 @@
 
 One figure per revealing variable (SPEC §11: DIR/*.png), each with the nominal model's
 force or torque residuals and the extended model's, as binned means over the usable
-ticks with the raw residuals faint behind them; and one figure of the open-loop
-prediction error over the held-out windows.
+ticks with the raw residuals faint behind them; and `unexplained.png`: what the named
+causes leave, every force and torque residual against speed, thrust, command rate, height
+and time.
 """
 
 from __future__ import annotations
@@ -80,6 +81,39 @@ def _figure(plt, panels, nominal, extended, title, path):
     return path
 
 
+def _unexplained(plt, nominal, extended, mass, inertia, path, causes):
+    """What the named causes leave: each force and torque residual against the revealing variables."""
+    ixx, iyy = inertia
+    rows = [(f"force {n} [N]", lambda t, i=i: t["force"][:, i] * mass) for i, n in enumerate("xyz")]
+    rows += [("roll torque [N m]", lambda t: t["angular"][:, 0] * ixx),
+             ("pitch torque [N m]", lambda t: t["angular"][:, 1] * iyy),
+             ("yaw acc. [rad/s²]", lambda t: t["angular"][:, 2])]
+    columns = [("body speed [m/s]", lambda t: np.linalg.norm(t["vel"], axis=1)),
+               ("collective thrust [N]", lambda t: t["thrust"]),
+               ("largest command rate [unit/s]", lambda t: t["cmd_rate"]),
+               ("height above the floor [m]", lambda t: t["height"]),
+               ("time since the first row [s]", lambda t: t["time"])]
+    fig, axes = plt.subplots(len(rows), len(columns), figsize=(3.2 * len(columns), 2.2 * len(rows)),
+                             squeeze=False)
+    for i, (ylabel, y) in enumerate(rows):
+        for j, (xlabel, x) in enumerate(columns):
+            ax = axes[i][j]
+            _binned(ax, x(nominal), y(nominal), "nominal", "tab:red")
+            _binned(ax, x(extended), y(extended), "extended", "tab:blue")
+            ax.axhline(0.0, color="k", lw=0.6)
+            ax.grid(True, alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(ylabel)
+            if i == len(rows) - 1:
+                ax.set_xlabel(xlabel)
+    axes[0][0].legend(loc="best", fontsize=7)
+    fig.suptitle(f"what is left after {causes}: residuals of the nominal and the extended model")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
 def plot(analysis: Analysis, out: str | Path) -> list[Path]:
     """Write the residual figures into `out`; returns their paths."""
     plt = _pyplot()
@@ -116,7 +150,8 @@ def plot(analysis: Analysis, out: str | Path) -> list[Path]:
                      f"angular acc. residual {n} [rad/s²]") for i, n in enumerate("pqr")],
         "thrust": [(lambda t: t["thrust"], "collective thrust [N]", f[2], "force residual z [N]")],
     }
-    paths = []
+    paths = [_unexplained(plt, nominal, extended if extended is not None else nominal, mass, (ixx, iyy),
+                          out / "unexplained.png", ", ".join(analysis.cause_names) or "none")]
     for name, panels in figures.items():
         title = f"{name}: residuals, nominal" + ("" if extended is None else f" and with {analysis.cause}")
         paths.append(_figure(plt, panels, nominal, extended, title, out / f"residuals_{name}.png"))

@@ -12,6 +12,7 @@ from pathlib import Path
 import yaml
 
 from discrepancy.analysis import Analysis
+from discrepancy.learned import AXES, LearnedResidual, learned_residual
 from sim.effects import NO_EFFECT
 from sim.flightlog import check_not_overwriting
 
@@ -61,14 +62,42 @@ def _clean(value):
     return value
 
 
+AXIS_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+
+
+def unexplained_by_axis(analysis: Analysis) -> dict[str, float]:
+    """Per axis: the held-out RMS error of the extended model over the nominal's (1 with no cause)."""
+    nominal, final = analysis.nominal.axis_rmse(), analysis.final.axis_rmse()
+    return {axis: float(f / n) if n > 0 else 1.0 for axis, f, n in zip(AXES, final, nominal)}
+
+
+def residual_by_axis(analysis: Analysis) -> dict[str, float]:
+    """Per axis: the extended model's held-out RMS error (m for x, y, z; rad for roll, pitch, yaw)."""
+    return {f"{axis}_{unit}": float(e) for axis, unit, e in zip(AXES, AXIS_UNITS, analysis.final.axis_rmse())}
+
+
+def learned(analysis: Analysis) -> LearnedResidual:
+    """The ridge residual of the extended model (cached on the analysis: report and summary share it)."""
+    if analysis.learned is None:
+        a = analysis
+        a.learned = learned_residual(a.extended, a.tracks, a.kins, a.blocks)
+    return analysis.learned
+
+
+def _cause_entry(cause) -> dict:
+    return {"effect": cause.effect, "params": cause.params, "gain": cause.gain,
+            "at_bound": list(cause.at_bound), "proxy": cause.proxy, "gain_increment": cause.gain_increment,
+            "standard_errors": cause.standard_errors, "consistency_z": cause.verdict.z,
+            "confused_with": cause.confused}
+
+
 def report(analysis: Analysis) -> dict:
     """The SPEC §11 report, with extra keys after the fixed ones."""
     a, w = analysis, analysis.winner
     nominal = a.nominal.rmse()
-    extended = w.held.rmse() if w else nominal
-    gain = w.verdict.gain if w else 0.0
-    causes = [] if w is None else [{"effect": a.cause, "params": w.params, "gain": gain,
-                                    "at_bound": list(w.at_bound), "proxy": w.proxy}]
+    extended = a.final.rmse()
+    gain = a.gain
+    ridge = learned(a)
     out = {
         "cause": a.cause,
         "params": w.params if w else {},
@@ -78,10 +107,20 @@ def report(analysis: Analysis) -> dict:
         "extended": extended,
         "candidates": [{"effect": r.candidate.effect, "params": r.params, "gain": r.verdict.gain,
                         "score": r.verdict.score} for r in a.results],
-        "causes": causes,
+        "causes": [_cause_entry(c) for c in a.causes],
         "at_bound": list(w.at_bound) if w else [],
         "proxy": w.proxy if w else False,
         "unexplained": 1.0 - gain,
+        "unexplained_by_axis": unexplained_by_axis(a),
+        "residual_by_axis": residual_by_axis(a),
+        "learned_residual": {
+            "label": "not a physical cause",
+            "model": "ridge regression of the extended model's force and torque residuals on body "
+                     "velocity, rates, gravity direction, motor commands and height",
+            "metric": "held-out 1 - RMS(residual - prediction) / RMS(residual) on the force and torque "
+                      "residuals (equation error, not the open-loop 'gain')",
+            "gain": ridge.gain, "gain_by_axis": ridge.gain_by_axis, "residual_rms": ridge.residual_rms,
+            "ticks": ridge.ticks},
         "confused_with": a.confused,
         "standard_errors": w.standard_errors if w else {},
         "consistency_z": w.verdict.z if w else None,
@@ -121,19 +160,21 @@ def _names(names: list[str]) -> str:
 def vehicle_text(analysis: Analysis) -> str:
     """vehicle_extended.yaml: the extended vehicle; a bound-limited value carries a comment saying so."""
     text = yaml.safe_dump(analysis.extended.to_mapping(), sort_keys=False)
-    w = analysis.winner
-    if w is None or not w.proxy:
+    bounded = {c.effect: c.at_bound for c in analysis.causes if c.proxy}
+    if not bounded:
         return text
     lines, inside = [], None
     for line in text.splitlines():
         if line.startswith("  ") and not line.startswith("   ") and line.strip().endswith(":"):
             inside = line.strip()[:-1]
         key = line.strip().split(":")[0]
-        if inside == analysis.cause and line.startswith("    ") and _base_name(key, w.at_bound):
+        if inside in bounded and line.startswith("    ") and _base_name(key, bounded[inside]):
             line += "   # BOUND-LIMITED: at the search bound, a proxy (see summary.md), not a measurement"
         lines.append(line)
-    header = [f"# {analysis.cause}: {', '.join(w.at_bound)} ended at the search bound. These values are",
-              "# bound-limited proxies for an effect outside the vocabulary (summary.md), not measurements."]
+    header = [f"# {effect}: {', '.join(names)} ended at the search bound."
+              for effect, names in bounded.items()]
+    header.append("# These values are bound-limited proxies for an effect outside the vocabulary "
+                  "(summary.md), not measurements.")
     return "\n".join(header + lines) + "\n"
 
 
@@ -143,10 +184,11 @@ def _base_name(key: str, at_bound: list[str]) -> bool:
 
 
 def summary(analysis: Analysis) -> str:
-    """The report in words: what was wrong, why the tool believes it, how sure, what changed."""
+    """The report in words: what was wrong, why the tool believes it, how sure, what changed, what is left."""
     a, w = analysis, analysis.winner
     nom = a.nominal.rmse()
-    lines = [f"# Model discrepancy: {a.cause}", ""]
+    title = ", ".join(a.cause_names) if a.causes else a.cause
+    lines = [f"# Model discrepancy: {title}", ""]
     held = "held-out flights" if len(a.tracks) > 1 else "held-out time segments"
     lines.append(f"Logs: {', '.join(str(log.path) for log in a.logs)}; nominal vehicle: {a.vehicle.source}.")
     lines.append(f"Evidence: {a.score_windows.count} windows of {a.config.score_window_s:g} s on {held}, "
@@ -161,52 +203,95 @@ def summary(analysis: Analysis) -> str:
                   "RMS, and no extension improves that significantly"
                   + (f" (the best, {best.candidate.effect}, by {best.verdict.gain:.1%})." if best else "."),
                   "", "## What changed", "", "Nothing: vehicle_extended.yaml is the input vehicle."]
-        return "\n".join(lines + _holdout_lines(a)) + "\n"
-    ext = w.held.rmse()
+        return "\n".join(lines + _left_lines(a) + _holdout_lines(a)) + "\n"
+    ext = a.final.rmse()
+    several = len(a.causes) > 1
     lines += ["## What was wrong", "",
-              f"The nominal model misses {REVEALS[a.cause]}: its held-out prediction error is "
-              f"{nom['pos_rmse_m'] * 1000:.2f} mm and {math.degrees(nom['att_rmse_rad']):.3f}° RMS. "
-              f"With `{a.cause}` ({_params_text(w.params)}) it is {ext['pos_rmse_m'] * 1000:.2f} mm and "
-              f"{math.degrees(ext['att_rmse_rad']):.3f}°: a gain of {w.verdict.gain:.1%}.", "",
+              f"The nominal model's held-out prediction error is {nom['pos_rmse_m'] * 1000:.2f} mm and "
+              f"{math.degrees(nom['att_rmse_rad']):.3f}° RMS. "
+              + (f"{len(a.causes)} effects explain it, named one at a time in the order of their "
+                 "contribution:" if several else "One effect explains it:"), ""]
+    for c in a.causes:
+        lines.append(f"- `{c.effect}` ({_params_text(c.params)}): {REVEALS[c.effect]}; held-out gain "
+                     f"{c.gain_increment:+.1%} (cumulative {c.gain:.1%})"
+                     + (" — BOUND-LIMITED, a proxy (below)" if c.proxy else "") + ".")
+    lines += ["", f"With {'all of them' if several else 'it'} the error is "
+              f"{ext['pos_rmse_m'] * 1000:.2f} mm and {math.degrees(ext['att_rmse_rad']):.3f}°: "
+              f"a gain of {a.gain:.1%}.", "",
               "## Why the tool believes it", "",
               f"Every effect was fitted without the data it is scored on. `{a.cause}` has the best penalised "
               f"held-out score ({w.verdict.score:.0f}; 0 is the nominal model, lower is better), "
               "improves the "
               f"windows consistently (z = {w.verdict.z:.1f}) and was "
               + ("confirmed by output error (open-loop prediction), not only by regression on the "
-                 "differentiated poses." if w.refined else "scored by output error."), ""]
+                 "differentiated poses." if w.refined else "scored by output error.")]
+    for c in a.causes[1:]:
+        lines.append(f"`{c.effect}` was added to the effects before it because it improves their "
+                     f"held-out prediction significantly (gain {c.verdict.gain:.1%} of what they leave, "
+                     f"penalised score {c.verdict.score:.0f}, z = {c.verdict.z:.1f}); all were then refitted "
+                     "together.")
+    if a.steps:
+        last = a.steps[-1]
+        best = last[0] if last else None
+        lines.append("No further effect improved the prediction significantly"
+                     + (f" (the best, `{best.added.effect}`, by {best.verdict.gain:.1%} of what is left)."
+                        if best else "."))
+    lines.append("")
     others = [r for r in a.results if r is not w][:3]
     if others:
-        lines.append("Next best: " + "; ".join(f"{r.candidate.effect} (gain {r.verdict.gain:.1%}, score "
-                                               f"{r.verdict.score:.0f})" for r in others) + ".")
+        lines.append("Next best alone: " + "; ".join(f"{r.candidate.effect} (gain {r.verdict.gain:.1%}, "
+                                                     f"score {r.verdict.score:.0f})" for r in others) + ".")
         lines.append("")
-    if w.proxy:
-        their = "its" if len(w.at_bound) == 1 else "their"
-        stands_for = PROXY_FOR.get(a.cause, "one it cannot name")
-        lines += ["## A bound-limited value, not a measurement", "",
-                  f"{_names(w.at_bound)} of `{a.cause}` ended at {their} search bound, the edge of what is "
+    for c in a.causes:
+        if not c.proxy:
+            continue
+        their = "its" if len(c.at_bound) == 1 else "their"
+        stands_for = PROXY_FOR.get(c.effect, "one it cannot name")
+        lines += [f"## A bound-limited value, not a measurement: `{c.effect}`", "",
+                  f"{_names(c.at_bound)} of `{c.effect}` ended at {their} search bound, the edge of what is "
                   "physically plausible: the fit wanted to go further. The value is bound-limited: "
-                  f"`{a.cause}` here is a proxy, not a finding — it stands for an effect outside the "
+                  f"`{c.effect}` here is a proxy, not a finding — it stands for an effect outside the "
                   f"vocabulary, most likely {stands_for}. Do not read the number as a property of the "
                   "vehicle.", ""]
     lines += ["## How confident", ""]
-    if w.standard_errors:
-        errors = ", ".join(f"{k} ± {v:.2g}" if v is not None else f"{k}: none (at its bound, the fit "
-                           "measures nothing there)" for k, v in w.standard_errors.items())
-        lines.append(f"Standard errors: {errors}.")
-    if a.confused:
-        lines.append(f"Confused with: {', '.join(a.confused)} — it explains the held-out data within "
-                     f"{a.config.selection.confusion_ratio:.0%} as well; the data cannot firmly tell them "
-                     "apart, "
-                     "so treat the choice between them as open.")
-    else:
-        lines.append(f"No other effect comes within {a.config.selection.confusion_ratio:.0%} "
-                     "of its held-out error.")
+    for c in a.causes:
+        if c.standard_errors:
+            errors = ", ".join(f"{k} ± {v:.2g}" if v is not None else f"{k}: none (at its bound, the fit "
+                               "measures nothing there)" for k, v in c.standard_errors.items())
+            lines.append(f"Standard errors of `{c.effect}`: {errors}.")
+        if c.confused:
+            lines.append(f"`{c.effect}` is confused with: {', '.join(c.confused)} — explaining its step's "
+                         f"held-out data within {a.config.selection.confusion_ratio:.0%} as well; the data "
+                         "cannot firmly tell them apart, so treat the choice between them as open.")
+        else:
+            lines.append(f"No other effect comes within {a.config.selection.confusion_ratio:.0%} "
+                         f"of `{c.effect}`'s held-out error.")
+    bounded = [c.effect for c in a.causes if c.proxy]
     lines += ["", "## What changed", "",
-              "vehicle_extended.yaml is the input vehicle with "
-              f"`effects: {a.cause}: {{{_params_text(w.params)}}}`"
-              + (f"; the file marks {_names(w.at_bound)} as bound-limited." if w.proxy else ".")]
-    return "\n".join(lines + _holdout_lines(a)) + "\n"
+              "vehicle_extended.yaml is the input vehicle with `effects:` "
+              + "; ".join(f"`{c.effect}: {{{_params_text(c.params)}}}`" for c in a.causes)
+              + (f"; the file marks the bound-limited values of {_names(bounded)}." if bounded else ".")]
+    return "\n".join(lines + _left_lines(a) + _holdout_lines(a)) + "\n"
+
+
+def _left_lines(analysis: Analysis) -> list[str]:
+    """What the named causes leave, per axis, and the learned residual beside it."""
+    share = unexplained_by_axis(analysis)
+    err = analysis.final.axis_rmse()
+    ridge = learned(analysis)
+    axes = ", ".join(f"{axis} {share[axis]:.0%} ({err[i] * 1000:.2f} mm)" if i < 3
+                     else f"{axis} {share[axis]:.0%} ({math.degrees(err[i]):.3f}°)"
+                     for i, axis in enumerate(AXES))
+    return ["", "## What is left", "",
+            f"The extended model still makes {1.0 - analysis.gain:.0%} of the nominal model's held-out "
+            f"error; per axis (share of the nominal error, held-out RMS): {axes}. unexplained.png plots the "
+            "extended model's force and torque residuals against the variables that reveal the effects.", "",
+            "A learned residual — ridge regression of those residuals on velocity, rates, attitude, commands "
+            "and height; **not a physical cause** — explains "
+            f"{ridge.gain:.1%} of them on held-out data (per axis: "
+            + ", ".join(f"{k} {v:.1%}" for k, v in ridge.gain_by_axis.items())
+            + "). Near zero: what is left is noise or outside what state and commands can say; large: "
+            "the vocabulary misses something systematic."]
 
 
 def _holdout_lines(analysis: Analysis) -> list[str]:

@@ -52,6 +52,9 @@ class HeldOut:
     """[W] sums of squared attitude errors [rad²]."""
     samples: np.ndarray
     """[W] measured poses per window."""
+    axis_sq: np.ndarray | None = None
+    """[W, 6] sums of squared errors per axis: world x, y, z [m²], then roll, pitch, yaw about the
+    measured body axes [rad²]."""
     nuisances: np.ndarray | None = None
     jacobian: np.ndarray | None = None
 
@@ -59,6 +62,11 @@ class HeldOut:
         n = max(float(self.samples.sum()), 1.0)
         return {"pos_rmse_m": math.sqrt(self.pos_sq.sum() / n),
                 "att_rmse_rad": math.sqrt(self.att_sq.sum() / n)}
+
+    def axis_rmse(self) -> np.ndarray:
+        """[6] RMS error per axis over all windows (m, m, m, rad, rad, rad)."""
+        n = max(float(self.samples.sum()), 1.0)
+        return np.sqrt(self.axis_sq.sum(axis=0) / n)
 
     def error(self) -> float:
         return math.sqrt(self.sse.sum() / max(6.0 * self.samples.sum(), 1.0))
@@ -92,8 +100,9 @@ def held_out(vehicle: Vehicle, candidate: Candidate | None, theta_groups: np.nda
     r = r.reshape(windows.count, windows.steps, 6)
     pos = r[..., :3] * config.position_sigma_m
     att = r[..., 3:] * config.attitude_sigma_rad
+    axis_sq = np.concatenate([(pos ** 2).sum(axis=1), (att ** 2).sum(axis=1)], axis=1)
     return HeldOut((r ** 2).sum(axis=(1, 2)), (pos ** 2).sum(axis=(1, 2)), (att ** 2).sum(axis=(1, 2)),
-                   windows.mask.sum(axis=1), nuis, jac)
+                   windows.mask.sum(axis=1), axis_sq, nuis, jac)
 
 
 @dataclass

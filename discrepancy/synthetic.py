@@ -1,6 +1,6 @@
-"""Synthetic flights with one hidden effect: the tests' and the benchmarks' ground truth.
+"""Synthetic flights with hidden effects: the tests' and the benchmarks' ground truth.
 
-The true vehicle is the nominal one with one SPEC §5 effect switched on; the PID
+The true vehicle is the nominal one with one SPEC §5 effect switched on, or several; the PID
 baseline, designed for the nominal vehicle (it does not know the effect), flies it
 closed loop through a flight plan; the log records motion-capture noise and lost
 frames, as `sim.flight.fly` makes them. The tool then sees only the log and the
@@ -59,8 +59,13 @@ MOCAP = MocapNoise()
 """Motion-capture noise of the issue: σ 0.5 mm, 0.2°."""
 
 
-def hidden(nominal: Vehicle, effect: str | None, **params) -> Vehicle:
-    """The true vehicle: nominal with one effect (validated as a vehicle file would be)."""
+def hidden(nominal: Vehicle, effect: str | dict | None, **params) -> Vehicle:
+    """The true vehicle: nominal with one effect (validated as a vehicle file would be), or with
+    several: `effect` a mapping {name: parameters}."""
+    if isinstance(effect, dict):
+        for name, values in effect.items():
+            nominal = hidden(nominal, name, **values)
+        return nominal
     if effect is None or effect == "none":
         return nominal
     return dataclasses.replace(nominal, effects=nominal.effects.with_effect(effect, **params))

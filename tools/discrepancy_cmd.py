@@ -9,7 +9,11 @@ regression on the force and torque residuals, then the promising ones by output 
 and scored on data not used to fit it: alternate blocks of --block seconds of one log,
 or whole logs when several are given. The cause is the effect with the best penalised
 held-out score whose gain passes --min-gain, else `none`; effects that explain the data
-about as well are reported as confused with it. Samples below --floor-clearance rest on
+about as well are reported as confused with it. Further effects are added one at a time
+(forward selection) while the next one improves the held-out prediction of the model with
+the earlier ones significantly; all named effects are then refitted together. What they
+leave is reported per axis (`unexplained`), beside a ridge regression on state and
+commands that is not a physical cause. Samples below --floor-clearance rest on
 the floor and are left out; lost frames are gaps, never interpolated. A --test flight is
 kept out of all of that: only the nominal and the extended vehicle fly it, which measures
 the written vehicle on data it has never seen (fit on four flights, test on the fifth).
@@ -19,9 +23,11 @@ Every argument is checked before any work: numbers, the vehicle, every log and -
 stderr as timed lines with a bar per stage, the result to stdout.
 
 Writes DIR/report.json (cause, params, gain = 1 - E_extended / E_nominal on held-out 1 s
-windows, the nominal and extended pose RMSE, every candidate's params, gain and score),
-DIR/summary.md (the same in words), DIR/vehicle_extended.yaml (the input vehicle with the
-effect under `effects:`, loadable as is) and DIR/residuals_*.png (unless --no-plots).
+windows, the nominal and extended pose RMSE, every candidate's params, gain and score,
+every named cause in `causes`, `unexplained` and `unexplained_by_axis`), DIR/summary.md
+(the same in words), DIR/vehicle_extended.yaml (the input vehicle with every named effect
+under `effects:`, loadable as is) and DIR/unexplained.png, DIR/residuals_*.png (unless
+--no-plots).
 
 example:
   quad discrepancy flight.csv --vehicle sim/vehicles/thesis.yaml --out discrepancy_out
@@ -124,10 +130,15 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_view:
         write_beside(Path(args.out) / "flight.html", args.logs + args.test,
                      f"discrepancy: {len(args.logs) + len(args.test)} flight(s)")
-    w = analysis.winner
-    print(f"cause: {analysis.cause}" + (f" {w.params}, held-out gain {w.verdict.gain:.1%}" if w else "")
-          + (f" — {', '.join(w.at_bound)} at the search bound: a proxy, not a measurement"
-             if w and w.proxy else ""))
+    if not analysis.causes:
+        print("cause: none")
+    for i, c in enumerate(analysis.causes):
+        print(f"{'cause' if i == 0 else 'and'}: {c.effect} {c.params}, held-out gain {c.gain:.1%} "
+              f"({c.gain_increment:+.1%})"
+              + (f" — {', '.join(c.at_bound)} at the search bound: a proxy, not a measurement"
+                 if c.proxy else ""))
+    if analysis.causes:
+        print(f"unexplained: {1 - analysis.gain:.1%} of the nominal held-out error")
     if analysis.confused:
         print(f"confused with: {', '.join(analysis.confused)}")
     if analysis.holdout is not None:

@@ -19,12 +19,14 @@ def nominal():
 
 @pytest.fixture(scope="session")
 def synthetic_log(tmp_path_factory, nominal):
-    """`synthetic_log(effect, params, plan, seed=1, **options)` -> FlightLog, cached per arguments."""
+    """`synthetic_log(effect, params, plan, seed=1, **options)` -> FlightLog, cached per arguments;
+    `effect` may be a mapping {name: params} of several effects (then `params` is None)."""
     cache = {}
     folder = tmp_path_factory.mktemp("synthetic")
 
     def make(effect, params=None, plan="square_z_30s", seed=1, **options):
-        key = (effect, json.dumps(params or {}, sort_keys=True), plan, seed, tuple(sorted(options.items())))
+        key = (json.dumps(effect, sort_keys=True), json.dumps(params or {}, sort_keys=True), plan, seed,
+               tuple(sorted(options.items())))
         if key not in cache:
             path = folder / f"log{len(cache)}.csv"
             truth = hidden(nominal, effect, **(params or {}))

@@ -48,6 +48,7 @@ def test_it_writes_the_spec_report_the_summary_the_extended_vehicle_and_the_plot
     assert "motor_lag" in summary and "gain" in summary
     pngs = sorted(p.name for p in written.glob("residuals_*.png"))
     assert "residuals_motor_lag.png" in pngs and "residuals_drag.png" in pngs and len(pngs) >= 8
+    assert (written / "unexplained.png").stat().st_size > 10_000     # what is left, per axis
 
 
 def test_it_writes_the_flight_page_of_its_logs(written):

@@ -4,7 +4,8 @@ Each flight: the thesis vehicle with one SPEC §5 effect at a realistic magnitud
 closed loop by the PID baseline (designed for the nominal vehicle) along square_z
 compressed to 30 s (6 s per waypoint; the ground effect along take-offs and landings),
 with motion-capture noise (0.5 mm, 0.2°) and 5 % lost frames; the tool sees only the
-log and the nominal vehicle. The exhaustive magnitude × plan sweep is
+log and the nominal vehicle; it names the effect and nothing beside it. The exhaustive
+magnitude × plan sweep, and every effect at a second magnitude on a second plan, are
 bench/discrepancy_sweep.py.
 """
 
@@ -25,18 +26,9 @@ CASES = {
     "inertia": ("inertia", {"ixx": 0.065, "iyy": 0.065}, "square_z_30s"),
     "external_force": ("external_force", {"fx_n": 0.0, "fy_n": -0.75, "fz_n": 0.0}, "square_z_30s"),
     "battery_sag": ("battery_sag", {"s_per_s": 1e-3}, "square_z_30s"),   # 3 % over the flight
-    # every effect again at another magnitude, on another plan (fast translations; hops for the floor)
     "none_dash": (None, {}, "dash"),
-    "drag_dash": ("drag", {"d_xy": 1.25}, "dash"),                        # 0.49 N s/m per kg
-    "motor_lag_dash": ("motor_lag", {"tau_s": 0.035}, "dash"),
-    "ground_effect_hops": ("ground_effect", {"rotor_radius_m": 0.12}, "hops"),
-    "thrust_gain_dash": ("thrust_gain", {"k": 0.96}, "dash"),
-    "motor_imbalance_dash": ("motor_imbalance", {"motor": 4, "k": 0.92}, "dash"),
-    "com_offset_dash": ("com_offset", {"dx_m": 0.01, "dy_m": 0.0}, "dash"),
-    "inertia_dash": ("inertia", {"ixx": 0.045, "iyy": 0.045}, "dash"),
-    "external_force_dash": ("external_force", {"fx_n": 1.0, "fy_n": 0.0, "fz_n": 0.0}, "dash"),
-    "battery_sag_dash": ("battery_sag", {"s_per_s": 6e-4}, "dash"),        # 2.9 % over 48 s
 }
+"""The second magnitude of every effect, on a second plan, is bench/discrepancy_sweep.py --second."""
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +43,7 @@ def test_the_hidden_effect_is_named_fitted_within_15_percent_and_gains(analyses,
     effect, params, _ = CASES[name]
     result = analyses[name]
     assert result.cause == effect, [(r.candidate.label, round(r.verdict.gain, 4)) for r in result.results]
+    assert result.cause_names == [effect], [(c.effect, round(c.gain_increment, 4)) for c in result.causes]
     found = result.winner.params
     for key, true in params.items():
         if key == "motor":
@@ -66,7 +59,7 @@ def test_the_hidden_effect_is_named_fitted_within_15_percent_and_gains(analyses,
 def test_a_flight_with_nothing_hidden_is_answered_none(analyses, name):
     result = analyses[name]
     assert result.cause == "none"
-    assert result.winner is None and result.extended == result.vehicle
+    assert result.winner is None and result.extended == result.vehicle and result.causes == []
     assert all(r.verdict.gain < 0.01 for r in result.results)
 
 

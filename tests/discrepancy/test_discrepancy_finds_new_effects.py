@@ -3,10 +3,10 @@
 As test_discrepancy_finds_hidden_effects: the thesis vehicle with one effect, flown closed
 loop by the PID baseline designed for the nominal vehicle, with motion-capture noise
 (0.5 mm, 0.2°) and 5 % lost frames; the tool sees the log and the nominal vehicle and
-searches the whole vocabulary. Two magnitudes each: square_z compressed to 30 s, and
-the fast translations of `dash`. Gains are checked to 15 % of their deviation from 1,
-the others to 15 % of their value (a zero to 15 % of the largest). The exhaustive sweep
-is bench/discrepancy_sweep.py.
+searches the whole vocabulary, and names the effect and nothing beside it; square_z
+compressed to 30 s (the second magnitude of each, on the fast translations of `dash`, is
+bench/discrepancy_sweep.py --second). Gains are checked to 15 % of their deviation from 1,
+the others to 15 % of their value (a zero to 15 % of the largest).
 """
 
 from __future__ import annotations
@@ -22,12 +22,8 @@ CASES = {
     "motor_delay": ("motor_delay", {"delay_s": 0.04}, "square_z_30s"),
     "mocap_misalignment": ("mocap_misalignment", {"roll_rad": 0.03, "pitch_rad": -0.02, "yaw_rad": 0.0},
                            "square_z_30s"),
-    "motor_gains_dash": ("motor_gains", {"k": [0.96, 1.0, 1.05, 1.02]}, "dash"),
-    "torque_bias_dash": ("torque_bias", {"tx_nm": -0.025, "ty_nm": 0.0, "tz_nm": 0.02}, "dash"),
-    "motor_delay_dash": ("motor_delay", {"delay_s": 0.025}, "dash"),
-    "mocap_misalignment_dash": ("mocap_misalignment", {"roll_rad": -0.02, "pitch_rad": 0.035, "yaw_rad": 0.0},
-                                "dash"),
 }
+"""The second magnitude of each, on `dash`, is bench/discrepancy_sweep.py --second."""
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +37,7 @@ def test_a_new_effect_hidden_alone_is_named_and_fitted_within_15_percent(analyse
     effect, params, _ = CASES[name]
     result = analyses[name]
     assert result.cause == effect, [(r.candidate.label, round(r.verdict.gain, 4)) for r in result.results]
+    assert result.cause_names == [effect], [(c.effect, round(c.gain_increment, 4)) for c in result.causes]
     true, found = flat_params(params), flat_params(result.winner.params)
     largest = max(abs(v) for v in true.values())
     for key, value in true.items():

@@ -51,8 +51,11 @@ def test_the_report_lists_the_bound_limited_parameters_and_marks_the_cause_a_pro
     written = json.loads((out / "report.json").read_text())
     assert written == json.loads(json.dumps(report(analysis)))
     assert written["at_bound"] == ["ixx", "iyy"] and written["proxy"] is True
-    assert written["causes"] == [{"effect": "inertia", "params": written["params"], "gain": written["gain"],
-                                  "at_bound": ["ixx", "iyy"], "proxy": True}]
+    (cause,) = written["causes"]
+    assert {k: cause[k] for k in ("effect", "params", "gain", "at_bound", "proxy")} == {
+        "effect": "inertia", "params": written["params"], "gain": written["gain"],
+        "at_bound": ["ixx", "iyy"], "proxy": True}
+    assert cause["gain_increment"] == cause["gain"] and cause["standard_errors"]["ixx"] is None
     assert written["unexplained"] == pytest.approx(1 - written["gain"], abs=1e-5)
     # no standard error for a value the bound holds: its curvature measures nothing
     assert written["standard_errors"]["ixx"] is None and written["standard_errors"]["iyy"] is None
