@@ -16,6 +16,7 @@ import onnxruntime as ort
 import pytest
 
 from tools.cli import main
+from training.sweep import Reporter, figures
 from training.sweep_results import Trial, ranked, table
 
 SWEEP = """\
@@ -163,3 +164,18 @@ def test_trials_rank_by_their_best_round_with_those_without_a_round_last_and_tie
                         "best_round": 1, "env_steps": 100, "rounds": 2}
     assert (rows_[1]["best_round"], rows_[1]["env_steps"]) == (2, 200)
     assert rows_[-1]["score"] is None and rows_[-1]["rounds"] == 0
+
+
+def test_a_round_reports_the_validations_numbers_and_the_mean_of_the_last_100_returns():
+    row = {"env_steps": 800, "checkpoint": "step_800.pt", "score": 24.0, "rise_time_s": None,
+           "target_met": True}
+    got = figures(row, [1000.0] + [2.0] * 100)
+    assert got == {"env_steps": 800.0, "score": 24.0, "rise_time_s": pytest.approx(math.nan, nan_ok=True),
+                   "target_met": 1.0, "return_mean_100": 2.0}
+    assert math.isnan(figures(row, [])["return_mean_100"])
+
+
+def test_a_metric_no_round_reports_fails_the_trial_naming_the_figures(tmp_path):
+    with pytest.raises(ValueError, match=r"metric 'scroe' is not among the figures a round reports: "
+                                         r"env_steps, score, return_mean_100"):
+        Reporter("scroe")({"env_steps": 800, "score": 1.0}, tmp_path / "step_800.pt", [])
