@@ -8,7 +8,9 @@ the flight is over the runtime gets SIGTERM and DIR/report.json is written (`sit
 with the runtime's flight log under DIR/logs, the simulator's truth.csv, and plots.
 
 `fly(options)` takes the options of `quad sitl` (an argparse namespace or any object with
-those attributes; `tools.sitl_cmd` defines them).
+those attributes; `tools.sitl_cmd` defines them), and two that only programs give: `faults`
+(`sitl.simulator.Fault`s on top of the scenario's) and `endpoint` (the simulator's
+tcp/127.0.0.1:PORT; default a free port), as `sitl.campaign` does.
 """
 
 from __future__ import annotations
@@ -100,7 +102,7 @@ def fly(args) -> dict:
     scenario = check_inputs(args)
     out = Path(args.out).resolve()     # the children run from ROOT: every path they get is absolute
     out.mkdir(parents=True, exist_ok=True)
-    endpoint = free_loopback_endpoint()
+    endpoint = getattr(args, "endpoint", None) or free_loopback_endpoint()
     config = load_config(_runtime_yaml(args, out, endpoint))         # fails here naming the key
     period = config.control_period_s
     if period is None:
@@ -115,7 +117,7 @@ def fly(args) -> dict:
         control_period_s=period, pose_rate_hz=args.pose_rate_hz, segment_s=args.segment_s,
         duration_s=args.duration, position_sigma_m=args.pos_sigma_m,
         attitude_sigma_rad=math.radians(args.att_sigma_deg), latency_s=args.latency_s,
-        drop_fraction=args.drop, seed=args.seed)
+        drop_fraction=args.drop, seed=args.seed, faults=tuple(getattr(args, "faults", ())))
     sim_json = out / "sitl_sim.json"
     sim_json.write_text(sim_config.to_json())
     for stale in (out / "truth.csv", out / "report.json"):

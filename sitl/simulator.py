@@ -19,7 +19,9 @@ Faults (scenarios) act on trajectory time, which starts when `arm` is sent: a po
 (no frames), a latency spike (frames reach the runtime `value` s after they were measured,
 in order: a gap, old poses, then a burst; `latency_s` is the same delay all the time), a weak
 motor (its thrust and torque scaled by `value` through the `motor_imbalance` effect), a gust
-(`value` N northwards through `external_force`). A disarmed runtime sends 0 rad/s, which the
+(`value` N through `external_force`, towards `heading_rad` from north), lost frames (each
+frame lost with probability `value`), garbage and spoofed frames (each frame replaced, with
+probability `value`, by what `sitl.forgery` makes). A disarmed runtime sends 0 rad/s, which the
 model clips to its minimum speed: the vehicle rests on the floor. The true state at every frame
 goes to `OUT/truth.csv` (a SPEC §10 log, true pose, with u v w p q r) and its sidecar.
 
@@ -47,6 +49,7 @@ from sim.flightlog import write_log
 from sim.state import POS, QUAT, RATE, VEL, initial_state
 from sim.trajectories import START_POSITION, TRAJECTORIES, Trajectory
 from sim.vehicle import Vehicle, load_vehicle
+from sitl.forgery import FORGERS
 from wire.messages import (
     POSE,
     SITL_CLOCK,
@@ -65,19 +68,22 @@ class Fault:
     """One fault, active over [start_s, start_s + duration_s) of trajectory time."""
 
     kind: str
-    """dropout | latency | weak_motor | gust."""
+    """One of FAULT_KINDS."""
     start_s: float
     duration_s: float = math.inf
     value: float = 0.0
-    """latency: the extra delay [s]; weak_motor: the thrust factor; gust: the force north [N]."""
+    """latency: the extra delay [s]; weak_motor: the thrust factor; gust: the force [N];
+    loss, garbage, spoof: the probability that a frame is lost or replaced by a forged one."""
     motor: int = 1
     """weak_motor: which motor (SPEC §2 numbering)."""
+    heading_rad: float = 0.0
+    """gust: the direction it pushes, from north towards east [rad] (0: north)."""
 
     def active(self, tau: float) -> bool:
         return self.start_s <= tau < self.start_s + self.duration_s
 
 
-FAULT_KINDS = ("dropout", "latency", "weak_motor", "gust")
+FAULT_KINDS = ("dropout", "latency", "weak_motor", "gust", "loss", "garbage", "spoof")
 
 
 @dataclass(frozen=True)
@@ -217,7 +223,9 @@ class SitlWorld:
                 if fault.kind == "weak_motor" and weak:
                     effects = effects.with_effect("motor_imbalance", motor=fault.motor, k=fault.value)
                 if fault.kind == "gust" and gust:
-                    effects = effects.with_effect("external_force", fx_n=fault.value)
+                    effects = effects.with_effect("external_force",
+                                                  fx_n=fault.value * math.cos(fault.heading_rad),
+                                                  fy_n=fault.value * math.sin(fault.heading_rad))
             self._models[key] = Model.from_vehicle(dataclasses.replace(self.vehicle, effects=effects))
         return self._models[key]
 
@@ -248,12 +256,29 @@ class SitlWorld:
         """What the motion-capture system measures now: (position, quaternion) with noise, or
         None when this frame is lost (at random, or in a dropout)."""
         lost = self.rng.random() < self.drop_fraction
-        if lost or self._active("dropout", self.tau()) is not None:
+        tau = self.tau()
+        loss = self._active("loss", tau)
+        if loss is not None and self.rng.random() < loss.value:
+            lost = True
+        if lost or self._active("dropout", tau) is not None:
             return None
         pos, quat = self.state[:, POS], self.state[:, QUAT]
         if self.noise is not None:
             pos, quat = self.noise.apply(self.rng, pos, quat)
         return pos[0].copy(), quat[0].copy()
+
+    def forged(self, stamp_ns: int, frame: int,
+               seen: tuple[np.ndarray, np.ndarray] | None) -> bytes | None:
+        """What goes out instead of this frame while a garbage or spoof fault is active (drawn
+        with the fault's probability; built from the measured pose, or the true one when the
+        frame was lost), or None: the real frame (if any) goes out."""
+        tau = self.tau()
+        for kind, forger in FORGERS.items():
+            fault = self._active(kind, tau)
+            if fault is not None and self.rng.random() < fault.value:
+                pos, quat = seen if seen is not None else (self.state[0, POS], self.state[0, QUAT])
+                return forger(self.rng, stamp_ns, frame, pos, quat)
+        return None
 
     def delivery_delay(self) -> float:
         """How long a frame measured now takes to reach the runtime [s]."""
@@ -274,6 +299,11 @@ class MocapQueue:
         """Frame `self.frame` measured now (if not lost); True when it was not lost."""
         seen = world.capture()
         frame, self.frame = self.frame, self.frame + 1
+        forged = world.forged(stamp_ns, frame, seen)
+        if forged is not None:          # a message of another size never takes the runtime's slot
+            self.pending.append((world.t + world.delivery_delay(), forged,
+                                 frame if len(forged) == POSE.size else -1))
+            return False
         if seen is None:
             return False
         payload = POSE.pack(stamp_ns, frame & 0xFFFFFFFF, *seen[0], *seen[1])
@@ -453,11 +483,12 @@ class TruthRecorder:
 
 
 def _publish_due(net: SimNet, queue: MocapQueue, now: float) -> int:
-    """Publish the frames due by `now`; the newest frame number sent, or -1."""
+    """Publish the frames due by `now`; the newest frame number sent in a pose-sized message
+    (what the runtime's slot then holds), or -1."""
     newest = -1
     for payload, frame in queue.due(now):
         net.pose.put(payload)
-        newest = frame
+        newest = max(newest, frame)
     return newest
 
 

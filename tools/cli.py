@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("tools.evaluate_cmd", "evaluate a policy with the thesis' protocol"),
     "export-policy": ("tools.export_policy_cmd", "export a training checkpoint to an ONNX actor"),
     "sitl": ("tools.sitl_cmd", "software in the loop: fly the flight runtime against the simulator process"),
+    "sitl-campaign": ("tools.sitl_campaign_cmd", "fault campaign: SITL flights with faults drawn from seeds"),
     "mocap-bridge": ("tools.mocap_bridge_cmd", "republish a Vicon Tracker UDP stream as NED poses on Zenoh"),
     "discrepancy": ("tools.discrepancy_cmd", "name what the model gets wrong on measured flights"),
     "import-log": ("tools.import_log_cmd", "import a NanoBench CSV or PX4 ULog as a flight log"),
