@@ -120,6 +120,8 @@ class PoseSample:
             object.__setattr__(self, "t_measured_s", self.t_receive_s)
 
 
+MAX_AHEAD = 64
+"""Predictions past the last pose kept to continue from (the vehicle prediction)."""
 INITIAL_RATE_SIGMA = 2.0
 """Prior standard deviation of a (angular) velocity before the second pose [m/s, rad/s]."""
 INITIAL_ACCEL_SIGMA = 10.0
@@ -329,8 +331,8 @@ class PoseEstimator:
     def reset(self) -> None:
         """Forget everything (before the first pose the estimate is not valid)."""
         self.state: Motion | None = None
-        self._ahead: Motion | None = None
-        """The last prediction past the state (the vehicle model continues from it)."""
+        self._ahead: list[Motion] = []
+        """Predictions past the state, oldest first (the vehicle model continues from them)."""
         self.position_model.reset()
         self.attitude_model.reset()
         if self.model is not None:
@@ -392,6 +394,29 @@ class PoseEstimator:
                       quat, [x[10] + f12 * bx, x[11] + f12 * by, x[12] + f12 * bz],
                       [e * bx, e * by, e * bz], x[13:])
 
+    def _carried(self, t: float) -> Motion:
+        """The state carried to t ≥ its time. The vehicle model continues from a prediction
+        at or before t made from this state where a command began: the model's steps are
+        those of an integration from the state itself (split there anyway), not repeated, and
+        the superposed acceleration states compose (exactly for the position)."""
+        last = self.state
+        if self.model is None:
+            return self._propagate(last, t)
+        if t == last.t:
+            return last
+        start, ahead = last, self._ahead
+        for m in reversed(ahead):
+            if m.t == t:
+                return m
+            if m.t < t and self.model.changes_at(m.t):
+                start = m
+                break
+        m = self._propagate(start, t)
+        if len(ahead) >= MAX_AHEAD:
+            del ahead[0]
+        ahead.append(m)
+        return m
+
     def _seat(self, t: float, position: list[float], quaternion, vel=(0.0, 0.0, 0.0),
               rate=(0.0, 0.0, 0.0)) -> None:
         """Begin (again) at a pose: the given motion, no acceleration, the prior covariances."""
@@ -400,7 +425,7 @@ class PoseEstimator:
             motors = list(self.model.in_force(t))
         self.state = Motion(t, position, list(vel), [0.0, 0.0, 0.0], quaternion, list(rate),
                             [0.0, 0.0, 0.0], motors)
-        self._ahead = None
+        self._ahead = []
         self._track = None
         self.position_model.reset()
         self.attitude_model.reset()
@@ -424,7 +449,7 @@ class PoseEstimator:
             self.stale += 1
             return
         limit = self.config.max_predict_s
-        prior = self._propagate(last, t if self.model is None or dt <= limit else last.t + limit)
+        prior = self._carried(t if self.model is None or dt <= limit else last.t + limit)
         if sample.reseated:
             self._restart(t, measured_pos, measured_quat, prior)
             return
@@ -463,7 +488,7 @@ class PoseEstimator:
         prior.rate = [p + k1 * ex, q + k1 * ey, r + k1 * ez]
         prior.ang_acc = [bx + k2 * ex, by + k2 * ey, bz + k2 * ez]
         prior.t = t
-        self.state, self._ahead = prior, None
+        self.state, self._ahead = prior, []
         if self.model is not None:
             self.model.forget_before(t)
 
@@ -507,14 +532,7 @@ class PoseEstimator:
         age = t_tick_s - last.t
         limit = self.config.max_predict_s
         h = limit if age > limit else (age if age > 0.0 else 0.0)
-        if self.model is None:
-            m = self._propagate(last, last.t + h)
-        else:       # continue the last prediction where a command began (the same integration)
-            ahead, end = self._ahead, last.t + h
-            start = ahead if ahead is not None and (ahead.t == end or ahead.t < end
-                                                    and self.model.changes_at(ahead.t)) else last
-            m = start if start.t == end else self._propagate(start, end)
-            self._ahead = m
+        m = self._carried(last.t + h)
         qw, qx, qy, qz = m.quat
         vn, ve, vd = m.vel
         r = _rotation(m.quat)
