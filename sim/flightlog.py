@@ -168,9 +168,33 @@ class FlightLog:
         return self.stack(MOTORS)
 
 
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+"""The first bytes of a PX4 ULog file."""
+NANOBENCH_COLUMNS = ("px", "py", "pz", "qx", "qy", "qz", "qw", "motor_motor_m1")
+"""Columns of a NanoBench CSV (Crazyflie + Vicon) that a SPEC §10 log does not have."""
+
+
+def import_hint(path: Path, header: list[str] | None) -> str:
+    """'' or, for a file in a format `quad import-log` converts, how to convert it."""
+    if header is None:
+        try:
+            with open(path, "rb") as f:
+                is_ulog = f.read(len(ULOG_MAGIC)) == ULOG_MAGIC
+        except OSError:
+            return ""
+        fmt = "ulog" if is_ulog else None
+    else:
+        fmt = "nanobench" if all(c in header for c in NANOBENCH_COLUMNS) else None
+    if fmt is None:
+        return ""
+    return (f"; it looks like a {'PX4 ULog' if fmt == 'ulog' else 'NanoBench'} file: convert it first with "
+            f"`quad import-log --format {fmt} {path} --out LOG.csv`")
+
+
 def read_log(path: str | Path) -> FlightLog:
     """Read and check a SPEC §10 log: required columns, numbers, quaternions that are attitudes
-    (norm at least QUATERNION_NORM_MIN), strictly increasing t, a sidecar that is a JSON object."""
+    (norm at least QUATERNION_NORM_MIN), strictly increasing t, a sidecar that is a JSON object.
+    A file `quad import-log` would convert (NanoBench, ULog) is refused with that command."""
     path = Path(path)
     try:
         with open(path, newline="") as f:
@@ -179,12 +203,15 @@ def read_log(path: str | Path) -> FlightLog:
             rows = list(reader)
     except OSError as exc:
         raise FlightLogError(f"{path}: cannot be read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise FlightLogError(f"{path}: not a text CSV file ({exc.reason}){import_hint(path, None)}") from None
     if not header:
         raise FlightLogError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in header]
     missing = [c for c in REQUIRED if c not in header]
     if missing:
-        raise FlightLogError(f"{path}: missing required column(s) {', '.join(missing)}")
+        raise FlightLogError(f"{path}: missing required column(s) {', '.join(missing)}"
+                             f"{import_hint(path, header)}")
     dropped_last = bool(rows) and len(rows[-1]) != len(header)
     if dropped_last:   # a writer killed mid-line leaves a partial last row: not data
         rows = rows[:-1]

@@ -612,6 +612,20 @@ CHECKPOINT_KEYS = ("config", "obs_dim", "action_low", "action_high", "actor", "a
                    "critic_target", "obs_stats", "env_steps", "metadata")
 
 
+def what_it_is(path: Path) -> str:
+    """What a file that is no checkpoint seems to be, and what to do with it (for messages)."""
+    with open(path, "rb") as f:
+        head = f.read(64)
+    if path.suffix == ".onnx" or b"onnx" in head.lower() or b"pytorch" in head.lower():
+        looks = "an ONNX model: `quad export-policy --upgrade OLD.onnx --out NEW.onnx` rewrites one"
+    elif path.suffix.lower() in (".csv", ".ulg") or head.startswith(b"ULog"):
+        looks = "a flight log: `quad replay`, `quad discrepancy` or `quad view` read those"
+    else:
+        looks = "no file quadrl writes"
+    return (f" (a checkpoint is the .pt file `quad train` writes, DIR/final.pt or "
+            f"DIR/checkpoints/step_N.pt; this looks like {looks})")
+
+
 def read_checkpoint_file(path: str | Path) -> dict[str, Any]:
     """A checkpoint file's contents, checked for the keys this module writes. A file that is
     not one (an ONNX model, a CSV, a truncated save) is a ValueError naming it, not
@@ -623,11 +637,10 @@ def read_checkpoint_file(path: str | Path) -> dict[str, Any]:
         data = torch.load(path, weights_only=True)
     except FileNotFoundError:
         raise
-    except Exception as exc:    # pickle, zip and EOF errors of every kind: the file is not ours
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"{path}: not a checkpoint torch can read ({reason[:200]})") from None
+    except Exception:    # pickle, zip and EOF errors of every kind: the file is not ours
+        raise ValueError(f"{path}: not a training checkpoint{what_it_is(path)}") from None
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file{what_it_is(path)}")
     missing = [key for key in CHECKPOINT_KEYS if key not in data]
     if missing:
         raise ValueError(f"{path}: the checkpoint lacks {', '.join(missing)}")
