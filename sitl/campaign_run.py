@@ -213,7 +213,7 @@ def fly_one(spec: FlightSpec) -> dict:
 
 
 def flight_specs(config: CampaignConfig, scenario: Scenario) -> list[FlightSpec]:
-    """Every flight of the campaign: plans in seed order, each flown by every controller."""
+    """Every flight of the campaign, the first controller's first (its figures come first)."""
     trajectory = scenario.trajectory
     flight_s = flight_seconds(config, scenario)
     plans = [sample_plan(config.seed + i, trajectory, flight_s, config.ranges) for i in range(config.flights)]
@@ -221,7 +221,7 @@ def flight_specs(config: CampaignConfig, scenario: Scenario) -> list[FlightSpec]
     flights = Path(config.out).resolve() / "flights"
     return [FlightSpec(config, plan, controller,
                        str(flights / f"{controller_name(controller)}-{plan.seed}"), next(ports))
-            for plan in plans for controller in config.controllers]
+            for controller in config.controllers for plan in plans]
 
 
 def run_campaign(config: CampaignConfig,
@@ -232,13 +232,19 @@ def run_campaign(config: CampaignConfig,
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
-    with ProcessPoolExecutor(max_workers=min(config.jobs, len(specs)),
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(config.jobs, len(specs)),
+                               mp_context=multiprocessing.get_context("spawn"))
+    try:
         futures = [pool.submit(fly_one, spec) for spec in specs]
         for future in as_completed(futures):
             rows.append(future.result())
+            write_csv(rows, out / "campaign.csv")        # as they finish: a stopped campaign keeps them
             if progress is not None:
                 progress(len(rows), len(specs), rows[-1])
+    except BaseException:                  # Ctrl-C: the flights not started never start
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     order = {controller_name(c): i for i, c in enumerate(config.controllers)}
     rows.sort(key=lambda r: (r["seed"], order[r["controller"]]))
     write_csv(rows, out / "campaign.csv")
