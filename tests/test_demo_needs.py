@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 IMPORT_NAMES = {"torch": "torch", "gymnasium": "gymnasium", "tqdm": "tqdm", "tensorboard": "tensorboard",
                 "onnx": "onnx", "pyulog": "pyulog", "ray": "ray", "pytest": "pytest", "ruff": None,
-                "rotorpy": "rotorpy", "stable-baselines3": "stable_baselines3", "selenium": "selenium"}
+                "rotorpy": "rotorpy", "stable-baselines3": "stable_baselines3", "selenium": "selenium",
+                "moviepy": "moviepy"}
 """The module each distribution of the train and dev extras is imported as (None: a tool, no module)."""
 
 CHILD = """

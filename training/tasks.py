@@ -41,18 +41,27 @@ def spaces(fleet: Fleet) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     return obs, gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
 
 
+TRAIL_TICKS = 100
+"""How many past positions a rendered frame draws."""
+
+
 class QuadEnv(gym.Env):
     """One vehicle on the hover or the position task."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, task: Task | str = Task.POSITION, config: TaskConfig | None = None,
                  render_mode: str | None = None, **overrides: Any):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r}: must be None or one of "
+                             f"{', '.join(self.metadata['render_modes'])}")
         self.config = resolve_config(task, config, overrides)
         self.fleet = Fleet(self.config, 1)
         self.observation_space, self.action_space = spaces(self.fleet)
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_period_s)}
         self._seeded_rng = None
+        self._trail: list[np.ndarray] = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -62,12 +71,25 @@ class QuadEnv(gym.Env):
             self._seeded_rng = rng
             rngs = [(rng, rng.spawn(1)[0])]
         self.fleet.reset([0], rngs)
+        self._trail = [self.fleet.state[0, :3].copy()]
         return self.fleet.observe()[0], {"randomisation": dict(self.fleet.draws[0])}
 
     def step(self, action):
         r, terminated, truncated = self.fleet.step(np.asarray(action, dtype=float).reshape(1, 4))
         info = {"target": self.fleet.target[0].copy()}
+        if self.render_mode is not None:
+            self._trail = [*self._trail[-TRAIL_TICKS + 1:], self.fleet.state[0, :3].copy()]
         return self.fleet.observe()[0], float(r[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def render(self) -> np.ndarray | None:
+        """render_mode "rgb_array": the vehicle from above and from the side (training.render),
+        uint8 [240, 480, 3]; None without a render mode."""
+        if self.render_mode is None:
+            return None
+        from training.render import render_frame
+
+        return render_frame(self.fleet.state[0], self.fleet.target[0], self.fleet.models[0].vehicle.arm_m,
+                            np.array(self._trail))
 
     @property
     def state(self) -> np.ndarray:
