@@ -28,12 +28,18 @@ $(BROWSER_DRIVER):
 	$$( [ "$$(id -u)" -eq 0 ] || echo sudo ) sh -c 'apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null'
 
+# The systemd unit's tests run systemd-analyze (verify, and the security exposure rating).
+SYSTEMD_ANALYZE := /usr/bin/systemd-analyze
+$(SYSTEMD_ANALYZE):
+	$$( [ "$$(id -u)" -eq 0 ] || echo sudo ) sh -c 'apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq systemd >/dev/null'
+
 # The main job on a bundled default: the flight runtime flies square_z against the simulator
 # process (software in the loop, lockstep), and the report is printed.
 demo: $(DEMO_STAMP)
 	$(BIN)/quad sitl --scenario square_z --lockstep --out demo/sitl
 
-test: $(STAMP) $(BROWSER_DRIVER)
+test: $(STAMP) $(BROWSER_DRIVER) $(SYSTEMD_ANALYZE)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -167,3 +168,26 @@ def test_systemd_analyze_finds_nothing_wrong_but_the_missing_install():
     problems = [line for line in (result.stdout + result.stderr).splitlines()
                 if line.strip() and "/opt/quadrl/.venv/bin/" not in line]      # the install is missing here
     assert not problems, problems
+
+
+def test_the_unit_bounds_memory_network_and_system_calls():
+    service = unit_sections()[0]["Service"]
+    _, repeated = unit_sections()
+    assert service["MemoryMax"].endswith("M") and 128 <= int(service["MemoryMax"][:-1]) <= 512
+    assert repeated["IPAddressDeny"] == ["any"] and "localhost" in repeated["IPAddressAllow"]
+    assert service["SystemCallFilter"] == "@system-service"
+    assert service["ProtectProc"] == "invisible"
+
+
+EXPOSURE = re.compile(r"Overall exposure level for flight-runtime\.service: (\d+\.\d+)")
+MAX_EXPOSURE = 2.0
+"""docs/security.md: systemd's own rating of the unit, 0 (locked down) to 10 (exposed)."""
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
+def test_systemd_analyze_rates_the_units_exposure_at_most_2():
+    result = subprocess.run(["systemd-analyze", "security", "--offline=yes", str(UNIT)], capture_output=True,
+                            text=True, timeout=60, check=False)
+    rated = EXPOSURE.search(result.stdout + result.stderr)
+    assert rated, result.stdout + result.stderr
+    assert float(rated.group(1)) <= MAX_EXPOSURE, rated.group(0)
