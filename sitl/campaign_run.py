@@ -22,6 +22,7 @@ import random
 import shlex
 import shutil
 import socket
+import statistics
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -270,6 +271,11 @@ def _worst(rows: list[dict], key: str) -> str:
     return f"{max(values):.2f}" if values else "-"
 
 
+def _median(rows: list[dict], key: str) -> str:
+    values = [r[key] for r in rows if r.get(key) is not None]
+    return f"{statistics.median(values):.3f}" if values else "-"
+
+
 def summary_markdown(rows: list[dict], config: CampaignConfig, scenario: Scenario) -> str:
     """DIR/summary.md: survival per controller, per fault kind, and the lost flights."""
     names = [controller_name(c) for c in config.controllers]
@@ -279,13 +285,13 @@ def summary_markdown(rows: list[dict], config: CampaignConfig, scenario: Scenari
              f"Scenario {scenario.name} (segment {scenario.trajectory.segment_s:g} s, "
              f"{flight_seconds(config, scenario):g} s flown), lockstep SITL; survived: tilt never above "
              f"60° and no floor impact above 1 m/s once armed.", "",
-             "| controller | flights | survived | completed | errors | worst tilt [deg] | "
-             "worst impact [m/s] |", "|---|---|---|---|---|---|---|"]
+             "| controller | flights | survived | completed | not flown | worst tilt [deg] | "
+             "worst impact [m/s] | median last-second error [m] |", "|---|---|---|---|---|---|---|---|"]
     for name, own in by.items():
         lines.append(f"| {name} | {len(own)} | {_share(sum(r['survived'] for r in own), len(own))} | "
                      f"{_share(sum(bool(r['completed']) for r in own), len(own))} | "
                      f"{sum(r['end_reason'] == 'error' for r in own)} | {_worst(own, 'max_tilt_deg')} | "
-                     f"{_worst(own, 'max_impact_mps')} |")
+                     f"{_worst(own, 'max_impact_mps')} | {_median(own, 'hold_error_m')} |")
     lines += ["", "## Survival by fault kind (a flight may have several)", "",
               "| kind | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for kind in KINDS:
