@@ -54,7 +54,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         cmd = sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip(),
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(cmd)
-        cmd.set_defaults(run=module.run)
+        cmd.set_defaults(run=module.run, parser=cmd)
     return parser
 
 
@@ -80,6 +80,20 @@ def unknown_command(word: str | None) -> str | None:
     return f"unknown command {word!r}{hint} (commands: {', '.join(COMMANDS)})"
 
 
+def unknown_options(parser: argparse.ArgumentParser, extras: list[str]) -> str:
+    """argparse's 'unrecognized arguments' for `extras`, with the nearest option of `parser`
+    for each mistyped one (difflib)."""
+    options = [o for action in parser._actions for o in action.option_strings if o.startswith("--")]
+    hints = []
+    for word in extras:
+        name = word.split("=", 1)[0]
+        if name.startswith("--"):
+            near = difflib.get_close_matches(name, options, n=2, cutoff=0.6)
+            if near:
+                hints.append(f"{name}: did you mean {' or '.join(near)}?")
+    return f"unrecognized arguments: {' '.join(extras)}" + ("; " + "; ".join(hints) if hints else "")
+
+
 def run_reporting_errors(name: str, run, args: argparse.Namespace) -> int:
     """`run(args)`, with bad input (ValueError, OSError) as one clear line and exit status 2."""
     try:
@@ -95,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     wrong = unknown_command(first_word(argv))
     if wrong is not None:
         parser.error(wrong)
-    args = parser.parse_args(argv)
+    args, extras = parser.parse_known_args(argv)
+    if extras:
+        args.parser.error(unknown_options(args.parser, extras))
     return run_reporting_errors(f"quad {args.command}", args.run, args)
 
 

@@ -39,3 +39,27 @@ def test_a_word_near_no_command_lists_the_commands_without_a_guess(capsys):
         main(["xyzzy"])
     err = capsys.readouterr().err
     assert "unknown command 'xyzzy' (commands: simulate" in err and "did you mean" not in err
+
+
+@pytest.mark.parametrize("typed, suggestion", [
+    (["--seeed", "3"], "--seeed: did you mean --seed?"),
+    (["--drop-frams=0.1"], "--drop-frams: did you mean --drop-frames?"),
+    (["--perod", "0.02"], "--perod: did you mean --period or --seed?"),
+])
+def test_a_mistyped_option_exits_2_naming_the_nearest_one_before_any_work(capsys, tmp_path, typed,
+                                                                            suggestion):
+    out = tmp_path / "flight.csv"
+    with pytest.raises(SystemExit) as exit_:
+        main(["simulate", "--vehicle", str(ROOT / "sim" / "vehicles" / "thesis.yaml"), "--trajectory", "z",
+              "--out", str(out), *typed])
+    assert exit_.value.code == 2 and not out.exists()
+    err = capsys.readouterr().err
+    assert f"quad simulate: error: unrecognized arguments: {' '.join(typed)}; {suggestion}" in err
+
+
+def test_an_extra_word_is_refused_without_a_guess(capsys, tmp_path):
+    with pytest.raises(SystemExit):
+        main(["simulate", "--vehicle", "v.yaml", "--trajectory", "z", "--out", str(tmp_path / "f.csv"),
+              "more"])
+    err = capsys.readouterr().err
+    assert "unrecognized arguments: more" in err and "did you mean" not in err
