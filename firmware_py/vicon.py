@@ -200,6 +200,8 @@ class BridgeCounters:
     rejected: int = 0
     """Objects with non-finite values."""
     publish_errors: int = 0
+    foreign_packets: int = 0
+    """Packets from a sender other than the tracker (dropped unread)."""
 
 
 class ViconBridge:
@@ -207,15 +209,18 @@ class ViconBridge:
 
     `objects` maps a Vicon object name to the rigid-body name used in the key. The source
     timestamp is the bridge's receive time (`clock_ns`, wall clock by default: Tracker's packets
-    carry none); the runtime estimates the offset to its own clock.
+    carry none); the runtime estimates the offset to its own clock. With `tracker` (an IP
+    address) `serve` takes packets from that sender only and counts the rest in
+    `foreign_packets`: a spoofed stream from another host publishes nothing.
     """
 
     def __init__(self, session, objects: dict[str, str], conversion: FrameConversion | None = None,
-                 key_prefix: str = "", clock_ns=None):
+                 key_prefix: str = "", clock_ns=None, tracker: str | None = None):
         import zenoh
 
         if not objects:
             raise ValueError("the bridge needs at least one object to republish")
+        self.tracker = None if tracker is None else tracker_address(tracker)
         self.conversion = conversion or FrameConversion()
         self.keys = {name: pose_key(body, key_prefix) for name, body in objects.items()}
         drop = zenoh.CongestionControl.DROP
@@ -264,11 +269,14 @@ class ViconBridge:
         sock.settimeout(0.1)
         while not (stop is not None and stop.is_set()) and (end is None or time.monotonic() < end):
             try:
-                data = sock.recv(MAX_PACKET_BYTES + 1)
+                data, (host, _) = sock.recvfrom(MAX_PACKET_BYTES + 1)
             except TimeoutError:
                 continue
             except OSError:                      # e.g. ICMP errors surfacing on the socket
                 self.counters.bad_packets += 1
+                continue
+            if self.tracker is not None and host != self.tracker:
+                self.counters.foreign_packets += 1
                 continue
             self.handle(data)
 
@@ -279,3 +287,15 @@ class ViconBridge:
                 publisher.undeclare()
             except Exception:
                 pass
+
+
+def tracker_address(text: str) -> str:
+    """The tracker's IPv4 address in the form a UDP socket reports senders; a ValueError naming
+    `text` when it is none (a host name would be resolved once and could change)."""
+    import ipaddress
+
+    try:
+        return str(ipaddress.IPv4Address(text.strip()))
+    except ValueError:
+        raise ValueError(f"--tracker {text!r}: expected the Vicon Tracker host's IPv4 address, "
+                         "e.g. 192.168.1.5") from None

@@ -5,12 +5,16 @@ stream towards this machine (Tracker's default port is 51001), name the objects 
 and point the Zenoh options at the drone (or a router). Each packet's objects are converted
 from the z-up motion-capture frame to NED (and their FLU body axes to FRD) and published on
 `<prefix>mocap/<body>/pose` as '<QI7d' (receive time [ns], Vicon frame number, x y z, q).
-Malformed packets, occluded objects and non-finite values are counted, never published;
-the counts are printed every --stats-period seconds and at the end.
+Only packets from the tracker's address (--tracker) are read; those of any other sender are
+counted (foreign_packets) and dropped. Malformed packets, occluded objects and non-finite
+values are counted, never published; the counts are printed every --stats-period seconds
+and at the end. With --keys (the folder `quad keys init` wrote) the bridge joins Zenoh with
+mutual TLS as the `mocap` peer (--identity), the only name the runtime takes poses from.
 
 example:
-  quad mocap-bridge --object drone1 --zenoh-connect tcp/192.168.1.20:7447
-  quad mocap-bridge --port 51001 --object cf_body=drone1 --world-axes y,x,-z --zenoh-listen tcp/0.0.0.0:7447
+  quad mocap-bridge --tracker 192.168.1.5 --object drone1 --keys keys --zenoh-connect tls/192.168.1.20:7447
+  quad mocap-bridge --tracker 192.168.1.5 --object drone1 --zenoh-connect tcp/192.168.1.20:7447
+  quad mocap-bridge --tracker 192.168.1.5 --port 51001 --object cf_body=drone1 --world-axes y,x,-z --zenoh-listen tcp/0.0.0.0:7447
 """
 
 from __future__ import annotations
@@ -21,8 +25,9 @@ import signal
 import socket
 import threading
 import time
+from pathlib import Path
 
-from firmware_py.vicon import DEFAULT_PORT, FrameConversion, ViconBridge
+from firmware_py.vicon import DEFAULT_PORT, FrameConversion, ViconBridge, tracker_address
 from firmware_py.zenoh_link import open_session
 
 
@@ -50,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", action="append", required=True, metavar="NAME[=BODY]",
                         help="a Vicon object to forward, published as BODY (default: the same name); "
                              "repeat for several")
+    parser.add_argument("--tracker", required=True, metavar="ADDRESS",
+                        help="the Vicon Tracker host's IPv4 address: packets from any other sender are "
+                             "counted and dropped")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help=f"UDP port Tracker streams to (default: {DEFAULT_PORT})")
     parser.add_argument("--bind", default="0.0.0.0", metavar="ADDRESS",
@@ -60,6 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.20:7447 (repeatable)")
     parser.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
                         help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    parser.add_argument("--keys", type=Path, metavar="DIR",
+                        help="the folder of `quad keys init`: join with mutual TLS (tls/ endpoints) as "
+                             "--identity, with DIR/ca.pem, DIR/IDENTITY.pem and DIR/IDENTITY.key")
+    parser.add_argument("--identity", default="mocap", metavar="NAME",
+                        help="the certificate to present with --keys (default: mocap, the name the "
+                             "runtime's zenoh.allow.pose lists)")
     parser.add_argument("--key-prefix", default="", metavar="PREFIX",
                         help="prepended to every key, as runtime.yaml's zenoh.key_prefix (default: none)")
     parser.add_argument("--world-axes", default="x,-y,-z", metavar="AX,AY,AZ",
@@ -88,8 +102,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--port {args.port}: expected 1-65535")
     if args.duration is not None and args.duration <= 0:
         raise ValueError(f"--duration {args.duration}: expected a positive number of seconds")
+    tracker = tracker_address(args.tracker)
     session = open_session({"mode": args.zenoh_mode, "connect": args.zenoh_connect,
-                            "listen": args.zenoh_listen})
+                            "listen": args.zenoh_listen, "tls": _tls(args)})
     stop = threading.Event()
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
@@ -97,8 +112,8 @@ def run(args: argparse.Namespace) -> int:
                 sock.bind((args.bind, args.port))
             except OSError as exc:
                 raise OSError(f"cannot receive on udp {args.bind}:{args.port}: {exc.strerror}") from exc
-            bridge = ViconBridge(session, objects, conversion, key_prefix=args.key_prefix)
-            print(f"mocap-bridge: udp {args.bind}:{args.port} -> "
+            bridge = ViconBridge(session, objects, conversion, key_prefix=args.key_prefix, tracker=tracker)
+            print(f"mocap-bridge: udp {tracker} -> {args.bind}:{args.port} -> "
                   + ", ".join(f"{name} -> {key}" for name, key in bridge.keys.items()), flush=True)
             previous = _stop_on_signals(stop)
             worker = threading.Thread(target=bridge.serve, args=(sock, stop, args.duration), daemon=True)
@@ -116,6 +131,27 @@ def run(args: argparse.Namespace) -> int:
     finally:
         session.close()
     return 0
+
+
+def _tls(args: argparse.Namespace) -> dict[str, str] | None:
+    """Zenoh's mutual TLS files from --keys (each must exist), None without --keys; every
+    endpoint must then be tls/… (and none without it)."""
+    endpoints = [*args.zenoh_connect, *args.zenoh_listen]
+    if args.keys is None:
+        for endpoint in endpoints:
+            if endpoint.startswith("tls/"):
+                raise ValueError(f"endpoint {endpoint!r}: a tls/ endpoint needs --keys DIR")
+        return None
+    for endpoint in endpoints:
+        if not endpoint.startswith("tls/"):
+            raise ValueError(f"endpoint {endpoint!r}: with --keys every endpoint is tls/HOST:PORT")
+    files = {"root_ca_certificate": args.keys / "ca.pem", "certificate": args.keys / f"{args.identity}.pem",
+             "private_key": args.keys / f"{args.identity}.key"}
+    for path in files.values():
+        if not path.is_file():
+            raise ValueError(f"--keys {args.keys}: no {path.name} (quad keys init --out {args.keys} "
+                             f"--names drone,ground,{args.identity} writes it)")
+    return {key: str(path) for key, path in files.items()}
 
 
 def _print_counters(bridge: ViconBridge) -> None:

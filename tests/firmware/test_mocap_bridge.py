@@ -122,7 +122,8 @@ def test_quad_mocap_bridge_forwards_a_renamed_object_in_an_enu_arena_and_prints_
     port = free_loopback_port(socket.SOCK_DGRAM)
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    args = parser.parse_args(["--object", "vicon_quad=drone7", "--port", str(port), "--bind", "127.0.0.1",
+    args = parser.parse_args(["--tracker", "127.0.0.1", "--object", "vicon_quad=drone7", "--port", str(port),
+                              "--bind", "127.0.0.1",
                               "--zenoh-connect", endpoint, "--world-axes", "y,x,-z", "--duration", "3",
                               "--stats-period", "0"])
     result: list[int] = []
@@ -137,7 +138,7 @@ def test_quad_mocap_bridge_forwards_a_renamed_object_in_an_enu_arena_and_prints_
         subscriber.undeclare()
     assert result == [0]
     out = capsys.readouterr().out
-    assert "vicon_quad -> mocap/drone7/pose" in out
+    assert "udp 127.0.0.1 -> 127.0.0.1:" in out and "vicon_quad -> mocap/drone7/pose" in out
     assert "published" in out and "bad_packets 0" in out
 
 
@@ -154,6 +155,81 @@ def test_bad_options_are_refused_naming_them(ground):
                            (["--object", "a", "--zenoh-listen", f"tcp/127.0.0.1:{free_loopback_port()}",
                              "--key-prefix", "/lab/"], "key prefix '/lab'"),
                            (["--object", "a", "--zenoh-listen", f"tcp/127.0.0.1:{free_loopback_port()}",
-                             "--key-prefix", "a//b"], "key prefix 'a//b'")):
+                             "--key-prefix", "a//b"], "key prefix 'a//b'"),
+                           (["--object", "a", "--tracker", "vicon.local"], "--tracker 'vicon.local'"),
+                           (["--object", "a", "--zenoh-connect", "tls/127.0.0.1:7447"], "needs --keys"),
+                           (["--object", "a", "--keys", "/nowhere", "--zenoh-connect", "tls/127.0.0.1:7447"],
+                            "no ca.pem"),
+                           (["--object", "a", "--keys", "/nowhere", "--zenoh-connect", "tcp/127.0.0.1:7447"],
+                            "every endpoint is tls/")):
         with pytest.raises(ValueError, match=named):
-            run(parser.parse_args(options))
+            run(parser.parse_args(["--tracker", "127.0.0.1", *options]))
+    with pytest.raises(SystemExit):                                   # argparse: --tracker is required
+        parser.parse_args(["--object", "a"])
+
+
+def test_packets_from_another_sender_than_the_tracker_are_counted_and_dropped(ground):
+    endpoint, session = ground
+    subscriber, received = subscribe(session, "mocap/drone1/pose")
+    bridge_session = open_session({"mode": "peer", "connect": [endpoint]})
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    bridge = ViconBridge(bridge_session, {"cf1": "drone1"}, tracker="127.0.0.1")
+    stop = threading.Event()
+    worker = threading.Thread(target=bridge.serve, args=(udp, stop), daemon=True)
+    worker.start()
+    tracker, spoofer = Sender(udp.getsockname()[1]), Sender(udp.getsockname()[1])
+    spoofer.sock.bind(("127.0.0.2", 0))                      # another host on the loopback network
+    level = [("cf1", (1000.0, 0.0, 500.0), (0.0, 0.0, 0.0))]
+    try:
+        tracker.until_received(received, level)              # the route exists
+        drain(received)
+        packets = bridge.counters.packets
+        for _ in range(50):
+            spoofer.send_objects([("cf1", (-2000.0, 0.0, 100.0), (0.0, 0.0, 0.0))])
+        tracker.send_objects(level)                          # after the spoofed ones
+        pose = decode_pose(received.get(timeout=5))
+        assert pose.position.tolist() == pytest.approx([1.0, 0.0, -0.5]) and received.empty()
+        assert bridge.counters.foreign_packets == 50 and bridge.counters.packets == packets + 1
+    finally:
+        stop.set()
+        worker.join(timeout=5)
+        bridge.close()
+        subscriber.undeclare()
+        bridge_session.close()
+        udp.close()
+
+
+def test_with_keys_the_bridge_publishes_as_mocap_over_tls_to_the_runtimes_access_control(tmp_path):
+    from firmware_py.config import default_config
+    from firmware_py.zenoh_link import ZenohLink
+    from tools.cli import main as quad
+
+    keys = tmp_path / "keys"
+    assert quad(["keys", "init", "--out", str(keys), "--names", "drone,ground,mocap"]) == 0
+    endpoint = f"tls/127.0.0.1:{free_loopback_port()}"
+    config = default_config(zenoh={"listen": [endpoint], "tls": {
+        "root_ca_certificate": str(keys / "ca.pem"), "certificate": str(keys / "drone.pem"),
+        "private_key": str(keys / "drone.key")}})
+    drone = open_session(config.zenoh)
+    link = ZenohLink(drone, "drone1")
+    port = free_loopback_port(socket.SOCK_DGRAM)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--tracker", "127.0.0.1", "--object", "drone1", "--port", str(port), "--bind",
+                              "127.0.0.1", "--keys", str(keys), "--zenoh-connect", endpoint,
+                              "--duration", "3", "--stats-period", "0"])
+    worker = threading.Thread(target=run, args=(args,), daemon=True)
+    worker.start()
+    sender = Sender(port)
+    try:
+        deadline = time.monotonic() + 3
+        while link.counters.poses_received == 0 and time.monotonic() < deadline:
+            sender.send_objects([("drone1", (0.0, 0.0, 1000.0), (0.0, 0.0, 0.0))])
+            time.sleep(0.05)
+        taken = link.take_pose()
+        assert taken is not None and decode_pose(taken[0]).position.tolist() == pytest.approx([0, 0, -1.0])
+    finally:
+        worker.join(timeout=10)
+        link.close()
+        drone.close()
