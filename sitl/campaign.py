@@ -171,31 +171,51 @@ def down_velocity(quaternion: np.ndarray, body_velocity: np.ndarray) -> np.ndarr
     return world[:, 2]
 
 
-def floor_impact_mps(t: np.ndarray, z: np.ndarray, v_down: np.ndarray, armed: np.ndarray) -> float:
-    """The fastest the vehicle met the floor (z = 0, NED) while `armed` [m/s]; 0 if it never did.
+def floor_impacts(t: np.ndarray, z: np.ndarray, v_down: np.ndarray,
+                  armed: np.ndarray) -> list[tuple[int, float]]:
+    """Every meeting with the floor (z = 0, NED) while `armed`: (its frame, the speed [m/s]).
 
     The frames come every control period, the floor contact (`sim.dynamics.floor_contact`)
     between two of them; from the last airborne frame (height h, downward speed v, its
     acceleration a from the frame before) the speed at the floor is √(v² + 2·max(a, 0)·h),
     never less than v."""
     z, v_down = np.asarray(z, dtype=float), np.asarray(v_down, dtype=float)
-    worst = 0.0
+    out = []
     for k in np.flatnonzero((z[1:] >= 0.0) & (z[:-1] < 0.0) & np.asarray(armed)[1:]) + 1:
         v = max(float(v_down[k - 1]), 0.0)
         a = 0.0 if k < 2 else (v_down[k - 1] - v_down[k - 2]) / max(t[k - 1] - t[k - 2], 1e-9)
         h = -float(z[k - 1])
-        worst = max(worst, math.sqrt(v * v + 2.0 * max(float(a), 0.0) * h))
-    return worst
+        out.append((int(k), math.sqrt(v * v + 2.0 * max(float(a), 0.0) * h)))
+    return out
+
+
+def floor_impact_mps(t: np.ndarray, z: np.ndarray, v_down: np.ndarray, armed: np.ndarray) -> float:
+    """The fastest the vehicle met the floor while `armed` [m/s]; 0 if it never did."""
+    return max((speed for _, speed in floor_impacts(t, z, v_down, armed)), default=0.0)
 
 
 def survival(truth) -> dict:
-    """{survived, max_tilt_deg, max_impact_mps} from a SITL truth log (sim.flightlog.read_log):
-    its frames from arming on (tau ≥ 0)."""
+    """{survived, max_tilt_deg, max_impact_mps, lost_at_s} from a SITL truth log
+    (sim.flightlog.read_log), its frames from arming on (tau ≥ 0); lost_at_s is the trajectory
+    time of the first frame beyond the tilt or of the first hard impact (None: survived)."""
     tau = truth["tau"]
     armed = np.isfinite(tau) & (tau >= 0)
-    tilt = rotations.tilt(truth.quaternion[armed])
+    tilt = np.where(armed, rotations.tilt(truth.quaternion), 0.0)
     max_tilt = float(tilt.max()) if tilt.size else 0.0
     v_down = down_velocity(truth.quaternion, truth.stack(("u", "v", "w")))
-    impact = floor_impact_mps(truth.t, truth["z"], v_down, armed)
-    return {"survived": bool(max_tilt <= SURVIVAL_TILT_RAD and impact <= SURVIVAL_IMPACT_MPS),
-            "max_tilt_deg": math.degrees(max_tilt), "max_impact_mps": impact}
+    impacts = floor_impacts(truth.t, truth["z"], v_down, armed)
+    impact = max((speed for _, speed in impacts), default=0.0)
+    lost = [k for k, speed in impacts if speed > SURVIVAL_IMPACT_MPS]
+    lost += list(np.flatnonzero(tilt > SURVIVAL_TILT_RAD)[:1])
+    return {"survived": not lost, "max_tilt_deg": math.degrees(max_tilt), "max_impact_mps": impact,
+            "lost_at_s": float(tau[min(lost)]) if lost else None}
+
+
+def active_kinds(plan: FlightPlan, tau_s: float, lead_s: float = 1.0) -> tuple[str, ...]:
+    """The kinds of `plan` acting within `lead_s` before trajectory time `tau_s` (a weak motor
+    from its start on, noise all flight): the suspects of a flight lost at `tau_s`."""
+    acting = {f.kind for f in plan.faults
+              if f.start_s <= tau_s and f.start_s + f.duration_s >= tau_s - lead_s}
+    if plan.noise_scale != 1.0:
+        acting.add("noise")
+    return tuple(k for k in KINDS if k in acting)

@@ -31,7 +31,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from sim.flightlog import read_log
-from sitl.campaign import KINDS, FaultRanges, FlightPlan, sample_plan, survival
+from sitl.campaign import KINDS, FaultRanges, FlightPlan, active_kinds, sample_plan, survival
 from sitl.launch import DEFAULT_CONFIG, DEFAULT_POLICY, DEFAULT_VEHICLE, check_inputs, fly
 from sitl.simulator import Scenario
 
@@ -41,8 +41,8 @@ POSITION_SIGMA_M = 0.0005
 """The pose noise of `quad sitl`'s defaults, per axis [m]; `noise` multiplies it."""
 ATTITUDE_SIGMA_DEG = 0.2
 ROW_FIELDS = ("seed", "controller", "survived", "end_reason", "completed", "max_tilt_deg",
-              "max_impact_mps", "max_error_m", "hold_error_m", "rejected_poses", "lockstep_timeouts",
-              "kinds", "faults", "reason", "wall_s", "folder", "repeat")
+              "max_impact_mps", "lost_at_s", "suspects", "max_error_m", "hold_error_m", "rejected_poses",
+              "lockstep_timeouts", "kinds", "faults", "reason", "wall_s", "folder", "repeat")
 """The columns of DIR/campaign.csv, in order."""
 
 
@@ -203,6 +203,9 @@ def fly_one(spec: FlightSpec) -> dict:
     row |= {"survived": judged["survived"], "end_reason": report["end_reason"],
             "completed": report["completed"], "max_tilt_deg": _number(judged["max_tilt_deg"], 2),
             "max_impact_mps": _number(judged["max_impact_mps"], 3),
+            "lost_at_s": _number(judged["lost_at_s"], 2),
+            "suspects": "" if judged["lost_at_s"] is None
+            else "+".join(active_kinds(plan, judged["lost_at_s"])),
             "max_error_m": _number(report["max_steady_state_error_m"]),
             "hold_error_m": _number(report["hold_error_m"]), "rejected_poses": report["rejected_poses"],
             "lockstep_timeouts": timeouts, "reason": report["reason"] or "",
@@ -292,26 +295,30 @@ def summary_markdown(rows: list[dict], config: CampaignConfig, scenario: Scenari
                      f"{_share(sum(bool(r['completed']) for r in own), len(own))} | "
                      f"{sum(r['end_reason'] == 'error' for r in own)} | {_worst(own, 'max_tilt_deg')} | "
                      f"{_worst(own, 'max_impact_mps')} | {_median(own, 'hold_error_m')} |")
-    lines += ["", "## Survival by fault kind (a flight may have several)", "",
-              "| kind | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    lines += ["", "## Survival by fault kind", "",
+              "Survived of the flights it hit (a flight may have several kinds), and the lost flights "
+              "in which it was acting in the last second before the loss (a weak motor from its "
+              "start on, noise all flight).", "",
+              "| kind | " + " | ".join(f"{n}: survived | {n}: lost while acting" for n in names) + " |",
+              "|---|" + "---|---|" * len(names)]
     for kind in KINDS:
         cells = []
         for name in names:
             hit = [r for r in by[name] if kind in r["kinds"].split("+")]
-            lost = [str(r["seed"]) for r in hit if not r["survived"]]
-            listed = f"; lost: {', '.join(lost)}" if lost else ""
-            cells.append(_share(len(hit) - len(lost), len(hit)) + listed)
+            lost = sum(not r["survived"] for r in hit)
+            acting = [str(r["seed"]) for r in hit if kind in (r.get("suspects") or "").split("+")]
+            named = f": {', '.join(acting)}" if acting else ""
+            cells += [_share(len(hit) - lost, len(hit)), f"{len(acting)}{named}"]
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
     lost = [r for r in rows if not r["survived"]]
     lines += ["", f"## Flights that did not survive ({len(lost)})", ""]
     if lost:
-        lines += ["| seed | controller | end | tilt [deg] | impact [m/s] | faults | repeat |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += ["| seed | controller | end | lost at [s] | acting then | tilt [deg] | impact [m/s] | "
+                  "faults | repeat |", "|---|---|---|---|---|---|---|---|---|"]
         for r in lost:
-            lines.append(f"| {r['seed']} | {r['controller']} | {r['end_reason']} | "
-                         f"{'-' if r.get('max_tilt_deg') is None else r['max_tilt_deg']} | "
-                         f"{'-' if r.get('max_impact_mps') is None else r['max_impact_mps']} | "
-                         f"{r['faults']} | `{r['repeat']}` |")
+            cells = [r["seed"], r["controller"], r["end_reason"], r.get("lost_at_s"), r.get("suspects"),
+                     r.get("max_tilt_deg"), r.get("max_impact_mps"), r["faults"], f"`{r['repeat']}`"]
+            lines.append("| " + " | ".join("-" if c is None or c == "" else str(c) for c in cells) + " |")
     else:
         lines.append("None.")
     return "\n".join(lines) + "\n"

@@ -16,6 +16,8 @@ from sitl.campaign import (
     KINDS,
     SURVIVAL_IMPACT_MPS,
     FaultRanges,
+    FlightPlan,
+    active_kinds,
     down_velocity,
     floor_impact_mps,
     sample_plan,
@@ -223,3 +225,18 @@ def test_survival_needs_a_small_tilt_and_a_soft_touchdown(tmp_path, tilt_deg, he
     assert judged["survived"] is survived
     assert judged["max_tilt_deg"] == pytest.approx(tilt_deg)
     assert (judged["max_impact_mps"] > SURVIVAL_IMPACT_MPS) is (height_m > 0.1)
+    if survived:
+        assert judged["lost_at_s"] is None
+    elif tilt_deg > 60:
+        assert judged["lost_at_s"] == pytest.approx(0.0, abs=1e-9)   # tilted from arming on
+    else:                                                          # the frame it met the floor
+        assert judged["lost_at_s"] == pytest.approx(math.sqrt(2 * height_m / 9.81) - 0.1, abs=0.021)
+
+
+def test_the_suspects_of_a_loss_are_the_faults_acting_in_the_second_before_it():
+    plan = FlightPlan(1, (Fault("dropout", 2.0, 0.5), Fault("weak_motor", 1.0, value=0.8),
+                          Fault("gust", 6.0, 1.0, value=2.0)), noise_scale=3.0)
+    assert active_kinds(plan, 3.2) == ("dropout", "weak_motor", "noise")
+    assert active_kinds(plan, 3.6) == ("weak_motor", "noise")
+    assert active_kinds(plan, 6.5) == ("weak_motor", "gust", "noise")
+    assert active_kinds(FlightPlan(1, (Fault("gust", 6.0, 1.0),)), 5.9) == ()
