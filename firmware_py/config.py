@@ -179,6 +179,10 @@ class Geofence:
         return None
 
 
+DESCEND_ONLY = ("thrust_fraction", "seconds")
+"""The failsafe keys that mean something with action: descend alone (refused otherwise)."""
+
+
 @dataclass(frozen=True)
 class FailsafeConfig:
     """What the supervisor does when the pose stays lost past failsafe_timeout_s, and how the
@@ -316,6 +320,9 @@ class RuntimeConfig:
         data = to_plain(self)
         if self.zenoh.tls is None:
             del data["zenoh"]["tls"], data["zenoh"]["allow"]
+        if self.failsafe.action is not FailsafeAction.DESCEND:
+            for key in DESCEND_ONLY:
+                del data["failsafe"][key]
         signing_key = data.pop("mavlink_signing_key")
         if signing_key is not None:
             data["mavlink"] = {"endpoint": data["mavlink"], "signing_key": signing_key}
@@ -432,7 +439,7 @@ def _check_sections(config: RuntimeConfig, data: Mapping, source: str) -> None:
         raise ConfigError(source, "zenoh.allow", raw_zenoh["allow"],
                           "names certificate common names, which needs zenoh.tls")
     if config.failsafe.action is not FailsafeAction.DESCEND:
-        for key in ("thrust_fraction", "seconds"):
+        for key in DESCEND_ONLY:
             if key in (data.get("failsafe") or {}):
                 raise ConfigError(source, f"failsafe.{key}", data["failsafe"][key],
                                   f"means nothing with action: {config.failsafe.action.value} "

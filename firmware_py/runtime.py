@@ -35,7 +35,7 @@ import numpy as np
 from drivers import open_driver
 from estimation.estimator import EstimatorConfig, PoseEstimator, StateEstimate
 from firmware_py import notify
-from firmware_py.config import RuntimeConfig, load_runtime_config, parse_runtime_config
+from firmware_py.config import RuntimeConfig, load_runtime_config, missing_security, parse_runtime_config
 from firmware_py.logwriter import BackgroundLogWriter
 from firmware_py.loop import GROUND_HEARTBEAT, LOG_COLUMNS, FlightLoop
 from firmware_py.pose import PoseValidator
@@ -228,7 +228,8 @@ class Runtime:
             "jitter_p99_ms": stats.get("jitter", [0.0, float("nan")])[1],
             "deadline_misses": loop.scheduler.missed, "ticks": loop.ticks,
             "rejected_messages": loop.validator.rejected_total + self.link.counters.rejected
-            + loop.setpoints_rejected,
+            + loop.setpoints_rejected
+            + (0 if self.mavlink is None else self.mavlink.counters.signature_rejected),
             "rejected_poses": dict(loop.validator.rejected),
             "ready": ready, "ready_reason": reason,
             "position": row[1:4].tolist(), "target": loop.target.tolist(),
@@ -297,6 +298,7 @@ class Runtime:
             "tick_ms": loop.refresh_stats(), "stopped_by": loop.stopped_by,
             "events": [_plain_transition(e) for e in self.events],
             "pose": loop.validator.report(), "link": vars(self.link.counters).copy(),
+            "mavlink": None if self.mavlink is None else asdict(self.mavlink.counters),
             "setpoints_rejected": loop.setpoints_rejected, "rows_logged": loop.rows_logged,
             "log_parts": [str(p) for p in self.log.parts], "log_dropped_rows": self.log.dropped_rows,
             "startup_s": self.built_s, "arm_refusal": self.arm_refusal,
@@ -475,6 +477,9 @@ def run_config(path: str | Path) -> int:
              " (lockstep)" if runtime.config.lockstep else "")
     if runtime.arm_refusal:
         log.warning("arming will be refused: %s", runtime.arm_refusal)
+    if runtime.config.insecure and missing_security(runtime.config):
+        log.warning("insecure: true: flying %s without %s; anyone on the network commands the motors",
+                    runtime.config.driver, " and ".join(missing_security(runtime.config)))
     observer = getattr(runtime.loop.controller, "observer", None)
     if observer is not None and observer.target_trim.enabled:
         log.info("the policy flies with a set-point trim: %s", observer.target_trim.to_dict())

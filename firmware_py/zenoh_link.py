@@ -28,6 +28,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from wire.messages import (
@@ -66,9 +67,10 @@ def zenoh_config(mode: str = "peer", connect: Sequence[str] = (), listen: Sequen
     """A zenoh.Config with explicit endpoints; multicast scouting off unless asked for.
 
     `listen` is always set, also when empty: a Zenoh peer left without one listens on
-    `tcp/[::]:0`, every interface. No message over MAX_MESSAGE_BYTES is received. With `tls` (root_ca_certificate, certificate,
-    private_key: a ZenohTls or a mapping) the links are mutual TLS and Zenoh's access
-    control applies `allow` (the common names that may publish each key, see `access_control`).
+    `tcp/[::]:0`, every interface. No message over MAX_MESSAGE_BYTES is received. With
+    `tls` (root_ca_certificate, certificate, private_key: a ZenohTls or a mapping) the links
+    are mutual TLS and Zenoh's access control applies `allow` (the common names that may
+    publish each key, see `access_control`).
     """
     import zenoh
 
@@ -115,6 +117,19 @@ def tls_settings(tls: Any) -> dict[str, Any]:
             "listen_certificate": paths["certificate"], "listen_private_key": paths["private_key"],
             "connect_certificate": paths["certificate"], "connect_private_key": paths["private_key"],
             "enable_mtls": True, "verify_name_on_connect": False}
+
+
+def keys_tls(folder: str | Path, name: str) -> dict[str, str]:
+    """The TLS files of peer `name` in a `quad keys init` folder (ca.pem, NAME.pem, NAME.key),
+    as zenoh.tls takes them; a ValueError naming the first missing file."""
+    folder = Path(folder)
+    files = {"root_ca_certificate": folder / "ca.pem", "certificate": folder / f"{name}.pem",
+             "private_key": folder / f"{name}.key"}
+    for path in files.values():
+        if not path.is_file():
+            raise ValueError(f"{folder}: no {path.name} (quad keys init --out {folder} --names "
+                             f"drone,ground,mocap writes it; --names must include {name!r})")
+    return {key: str(path) for key, path in files.items()}
 
 
 ALLOW_KEYS = {"command": ("quad", "command"), "setpoint": ("quad", "setpoint"),

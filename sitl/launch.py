@@ -7,6 +7,12 @@ the options' `config` (default firmware_py/configs/sitl.yaml) with free loopback
 the flight is over the runtime gets SIGTERM and DIR/report.json is written (`sitl.report`),
 with the runtime's flight log under DIR/logs, the simulator's truth.csv, and plots.
 
+With `options.keys` (a `quad keys init` folder holding mavlink.key too; `quad sitl --secure`
+makes one in DIR/keys) the whole chain is secured: the simulator's motion capture and ground
+station are two TLS peers with their own certificates, the runtime connects to both with
+the drone's under Zenoh's access control, and its MAVLink is signed towards a signed ground
+station (sitl.signed_ground); report.json's `security` says what each side counted.
+
 `fly(options)` takes the options of `quad sitl` (an argparse namespace or any object with
 those attributes; `tools.sitl_cmd` defines them), and two that only programs give: `faults`
 (`sitl.simulator.Fault`s on top of the scenario's) and `endpoint` (the simulator's
@@ -19,15 +25,18 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
-from firmware_py.zenoh_link import free_loopback_endpoint
+from firmware_py.zenoh_link import free_loopback_endpoint, free_loopback_port, keys_tls
 from sim.errors import read_yaml
+from sim.flightlog import read_sidecar
 from sim.vehicle import load_vehicle
 from sitl.report import build_report, plot
 from sitl.simulator import Scenario, SimConfig, get_scenario
@@ -38,19 +47,52 @@ DEFAULT_POLICY = ROOT / "policy" / "models" / "position.onnx"
 DEFAULT_VEHICLE = ROOT / "sim" / "vehicles" / "thesis.yaml"
 
 
-def _runtime_yaml(args, out: Path, endpoint: str) -> Path:
+SIGNING_KEY_FILE = "mavlink.key"
+"""The signing key's name in a --secure run's keys folder."""
+
+
+@dataclass(frozen=True)
+class Secure:
+    """`quad sitl --secure`: where each peer listens and the keys they use."""
+
+    keys_dir: Path
+    """A `quad keys init` folder with drone, ground and mocap, and SIGNING_KEY_FILE."""
+    mocap_endpoint: str
+    ground_endpoint: str
+    mavlink_port: int
+
+    @classmethod
+    def on_loopback(cls, keys_dir: Path) -> Secure:
+        return cls(keys_dir, f"tls/127.0.0.1:{free_loopback_port()}", f"tls/127.0.0.1:{free_loopback_port()}",
+                   free_loopback_port(socket.SOCK_DGRAM))
+
+    @property
+    def signing_key(self) -> Path:
+        return self.keys_dir / SIGNING_KEY_FILE
+
+
+def _runtime_yaml(args, out: Path, endpoint: str, secure: Secure | None = None) -> Path:
     base, source = read_yaml(args.config)
     if not isinstance(base, dict):
         raise ValueError(f"{source}: a runtime configuration is a mapping")
     body = base.get("body", "drone1")
     zenoh = dict(base.get("zenoh") or {})
     zenoh.update(mode="peer", connect=[endpoint], listen=[])
+    mavlink = None
+    if secure is not None:        # the drone's certificate, the simulator's two peers, signed MAVLink
+        zenoh.update(connect=[secure.mocap_endpoint, secure.ground_endpoint],
+                     tls=keys_tls(secure.keys_dir, "drone"))
+        mavlink = {"endpoint": f"udpout:127.0.0.1:{secure.mavlink_port}",
+                   "signing_key": str(secure.signing_key)}
+    else:
+        zenoh.pop("tls", None)
+        zenoh.pop("allow", None)
     policy = args.policy if args.policy == "pid" else str(Path(args.policy).resolve())
     actuator = load_vehicle(args.vehicle).actuator      # sim:// clamps to this vehicle's own range
     driver = f"sim://{body}?min={_number(actuator.min)}&max={_number(actuator.max)}"
     data = {**base, "zenoh": zenoh, "policy": policy, "vehicle": str(Path(args.vehicle).resolve()),
             "driver": driver, "log_dir": str((out / "logs").resolve()), "lockstep": args.lockstep,
-            "mavlink": None}
+            "mavlink": mavlink}
     path = out / "runtime.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
@@ -102,8 +144,11 @@ def fly(args) -> dict:
     scenario = check_inputs(args)
     out = Path(args.out).resolve()     # the children run from ROOT: every path they get is absolute
     out.mkdir(parents=True, exist_ok=True)
-    endpoint = getattr(args, "endpoint", None) or free_loopback_endpoint()
-    config = load_config(_runtime_yaml(args, out, endpoint))         # fails here naming the key
+    keys = getattr(args, "keys", None)
+    secure = None if keys is None else Secure.on_loopback(Path(keys).resolve())
+    endpoint = (secure.mocap_endpoint if secure is not None
+                else getattr(args, "endpoint", None) or free_loopback_endpoint())
+    config = load_config(_runtime_yaml(args, out, endpoint, secure))   # fails here naming the key
     period = config.control_period_s
     if period is None:
         if is_pid(config):
@@ -117,7 +162,10 @@ def fly(args) -> dict:
         control_period_s=period, pose_rate_hz=args.pose_rate_hz, segment_s=args.segment_s,
         duration_s=args.duration, position_sigma_m=args.pos_sigma_m,
         attitude_sigma_rad=math.radians(args.att_sigma_deg), latency_s=args.latency_s,
-        drop_fraction=args.drop, seed=args.seed, faults=tuple(getattr(args, "faults", ())))
+        drop_fraction=args.drop, seed=args.seed, faults=tuple(getattr(args, "faults", ())),
+        **({} if secure is None else {
+            "keys_dir": str(secure.keys_dir), "ground_endpoint": secure.ground_endpoint,
+            "mavlink_uri": f"udpin:127.0.0.1:{secure.mavlink_port}", "signing_key": str(secure.signing_key)}))
     sim_json = out / "sitl_sim.json"
     sim_json.write_text(sim_config.to_json())
     for stale in (out / "truth.csv", out / "report.json"):
@@ -148,12 +196,23 @@ def fly(args) -> dict:
                            + _tail(out / "runtime.log"))
     report = build_report(out, scenario, period)
     report |= {"lockstep": args.lockstep, "controller": "pid" if is_pid(config) else str(config.policy),
-               "wall_s": wall}
+               "wall_s": wall, "security": _security(report, secure)}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     if not args.no_plots:
         report["plots"] = plot(out, report)
         (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def _security(report: dict, secure: Secure | None) -> dict | None:
+    """--secure: what the runtime's and the ground's signed MAVLink counted (None without)."""
+    if secure is None:
+        return None
+    summary_path = Path(report["flight_log"]).with_suffix(".summary.json")
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    return {"zenoh": "mutual TLS, access control: drone, mocap and ground certificates",
+            "keys_dir": str(secure.keys_dir), "runtime_mavlink": summary.get("mavlink"),
+            "ground_mavlink": read_sidecar(report["truth_log"]).get("signed_ground")}
 
 
 def _tail(path: Path, lines: int = 15) -> str:

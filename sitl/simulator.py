@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_py.scheduler import FixedRateScheduler
+from firmware_py.zenoh_link import keys_tls, open_session
 from sim.dynamics import Model, step
 from sim.flight import MocapNoise, out_of_limits
 from sim.flightlog import write_log
@@ -175,6 +176,15 @@ class SimConfig:
     seed: int = 0
     faults: tuple[Fault, ...] = field(default_factory=tuple)
     """Extra faults on top of the scenario's."""
+    keys_dir: str | None = None
+    """`quad sitl --secure`: the `quad keys init` folder. The motion capture (poses, clock,
+    motors) then listens on `endpoint` as the `mocap` peer and the ground station (setpoints,
+    commands, status) on `ground_endpoint` as the `ground` peer, both mutual TLS with Zenoh's
+    access control; None: one plain session on `endpoint`."""
+    ground_endpoint: str | None = None
+    mavlink_uri: str | None = None
+    """With a signing key: the signed ground station's MAVLink connection (sitl.signed_ground)."""
+    signing_key: str | None = None
 
     @classmethod
     def from_json(cls, text: str) -> SimConfig:
@@ -392,33 +402,54 @@ def _ready_or_never(status: dict) -> bool:
 
 
 class SimNet:
-    """The simulator's Zenoh peer: publishers of poses, clock, setpoints, commands."""
+    """The simulator's Zenoh peers: the motion capture's (poses, clock; motors in) and the ground
+    station's (setpoints, commands; status in): one plain session, or with `keys_dir` one TLS
+    session each with its own certificate. With `signing_key`, the signed MAVLink ground too."""
 
     def __init__(self, config: SimConfig):
         import zenoh
 
         from drivers.sim import peer_config
 
-        self.session = zenoh.open(peer_config(listen=[config.endpoint]))
+        if config.keys_dir is None:
+            mocap = ground = zenoh.open(peer_config(listen=[config.endpoint]))
+            self.sessions = [mocap]
+        else:
+            mocap = open_session({"listen": [config.endpoint], "tls": keys_tls(config.keys_dir, "mocap")})
+            try:
+                ground = open_session({"listen": [config.ground_endpoint],
+                                       "tls": keys_tls(config.keys_dir, "ground")})
+            except BaseException:
+                mocap.close()
+                raise
+            self.sessions = [mocap, ground]
         prefix = config.key_prefix + "/" if config.key_prefix and not config.key_prefix.endswith("/") \
             else config.key_prefix
         body = config.body
         self.motors, self.status = MotorInbox(), StatusInbox()
-        declare = self.session.declare_publisher
         options = {"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
-        self.pose = declare(f"{prefix}mocap/{body}/pose", **options)
-        self.clock = declare(sitl_clock_key(body, config.key_prefix), **options)
-        self.setpoint = declare(f"{prefix}quad/{body}/setpoint", **options)
-        self.command = declare(f"{prefix}quad/{body}/command", **options)
+        self.pose = mocap.declare_publisher(f"{prefix}mocap/{body}/pose", **options)
+        self.clock = mocap.declare_publisher(sitl_clock_key(body, config.key_prefix), **options)
+        self.setpoint = ground.declare_publisher(f"{prefix}quad/{body}/setpoint", **options)
+        self.command = ground.declare_publisher(f"{prefix}quad/{body}/command", **options)
         self._subs = [
-            self.session.declare_subscriber(motors_key(body, config.key_prefix), self.motors.on_sample),
-            self.session.declare_subscriber(f"{prefix}quad/{body}/status", self.status.on_sample),
+            mocap.declare_subscriber(motors_key(body, config.key_prefix), self.motors.on_sample),
+            ground.declare_subscriber(f"{prefix}quad/{body}/status", self.status.on_sample),
         ]
+        self.mavlink = None
+        if config.signing_key is not None:
+            from sitl.signed_ground import SignedGround
+
+            self.mavlink = SignedGround(config.mavlink_uri, config.signing_key)
+        self.mavlink_counts: dict | None = None
 
     def close(self) -> None:
+        if self.mavlink is not None:
+            self.mavlink_counts = self.mavlink.close()
         for sub in self._subs:
             sub.undeclare()
-        self.session.close()
+        for session in self.sessions:
+            session.close()
 
 
 class Ground:
@@ -582,7 +613,8 @@ def serve(config: SimConfig) -> dict:
         "ready_seen": ground.ready_seen, "wall_s": time.monotonic() - wall,
         "vehicle_file": vehicle.source, "vehicle_sha256": vehicle.sha256(),
         "config": json.loads(config.to_json()), "motor_messages": net.motors.received,
-        "malformed_motor_messages": net.motors.malformed, **stats,
+        "malformed_motor_messages": net.motors.malformed, "secure": config.keys_dir is not None,
+        "signed_ground": net.mavlink_counts, **stats,
     }
     recorder.write(Path(config.out_dir) / "truth.csv", summary)
     return summary

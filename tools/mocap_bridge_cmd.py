@@ -14,7 +14,6 @@ mutual TLS as the `mocap` peer (--identity), the only name the runtime takes pos
 example:
   quad mocap-bridge --tracker 192.168.1.5 --object drone1 --keys keys --zenoh-connect tls/192.168.1.20:7447
   quad mocap-bridge --tracker 192.168.1.5 --object drone1 --zenoh-connect tcp/192.168.1.20:7447
-  quad mocap-bridge --tracker 192.168.1.5 --port 51001 --object cf_body=drone1 --world-axes y,x,-z --zenoh-listen tcp/0.0.0.0:7447
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ import time
 from pathlib import Path
 
 from firmware_py.vicon import DEFAULT_PORT, FrameConversion, ViconBridge, tracker_address
-from firmware_py.zenoh_link import open_session
+from firmware_py.zenoh_link import keys_tls, open_session
 
 
 def _triple(text: str, what: str, kind=float) -> tuple:
@@ -134,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _tls(args: argparse.Namespace) -> dict[str, str] | None:
-    """Zenoh's mutual TLS files from --keys (each must exist), None without --keys; every
+    """Zenoh's mutual TLS files from --keys (keys_tls), None without --keys; every
     endpoint must then be tls/… (and none without it)."""
     endpoints = [*args.zenoh_connect, *args.zenoh_listen]
     if args.keys is None:
@@ -145,13 +144,10 @@ def _tls(args: argparse.Namespace) -> dict[str, str] | None:
     for endpoint in endpoints:
         if not endpoint.startswith("tls/"):
             raise ValueError(f"endpoint {endpoint!r}: with --keys every endpoint is tls/HOST:PORT")
-    files = {"root_ca_certificate": args.keys / "ca.pem", "certificate": args.keys / f"{args.identity}.pem",
-             "private_key": args.keys / f"{args.identity}.key"}
-    for path in files.values():
-        if not path.is_file():
-            raise ValueError(f"--keys {args.keys}: no {path.name} (quad keys init --out {args.keys} "
-                             f"--names drone,ground,{args.identity} writes it)")
-    return {key: str(path) for key, path in files.items()}
+    try:
+        return keys_tls(args.keys, args.identity)
+    except ValueError as exc:
+        raise ValueError(f"--keys {exc}") from None
 
 
 def _print_counters(bridge: ViconBridge) -> None:

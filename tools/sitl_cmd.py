@@ -12,8 +12,13 @@ The exit status is 0 only when the flight completed (every waypoint reached and 
 0.1 m, never terminated, within SPEC §6's limits); 1 when it did not (report.json's
 `end_reason` and `reason` say why) or a process failed; 2 for bad options.
 
+With --secure it runs as the drone does (docs/security.md): keys made on the fly in
+DIR/keys, Zenoh with mutual TLS and access control, MAVLink signed both ways; report.json's
+`security` holds what the runtime and the ground station counted.
+
 example:
   quad sitl --scenario square_z --policy pid --lockstep --out demo/sitl
+  quad sitl --scenario square_z --lockstep --secure --out runs/secure
   quad sitl --scenario dropout --policy policy/models/position.onnx --lockstep --out runs/dropout
   sitl-bench --scenario hover --policy pid --duration 60 --out runs/sitl-rt
 """
@@ -24,9 +29,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from sitl.launch import DEFAULT_CONFIG, DEFAULT_POLICY, DEFAULT_VEHICLE, fly
+from sitl.launch import DEFAULT_CONFIG, DEFAULT_POLICY, DEFAULT_VEHICLE, SIGNING_KEY_FILE, fly
 from sitl.simulator import SCENARIOS
+from tools.keys import make_certificates, make_mavlink_key
 from tools.view_cmd import add_skip_option, write_beside
+
+SITL_PEERS = ("drone", "ground", "mocap")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +72,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=900.0, metavar="S",
                         help="wall-clock limit of the whole run (default 900 s)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+    parser.add_argument("--secure", action="store_true",
+                        help="the whole chain secured as on the drone: new keys in DIR/keys (quad keys), "
+                             "Zenoh mutual TLS with access control (the simulator's motion capture and "
+                             "ground station as the mocap and ground peers), signed MAVLink")
     add_skip_option(parser, "DIR/flight.html")
 
 
@@ -91,7 +103,18 @@ def print_report(report: dict) -> None:
         print(f"  t={t} s  {event['from']} -> {event['mode']}  {event['reason'] or ''}")
 
 
+def make_keys(out: Path) -> Path:
+    """A fresh CA, drone/ground/mocap certificates and a MAVLink signing key in OUT/keys (an
+    earlier run's are replaced: each run has its own)."""
+    keys = out / "keys"
+    make_certificates(keys, SITL_PEERS, force=True)
+    make_mavlink_key(keys / SIGNING_KEY_FILE, force=True)
+    return keys
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.secure:
+        args.keys = make_keys(Path(args.out))
     try:
         report = fly(args)
     except RuntimeError as exc:

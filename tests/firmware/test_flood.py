@@ -10,7 +10,12 @@ import subprocess
 import sys
 import time
 
-from test_runtime import ROOT, arena, start_runtime, write_config  # noqa: F401 (arena: a fixture)
+from test_runtime import (
+    ROOT,
+    arena,  # noqa: F401 (a fixture)
+    start_runtime,
+    write_config,
+)
 
 from firmware_py.zenoh_link import MAX_MESSAGE_BYTES, free_loopback_endpoint
 
@@ -25,7 +30,7 @@ def rss_kib(pid: int) -> int:
     raise AssertionError(f"no VmRSS for process {pid}")
 
 
-def test_a_512_mib_put_leaves_the_runtime_flying_and_its_memory_put(tmp_path, arena):
+def test_a_512_mib_put_leaves_the_runtime_flying_and_its_memory_put(tmp_path, arena):  # noqa: F811
     assert MAX_MESSAGE_BYTES <= 64 * 1024
     exposed = free_loopback_endpoint()
     config = write_config(tmp_path, arena, zenoh={"mode": "peer", "connect": [arena.endpoint],

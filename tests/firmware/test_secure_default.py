@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from firmware_py.config import ConfigError, default_config, missing_security
+from firmware_py.zenoh_link import keys_tls
 from tools.cli import main as quad
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,9 +29,7 @@ def keys(tmp_path_factory) -> Path:
 
 
 def secured(keys: Path) -> dict:
-    return {"zenoh": {"connect": ["tls/127.0.0.1:7447"],
-                      "tls": {"root_ca_certificate": str(keys / "ca.pem"),
-                              "certificate": str(keys / "drone.pem"), "private_key": str(keys / "drone.key")}},
+    return {"zenoh": {"connect": ["tls/127.0.0.1:7447"], "tls": keys_tls(keys, "drone")},
             "mavlink": {"endpoint": "udpout:127.0.0.1:14550", "signing_key": str(keys / "mavlink.key")}}
 
 

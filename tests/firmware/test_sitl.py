@@ -318,3 +318,23 @@ def test_a_flight_that_never_reaches_its_target_is_not_completed_and_quad_sitl_e
     assert not report["completed"] and code == 1
     assert report["end_reason"] != "completed" and report["reason"] == report["end_detail"]
     assert report["reason"] and f"not completed ({report['end_reason']})" in capsys.readouterr().out
+
+
+def test_quad_sitl_secure_flies_with_tls_access_control_and_signed_mavlink(tmp_path, capsys):
+    """`quad sitl --secure`: keys made in DIR/keys, the simulator's motion capture and ground
+    station as the mocap and ground TLS peers, the runtime as drone under Zenoh's access control
+    (the clock and motors keys included), MAVLink signed both ways; the flight completes."""
+    from tools.cli import main
+
+    code = main(["sitl", "--scenario", "liftoff", "--segment-s", "4", "--lockstep", "--secure", "--no-plots",
+                 "--no-view", "--out", str(tmp_path)])
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert code == 0 and report["completed"], capsys.readouterr().out
+    keys = tmp_path / "keys"
+    assert all((keys / f"{name}.key").stat().st_mode & 0o777 == 0o600
+               for name in ("drone", "ground", "mocap", "mavlink"))
+    runtime_yaml = (tmp_path / "runtime.yaml").read_text()
+    assert "tcp/" not in runtime_yaml and runtime_yaml.count("tls/127.0.0.1:") == 2
+    runtime, ground = report["security"]["runtime_mavlink"], report["security"]["ground_mavlink"]
+    assert runtime["heartbeats"] >= 1 and runtime["signature_rejected"] == 0     # the ground's, signed
+    assert ground["received_signed"]["HEARTBEAT"] >= 1 and ground["rejected"] == 0
