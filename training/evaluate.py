@@ -303,7 +303,7 @@ def run_position_policy(setup: Setup, trajectories: list[Trajectory], seed: int 
 
 def run_position_pid(setup: Setup, trajectories: list[Trajectory], period_s: float = 0.02) -> list[Flight]:
     """The PID baseline on the same protocol (sim.flight.fly: true state, floor carrying)."""
-    model = Model.from_vehicle(setup.vehicle)
+    model = Model.from_vehicle(setup.vehicle, period_s)      # a motor_delay keeps commands per period
     flights = []
     for trajectory in trajectories:
         controller = PIDController(setup.vehicle, PIDConfig(period_s=period_s))

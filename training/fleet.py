@@ -22,11 +22,11 @@ import numpy as np
 
 from policy.observation import ObservationBuilder, action_to_command, layout
 from sim import rotations
-from sim.dynamics import Model, step
-from sim.state import MOTOR, POS, QUAT, RIGID_DIM, VEL, initial_state
+from sim.dynamics import Model, full_state, step
+from sim.state import MOTOR, POS, QUAT, VEL, initial_state
 from sim.vehicle import Vehicle, bundled_vehicle, load_vehicle
 from training.measurement import Sensing
-from training.randomisation import ModelBank, sample_vehicle
+from training.randomisation import ModelBank, compiled, delay_slots, sample_vehicle
 from training.rewards import base_action, reward
 from training.task_config import FloorContact, Task, TaskConfig
 
@@ -49,6 +49,9 @@ def shaping(config: TaskConfig, target: np.ndarray, before: np.ndarray, after: n
 class Fleet:
     """The state of N vehicles on one task; `reset` some of them, `step` all of them."""
 
+    delay_slots: int = 0
+    """Past commands in the state (motor_delay): those of the longest delay a draw can give."""
+
     def __init__(self, config: TaskConfig, n: int):
         self.config, self.n = config, n
         self.vehicle: Vehicle = load_vehicle(config.vehicle or bundled_vehicle("thesis"))
@@ -59,7 +62,8 @@ class Fleet:
         self.cmd_low, self.cmd_high = float(act.min), float(act.max)
         self.a_base = base_action(self.vehicle)
         self.rand = config.randomisation
-        structure = Model.from_vehicle(sample_vehicle(self.vehicle, self.rand, np.random.default_rng(0))[0])
+        self.delay_slots = delay_slots(self.vehicle, self.rand, self.dt)
+        structure = self.compile(sample_vehicle(self.vehicle, self.rand, np.random.default_rng(0))[0])
         self.models: list[Model] = [structure] * n
         self.bank = ModelBank(self.models) if self.rand.enabled and n > 1 else None
         self.draws: list[dict] = [{} for _ in range(n)]
@@ -79,6 +83,11 @@ class Fleet:
                                runtime_estimator=config.runtime_estimator)
         self._kinematics = self.sensing.kinematics()
 
+    def compile(self, vehicle: Vehicle) -> Model:
+        """A vehicle's Model at the control period (a motor_delay needs it), with the fleet's
+        delay slots."""
+        return compiled(vehicle, self.dt, self.delay_slots)
+
     # --- episodes ---------------------------------------------------------------------------
 
     def _draw_target(self, rng: np.random.Generator) -> np.ndarray:
@@ -96,8 +105,8 @@ class Fleet:
             xy = rng.uniform(-c.start_xy_m, c.start_xy_m, size=2)
             position = (xy[0], xy[1], c.start_z_m)
         euler = rng.uniform(-c.initial_attitude_rad, c.initial_attitude_rad, size=3)
-        motor = None if model.dim == RIGID_DIM else model.cmd_min   # lagged motors start idle
-        return initial_state(1, position=position, euler=tuple(euler), motor=motor)[0]
+        rigid = initial_state(1, position=position, euler=tuple(euler))
+        return full_state(model, rigid)[0]      # lagged motors and delayed commands start idle
 
     def reset(self, index, rngs: list[Rngs] | None = None) -> None:
         """Start new episodes for vehicles `index`; `rngs`: new streams for them (else continue)."""
@@ -109,7 +118,7 @@ class Fleet:
             episode_rng = self.rngs[i][0]
             if self.rand.enabled:
                 vehicle, self.draws[i] = sample_vehicle(self.vehicle, self.rand, episode_rng)
-                self.models[i] = Model.from_vehicle(vehicle)
+                self.models[i] = self.compile(vehicle)
                 if self.bank is not None:
                     self.bank.set(i, self.models[i])
             self.state[i] = self._initial_state(episode_rng, self.models[i])
@@ -179,5 +188,5 @@ class Fleet:
 
     def motor_state(self) -> np.ndarray | None:
         """Actual rotor speeds [N, 4] with motor lag, else None."""
-        return self.state[:, MOTOR] if self.state.shape[1] > MOTOR.start else None
+        return self.state[:, MOTOR] if self.models[0].vehicle.effects.motor_lag is not None else None
 

@@ -47,7 +47,6 @@ import numpy as np
 from policy.observation import LAYOUTS, TargetTrim
 from schema import NON_NEGATIVE, POSITIVE, ConfigError, Invalid, check_fields, load, param, to_plain
 from schema.cli import command_args
-from sim.dynamics import Model
 from training import td3
 from training.measurement import ObservationNoise
 from training.monitor import RETURN_WINDOW, Monitor, Resumed, stop_on_interrupt
@@ -680,7 +679,7 @@ def rebuild_model_bank(env) -> None:
     if fleet is None or fleet.bank is None:
         return
     structure = sample_vehicle(fleet.vehicle, fleet.rand, np.random.default_rng(0))[0]
-    bank = ModelBank([Model.from_vehicle(structure)] * fleet.n)
+    bank = ModelBank([fleet.compile(structure)] * fleet.n)
     for i, model in enumerate(fleet.models):
         bank.set(i, model)
     fleet.bank = bank
