@@ -5,6 +5,7 @@
      ├─ estimation, policy (the training ↔ drone contract), sysid ← sim
      ├─ drivers ← sim, wire;  discrepancy ← sysid;  flightview (the flight page) ← sim
      ├─ training ← estimation, policy, sysid
+     │    adapt (the loop: flights → extended model → retrained policy) ← discrepancy, training
      └─ firmware_py ← wire, estimation, policy, drivers
           sitl ← firmware_py and what it stands on
               tools ← everything (the command line)
@@ -34,10 +35,11 @@ ALLOWED: dict[str, frozenset[str]] = {
     "discrepancy": frozenset({"schema", "sim", "sysid"}),
     "flightview": frozenset({"schema", "sim"}),
     "training": frozenset({"schema", "sim", "estimation", "policy", "sysid"}),
+    "adapt": frozenset({"schema", "sim", "estimation", "policy", "sysid", "discrepancy", "training"}),
     "firmware_py": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers"}),
     "sitl": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers", "firmware_py"}),
     "tools": frozenset({"schema", "sim", "wire", "estimation", "policy", "drivers", "sysid", "discrepancy",
-                        "flightview", "training", "firmware_py", "sitl"}),
+                        "flightview", "training", "adapt", "firmware_py", "sitl"}),
 }
 """Each package of the project and the other packages of the project it may import."""
 
