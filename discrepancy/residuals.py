@@ -144,15 +144,31 @@ def lagged_commands(track: Track, model: Model, tau_s: float) -> np.ndarray:
     command.
     """
     cmd = effective_commands(model, track)
-    full = math.exp(-track.dt / tau_s)
     half = math.exp(-0.5 * track.dt / tau_s)
-    omega = np.full(4, model.cmd_min) if not track.airborne[0] else cmd[0].copy()
-    mid = np.empty_like(cmd)
-    for k in range(track.ticks):
-        c = cmd[k]
-        mid[k] = c + (omega - c) * half
-        omega = c + (omega - c) * full
-    return mid
+    start = np.full(4, model.cmd_min) if not track.airborne[0] else cmd[0].copy()
+    omega = first_order_response(cmd, start, math.exp(-track.dt / tau_s))
+    return cmd + (omega - cmd) * half
+
+
+def first_order_response(cmd: np.ndarray, start: np.ndarray, decay: float, block: int = 64) -> np.ndarray:
+    """[G, C] state at the start of each tick of ω_{k+1} = a ω_k + (1 − a) c_k (a = `decay`), ω_0 = start.
+
+    Exact, in blocks of `block` ticks: inside a block
+    ω_{k0+i} = aⁱ ω_{k0} + (1 − a) Σ_{j<i} a^{i−1−j} c_{k0+j}, one small matrix product per
+    block instead of one Python step per tick (the powers stay ≤ 1: no growth, no overflow).
+    """
+    i = np.arange(block + 1)[:, None]
+    power = i - 1 - np.arange(block)[None, :]
+    lower = np.where(power >= 0, decay ** np.maximum(power, 0), 0.0) * (1.0 - decay)   # [B+1, B]
+    carry = decay ** np.arange(block + 1, dtype=float)
+    out = np.empty_like(cmd, dtype=float)
+    omega = np.asarray(start, dtype=float)
+    for k0 in range(0, len(cmd), block):
+        c = cmd[k0:k0 + block]
+        m = len(c)
+        states = carry[:m + 1, None] * omega + lower[:m + 1, :m] @ c
+        out[k0:k0 + m], omega = states[:m], states[m]
+    return out
 
 
 def predicted_accelerations(model: Model, track: Track, kin: Kinematics,
@@ -194,5 +210,6 @@ def equation_residuals(model: Model, track: Track, kin: Kinematics,
     return np.where(kin.usable[:, None], res, 0.0)
 
 
-__all__ = ["MOTOR", "Kinematics", "SmoothingConfig", "effective_commands", "equation_residuals", "kinematics",
+__all__ = ["MOTOR", "Kinematics", "SmoothingConfig", "effective_commands", "equation_residuals",
+           "first_order_response", "kinematics",
            "lagged_commands", "measured_to_true", "measured_accelerations", "predicted_accelerations"]

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from discrepancy.residuals import equation_residuals, kinematics
+from discrepancy.residuals import equation_residuals, first_order_response, kinematics
 from discrepancy.tracks import make_tracks
 from sim.dynamics import Model
 
@@ -34,6 +34,17 @@ def test_ticks_on_the_floor_are_not_usable(synthetic_log, nominal):
     assert on_floor.sum() > 100                 # the hops land three times
     assert not kin.usable[on_floor].any()
     assert kin.usable.sum() > 0.5 * track.ticks
+
+
+@pytest.mark.parametrize("decay", [0.135, 0.717, 0.961])
+def test_the_blocked_lag_filter_equals_the_tick_by_tick_recurrence(decay):
+    rng = np.random.default_rng(4)
+    cmd = rng.uniform(0.0, 1000.0, size=(1000, 4))     # not a multiple of the block
+    omega, expected = np.full(4, 5.0), np.empty_like(cmd)
+    for k, c in enumerate(cmd):
+        expected[k] = omega
+        omega = c + (omega - c) * decay
+    assert first_order_response(cmd, np.full(4, 5.0), decay, block=64) == pytest.approx(expected, rel=1e-12)
 
 
 def _rotation(kin):
