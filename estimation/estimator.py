@@ -37,8 +37,9 @@ validator re-seated the stream on (`PoseSample.reseated`, itself the end of such
 The gate's deviation grows while no pose is taken, so a stream that returns after a
 dropout is taken again.
 
-Plain floats, no per-tick numpy work except the arrays of the returned estimate: this
-runs every tick of a Raspberry Pi's control loop.
+Plain floats, no per-tick numpy work but filling the estimate's one array (a preallocated
+one with `predict(..., out=)`, as the runtime's loop does): this runs every tick of a
+Raspberry Pi's control loop.
 """
 
 from __future__ import annotations
@@ -94,9 +95,10 @@ class EstimatorConfig:
                                 doc="vehicle prediction: the longest integration step of the model")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class PoseSample:
-    """One accepted motion-capture pose."""
+    """One accepted motion-capture pose (`firmware_py.pose.PoseValidator` may refill one in
+    place rather than build a new one per frame)."""
 
     t_source_ns: int
     """Source timestamp [ns, the sender's clock]."""
@@ -117,7 +119,7 @@ class PoseSample:
 
     def __post_init__(self):
         if self.t_measured_s is None:
-            object.__setattr__(self, "t_measured_s", self.t_receive_s)
+            self.t_measured_s = self.t_receive_s
 
 
 MAX_AHEAD = 64
@@ -128,9 +130,13 @@ INITIAL_ACCEL_SIGMA = 10.0
 """Prior standard deviation of a (angular) acceleration [m/s², rad/s²]."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class StateEstimate:
-    """The vehicle's state at one tick, predicted from the poses received until then."""
+    """The vehicle's state at one tick, predicted from the poses received until then.
+
+    Its arrays are views of one (19,) array, `values`, in the order of COLUMNS, so a
+    preallocated estimate (`empty()`) can be filled in place each tick (`PoseEstimator.predict`
+    with `out=`) and copied into a log row at once."""
 
     t_s: float
     """The tick time it is predicted to [s, the runtime's clock]."""
@@ -150,11 +156,21 @@ class StateEstimate:
     """Tick time − measurement time of the last pose (inf before the first)."""
     valid: bool
     """A pose has arrived and the prediction horizon is within max_predict_s."""
+    values: np.ndarray | None = None
+    """The array the six arrays above view (position … rates, 19 values); None when they
+    were given apart."""
 
     COLUMNS = ("est_x", "est_y", "est_z", "est_qw", "est_qx", "est_qy", "est_qz", "est_phi", "est_theta",
                "est_psi", "est_vn", "est_ve", "est_vd", "est_u", "est_v", "est_w", "est_p", "est_q", "est_r",
                "est_age_s", "est_valid")
     """Log column names of `row()`."""
+
+    @classmethod
+    def empty(cls) -> StateEstimate:
+        """An estimate of NaNs at t = 0, its arrays views of one preallocated `values`."""
+        values = np.full(19, math.nan)
+        return cls(0.0, values[0:3], values[3:7], values[7:10], values[10:13], values[13:16],
+                   values[16:19], math.inf, False, values)
 
     def row(self) -> tuple[float, ...]:
         """The values of COLUMNS, for a flight log row."""
@@ -516,30 +532,38 @@ class PoseEstimator:
 
     # --- the tick ----------------------------------------------------------------------------
 
-    def update(self, sample: PoseSample | None, t_tick_s: float) -> StateEstimate:
-        """Take this tick's new pose (None: none arrived) and predict to the tick time."""
+    def update(self, sample: PoseSample | None, t_tick_s: float,
+               out: StateEstimate | None = None) -> StateEstimate:
+        """Take this tick's new pose (None: none arrived) and predict to the tick time (into
+        `out` when given, see `predict`)."""
         if sample is not None:
             self.correct(sample)
-        return self.predict(t_tick_s)
+        return self.predict(t_tick_s, out)
 
-    def predict(self, t_tick_s: float) -> StateEstimate:
-        """The state at t_tick_s from the last pose, the filters unchanged."""
+    def predict(self, t_tick_s: float, out: StateEstimate | None = None) -> StateEstimate:
+        """The state at t_tick_s from the last pose, the filters unchanged: a new estimate, or
+        `out` (one of `StateEstimate.empty()`) filled in place and returned, so that a loop
+        allocates nothing a tick (what it keeps of `out` changes at its next use)."""
+        if out is None:
+            out = StateEstimate.empty()
         last = self.state
+        out.t_s = t_tick_s
         if last is None:
-            values = np.full(19, math.nan)
-            return StateEstimate(t_tick_s, values[0:3], values[3:7], values[7:10], values[10:13],
-                                 values[13:16], values[16:19], math.inf, False)
+            out.values.fill(math.nan)
+            out.age_s, out.valid = math.inf, False
+            return out
         age = t_tick_s - last.t
         limit = self.config.max_predict_s
         h = limit if age > limit else (age if age > 0.0 else 0.0)
         m = self._carried(last.t + h)
-        qw, qx, qy, qz = m.quat
-        vn, ve, vd = m.vel
-        r = _rotation(m.quat)
-        u, v, w = _to_body(r, m.vel)
-        roll = math.atan2(r[7], r[8])
-        pitch = math.asin(max(-1.0, min(1.0, -r[6])))
-        yaw = math.atan2(r[3], r[0])
-        values = np.array((*m.pos, qw, qx, qy, qz, roll, pitch, yaw, vn, ve, vd, u, v, w, *m.rate))
-        return StateEstimate(t_tick_s, values[0:3], values[3:7], values[7:10], values[10:13], values[13:16],
-                             values[16:19], age, age <= limit)
+        quat = m.quat
+        qw, qx, qy, qz = quat
+        vel = m.vel
+        r = _rotation(quat)
+        u, v, w = _to_body(r, vel)
+        (x, y, z), (p, q, rr) = m.pos, m.rate
+        out.values[:] = (x, y, z, qw, qx, qy, qz, math.atan2(r[7], r[8]),
+                         math.asin(max(-1.0, min(1.0, -r[6]))), math.atan2(r[3], r[0]),
+                         vel[0], vel[1], vel[2], u, v, w, p, q, rr)
+        out.age_s, out.valid = age, age <= limit
+        return out

@@ -36,7 +36,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from estimation.estimator import StateEstimate
+from estimation.estimator import PoseSample, StateEstimate
 from firmware_py.scheduler import TickTimer
 from firmware_py.supervisor import Mode
 from wire.messages import Command, pose_frame
@@ -68,9 +68,8 @@ EST_COLS = _span(StateEstimate.COLUMNS[0], len(StateEstimate.COLUMNS))
 TARGET_COLS, ACTION_COLS = _span("target_x", 3), _span("a1", 4)
 STAGE_COLS = _span(f"{STAGES[0]}_us", len(STAGES) + 1)          # the stages, then compute_us
 STAGE_CPU_COLS = _span(f"{STAGES[0]}_cpu_us", len(STAGES))
-_ESTIMATE_FIELDS = (("position", 3), ("quaternion", 4), ("euler", 3), ("velocity_ned", 3),
-                    ("velocity_body", 3), ("rates", 3))
-"""`StateEstimate`'s arrays in the order of its COLUMNS, then age_s and valid (`_fill_row`)."""
+_ESTIMATE_VALUES = len(StateEstimate.COLUMNS) - 2
+"""`StateEstimate.values` in the order of its COLUMNS, then age_s and valid (`_fill_row`)."""
 
 
 class Controller(Protocol):
@@ -110,10 +109,16 @@ class FlightLoop:
         """The last tick's row, for the telemetry thread (copied in one go at the end of a tick)."""
         self.tick_stats = np.zeros(2)
         """compute p50, p99 [ms], refreshed by the telemetry thread (`refresh_stats`)."""
-        self.sample = None
+        self.sample: PoseSample | None = None
+        """The last accepted pose (`_pose` once one was: the validator refills it in place)."""
+        self._pose = PoseSample(0, -1, np.zeros(3), np.zeros(4), 0.0)
+        self._estimates = (StateEstimate.empty(), StateEstimate.empty())
+        """The estimator predicts into these in turn: the one `estimate` names stays untouched
+        while the next is written (the telemetry thread reads it; the landing remembers it)."""
         self.estimate: StateEstimate | None = None
         self.decision = None
         self.mode = Mode.DISARMED
+        self._mode_index = MODE_INDEX[Mode.DISARMED]
         self.transitions: list = []
         self.ticks = 0
         self.rows_logged = 0
@@ -132,11 +137,11 @@ class FlightLoop:
         taken = self._await_frame() if self.lockstep else self.link.take_pose()
         sample = None
         if taken is not None:
-            sample = self.validator.update(taken[0], t if self.lockstep else taken[1])
+            sample = self.validator.update(taken[0], t if self.lockstep else taken[1], self._pose)
             if sample is not None:
                 self.sample = sample
         timer.mark(POSE)
-        estimate = self.estimator.update(sample, t)
+        estimate = self.estimator.update(sample, t, self._estimates[self.ticks & 1])
         self.estimate = estimate
         timer.mark(ESTIMATE)
         commands = self.link.take_commands()
@@ -226,10 +231,11 @@ class FlightLoop:
         elif not flying and self._driver_armed:
             driver.disarm()
             self._driver_armed = False
-        driver.write(self.omega if flying else _DISARM)
+        driver.write(self.omega.tolist() if flying else _DISARM)    # floats: cheaper to compare and pack
         if not flying:
             self.omega[:] = 0.0
-        self.mode = mode
+        if mode is not self.mode:
+            self.mode, self._mode_index = mode, MODE_INDEX[mode]
 
     def _take_setpoint(self, position) -> None:
         """A setpoint (x, y, z NED) from MAVLink or the link; refused outside the geofence."""
@@ -264,13 +270,12 @@ class FlightLoop:
         row[_FRAME] = sample.frame
         row[_T_SOURCE] = sample.t_source_ns * 1e-9
         row[_POSE_NEW] = new_pose
-        for view, (name, _) in zip(views.estimate, _ESTIMATE_FIELDS):
-            view[:] = getattr(estimate, name)
+        views.estimate[:] = estimate.values
         row[_EST_AGE] = estimate.age_s
         row[_EST_VALID] = estimate.valid
         views.target[:] = self.target
         views.action[:] = self.action
-        row[_MODE] = MODE_INDEX[self.mode]
+        row[_MODE] = self._mode_index
         row[_RUN_POLICY] = self.decision.run_policy
         row[_JITTER] = self.scheduler.lateness_ns * 1e-3
         row[_P50] = self.tick_stats[0]
@@ -290,9 +295,10 @@ class FlightLoop:
 
     # --- running -------------------------------------------------------------------------------
 
-    def refresh_stats(self) -> dict[str, list[float]]:
-        """Percentiles of the recent ticks (for the telemetry thread, not the loop)."""
-        stats = self.timer.percentiles()
+    def refresh_stats(self, stages: bool = True) -> dict[str, list[float]]:
+        """Percentiles of the recent ticks (for the telemetry thread, not the loop); `stages`:
+        also per stage (`TickTimer.percentiles`), eight times the work, not for status."""
+        stats = self.timer.percentiles(stages=stages)
         if "total" in stats:
             self.tick_stats[:] = stats["total"]
         return stats
@@ -317,10 +323,7 @@ class _RowViews:
         self.position, self.quaternion, self.motors = row[POS_COLS], row[QUAT_COLS], row[MOTOR_COLS]
         self.target, self.action = row[TARGET_COLS], row[ACTION_COLS]
         self.stages, self.stages_cpu = row[STAGE_COLS], row[STAGE_CPU_COLS]
-        start, self.estimate = EST_COLS.start, []
-        for _, size in _ESTIMATE_FIELDS:
-            self.estimate.append(row[start:start + size])
-            start += size
+        self.estimate = row[EST_COLS.start:EST_COLS.start + _ESTIMATE_VALUES]
 
 
 (_FRAME, _T_SOURCE, _POSE_NEW, _EST_AGE, _EST_VALID, _MODE, _RUN_POLICY, _JITTER, _P50, _P99, _MISSES,

@@ -78,35 +78,45 @@ class PoseRejected(ValueError):
 def decode_pose(payload, t_receive_s: float = 0.0, quaternion_tolerance: float = 1e-3) -> PoseSample:
     """A checked pose from one message (its own content only: size, finite, range, unit
     quaternion, normalised); raises PoseRejected. t_measured_s is set to t_receive_s."""
+    t_ns, frame, x, y, z, qw, qx, qy, qz = _decoded(payload, quaternion_tolerance)
+    return PoseSample(t_ns, frame, np.array((x, y, z)), np.array((qw, qx, qy, qz)), t_receive_s, t_receive_s)
+
+
+def _decoded(payload, quaternion_tolerance: float) -> tuple:
+    """`decode_pose`'s checks on plain numbers: (t_ns, frame, x, y, z, qw, qx, qy, qz), the
+    quaternion normalised; raises PoseRejected."""
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise PoseRejected(TYPE, f"payload is {type(payload).__name__}, not bytes")
     if len(payload) != POSE.size:
         raise PoseRejected(SIZE, f"{len(payload)} bytes, not {POSE.size}")
     t_ns, frame, x, y, z, qw, qx, qy, qz = POSE.unpack(payload)
-    values = (x, y, z, qw, qx, qy, qz)
-    if not all(math.isfinite(v) for v in values):
-        raise PoseRejected(NOT_FINITE, f"{values}")
+    if not math.isfinite(x + y + z + qw + qx + qy + qz):     # one test for all; a sum of finite
+        values = (x, y, z, qw, qx, qy, qz)                  # values may still overflow
+        if not all(math.isfinite(v) for v in values):
+            raise PoseRejected(NOT_FINITE, f"{values}")
     if max(abs(x), abs(y), abs(z)) > MAX_ABS_POSITION_M:
         raise PoseRejected(RANGE, f"position ({x}, {y}, {z}) m")
     norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if abs(norm - 1.0) > quaternion_tolerance:
         raise PoseRejected(QUATERNION, f"|q| = {norm}")
-    quaternion = np.array((qw, qx, qy, qz)) / norm
-    return PoseSample(t_ns, frame, np.array((x, y, z)), quaternion, t_receive_s, t_receive_s)
+    return t_ns, frame, x, y, z, qw / norm, qx / norm, qy / norm, qz / norm
 
 
 class _Track:
     """The last pose of a run of rejected poses that agree with each other."""
 
-    __slots__ = ("count", "frame", "t_ns", "position")
+    __slots__ = ("count", "frame", "t_ns", "x", "y", "z")
 
-    def __init__(self, sample: PoseSample):
-        self.count, self.frame = 1, sample.frame
-        self.t_ns, self.position = sample.t_source_ns, sample.position
+    def __init__(self, frame: int, t_ns: int, x: float, y: float, z: float):
+        self.count, self.frame, self.t_ns, self.x, self.y, self.z = 1, frame, t_ns, x, y, z
 
 
 class PoseValidator:
-    """Accepts, rejects and counts the poses of one stream (see the module docstring)."""
+    """Accepts, rejects and counts the poses of one stream (see the module docstring).
+
+    The stream's state is plain numbers (the last accepted pose's frame, time and position):
+    a pose is unpacked and judged without building an object, and `update(..., out=)` writes
+    an accepted one into the caller's preallocated `PoseSample`."""
 
     def __init__(self, config: MocapConfig | None = None, max_age_s: float = MAX_AGE_S):
         if not max_age_s > 0:
@@ -115,12 +125,18 @@ class PoseValidator:
         self.max_age_s = max_age_s
         self.rejected: dict[str, int] = dict.fromkeys(REASONS, 0)
         """Rejections by reason."""
+        self.rejected_total = 0
+        """Their sum."""
         self.accepted = 0
         self.dropped_frames = 0
         """Frame numbers skipped between consecutive accepted poses."""
         self.resyncs = 0
         """Times a run of agreeing rejected poses re-seated the stream."""
-        self.last: PoseSample | None = None
+        self._seated = False
+        """A pose has been accepted: the _last_* fields hold it."""
+        self._last_pose: tuple = ()
+        self._last_frame = self._last_t_ns = 0
+        self._last_x = self._last_y = self._last_z = 0.0
         self._track: _Track | None = None
         self._t0_ns = 0
         self._offset_s = 0.0
@@ -134,99 +150,122 @@ class PoseValidator:
         """The sender's clock is ours: the offset stays 0."""
 
     @property
-    def rejected_total(self) -> int:
-        return sum(self.rejected.values())
-
-    def update(self, payload, t_receive_s: float) -> PoseSample | None:
-        """The pose if it passes every rule, else None (and the reason counted)."""
-        try:
-            sample = decode_pose(payload, t_receive_s, self.config.quaternion_tolerance)
-        except PoseRejected as exc:
-            self.rejected[exc.reason] += 1
+    def last(self) -> PoseSample | None:
+        """The last accepted pose (None before the first)."""
+        if not self._seated:
             return None
-        if self.last is None:
-            reason = self._clock_reason(sample) if self._shared else None
+        (t_ns, frame, x, y, z, qw, qx, qy, qz, t_receive_s), measured, reseated = self._last_pose
+        return PoseSample(t_ns, frame, np.array((x, y, z)), np.array((qw, qx, qy, qz)), t_receive_s,
+                          measured, reseated)
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+        self.rejected_total += 1
+
+    def update(self, payload, t_receive_s: float, out: PoseSample | None = None) -> PoseSample | None:
+        """The pose if it passes every rule, else None (and the reason counted). With `out`
+        the accepted pose is written into it (and it is returned); a rejected one leaves it
+        as it was."""
+        try:
+            t_ns, frame, x, y, z, qw, qx, qy, qz = _decoded(payload, self.config.quaternion_tolerance)
+        except PoseRejected as exc:
+            self._reject(exc.reason)
+            return None
+        pose = (t_ns, frame, x, y, z, qw, qx, qy, qz, t_receive_s)
+        if not self._seated:
+            reason = self._clock_reason(t_ns, t_receive_s) if self._shared else None
             if reason is not None:              # a shared clock judges the first pose too
-                self.rejected[reason] += 1
+                self._reject(reason)
                 return None
-            self._first_receive_s = sample.t_receive_s
+            self._first_receive_s = t_receive_s
             if not self._shared:
-                self._t0_ns, self._first_offset_s = sample.t_source_ns, sample.t_receive_s
-                self._offset_s = sample.t_receive_s
-            return self._accept(sample, reseat=True)
-        reason = self._reason(sample)
+                self._t0_ns, self._first_offset_s = t_ns, t_receive_s
+                self._offset_s = t_receive_s
+            return self._accept(pose, True, out)
+        reason = self._reason(t_ns, frame, x, y, z, t_receive_s)
         if reason is None:
             self._track = None
-            return self._accept(sample, reseat=False)
-        self.rejected[reason] += 1
-        if reason in _RESYNCABLE and self._extend_track(sample):
+            return self._accept(pose, False, out)
+        self._reject(reason)
+        if reason in _RESYNCABLE and self._extend_track(frame, t_ns, x, y, z):
             self.rejected[reason] -= 1          # the run's last pose is accepted after all
+            self.rejected_total -= 1
             self.resyncs += 1
             self._track = None
-            return self._accept(sample, reseat=True)
+            return self._accept(pose, True, out)
         return None
 
-    def _reason(self, sample: PoseSample) -> str | None:
-        last = self.last
-        if sample.frame == last.frame or sample.t_source_ns == last.t_source_ns:
+    def _reason(self, t_ns: int, frame: int, x: float, y: float, z: float, t_receive_s: float) -> str | None:
+        last_frame, last_t_ns = self._last_frame, self._last_t_ns
+        if frame == last_frame or t_ns == last_t_ns:
             return DUPLICATE
-        clock = self._clock_reason(sample)
+        clock = self._clock_reason(t_ns, t_receive_s)
         if clock is not None:
             return clock
-        if sample.frame < last.frame or sample.t_source_ns < last.t_source_ns:
+        if frame < last_frame or t_ns < last_t_ns:
             return OUT_OF_ORDER
-        if not self._plausible(last.position, sample.position, sample.t_source_ns - last.t_source_ns):
+        if not self._plausible(self._last_x, self._last_y, self._last_z, x, y, z, t_ns - last_t_ns):
             return JUMP
         return None
 
-    def _clock_reason(self, sample: PoseSample) -> str | None:
+    def _clock_reason(self, t_ns: int, t_receive_s: float) -> str | None:
         """STALE or FUTURE against the stream's clock estimate, or None."""
-        offset = self._sample_offset(sample)
+        offset = t_receive_s - (t_ns - self._t0_ns) * 1e-9
         if offset > self._offset_s + self.max_age_s:
             return STALE
-        drift = CLOCK_DRIFT * max(sample.t_receive_s - self._first_receive_s, 0.0)
+        drift = CLOCK_DRIFT * max(t_receive_s - self._first_receive_s, 0.0)
         if offset < max(self._offset_s, self._first_offset_s - drift) - self.config.future_tolerance_s:
             return FUTURE
         return None
 
-    def _plausible(self, a: np.ndarray, b: np.ndarray, dt_ns: int) -> bool:
+    def _plausible(self, ax: float, ay: float, az: float, bx: float, by: float, bz: float,
+                   dt_ns: int) -> bool:
         cfg = self.config
         dt = max(dt_ns * 1e-9, 0.5 / cfg.rate_hz)
-        dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        dx, dy, dz = bx - ax, by - ay, bz - az
         return math.sqrt(dx * dx + dy * dy + dz * dz) <= cfg.max_speed_mps * dt + cfg.jump_margin_m
 
-    def _extend_track(self, sample: PoseSample) -> bool:
+    def _extend_track(self, frame: int, t_ns: int, x: float, y: float, z: float) -> bool:
         """Add a rejected pose to the run; True when the run is long enough to re-seat."""
         track = self._track
-        if (track is not None and sample.frame > track.frame and sample.t_source_ns > track.t_ns
-                and self._plausible(track.position, sample.position, sample.t_source_ns - track.t_ns)):
+        if (track is not None and frame > track.frame and t_ns > track.t_ns
+                and self._plausible(track.x, track.y, track.z, x, y, z, t_ns - track.t_ns)):
             track.count += 1
-            track.frame, track.t_ns, track.position = sample.frame, sample.t_source_ns, sample.position
+            track.frame, track.t_ns, track.x, track.y, track.z = frame, t_ns, x, y, z
         else:
-            self._track = track = _Track(sample)
+            self._track = track = _Track(frame, t_ns, x, y, z)
         return track.count >= self.config.resync_frames
 
-    def _sample_offset(self, sample: PoseSample) -> float:
-        return sample.t_receive_s - (sample.t_source_ns - self._t0_ns) * 1e-9
-
-    def _accept(self, sample: PoseSample, reseat: bool) -> PoseSample:
+    def _accept(self, pose: tuple, reseat: bool, out: PoseSample | None) -> PoseSample:
+        t_ns, frame, x, y, z, qw, qx, qy, qz, t_receive_s = pose
+        seated = self._seated
         if not reseat:
-            self.dropped_frames += sample.frame - self.last.frame - 1
-        if self.last is not None and not self._shared:  # the clock passed the checks: track its least delay
-            risen = self._offset_s + CLOCK_DRIFT * max(sample.t_receive_s - self._last_receive_s, 0.0)
-            self._offset_s = min(risen, self._sample_offset(sample))
-        self._last_receive_s = sample.t_receive_s
-        offset = self._sample_offset(sample)
+            self.dropped_frames += frame - self._last_frame - 1
+        t0 = self._t0_ns
+        if seated and not self._shared:  # the clock passed the checks: track its least delay
+            risen = self._offset_s + CLOCK_DRIFT * max(t_receive_s - self._last_receive_s, 0.0)
+            self._offset_s = min(risen, t_receive_s - (t_ns - t0) * 1e-9)
+        self._last_receive_s = t_receive_s
+        offset = t_receive_s - (t_ns - t0) * 1e-9
         slot = self._count % LATENCY_WINDOW
         self._jitter[slot] = offset - self._offset_s
-        self._delay[slot] = sample.t_receive_s - sample.t_source_ns * 1e-9
+        self._delay[slot] = t_receive_s - t_ns * 1e-9
         self._count += 1
         self.accepted += 1
-        measured = sample.t_receive_s - (offset - self._offset_s) - self.config.latency_s
-        sample = PoseSample(sample.t_source_ns, sample.frame, sample.position, sample.quaternion,
-                            sample.t_receive_s, measured, reseat and self.last is not None)
-        self.last = sample
-        return sample
+        measured = t_receive_s - (offset - self._offset_s) - self.config.latency_s
+        self._seated = True
+        self._last_frame, self._last_t_ns = frame, t_ns
+        self._last_x, self._last_y, self._last_z = x, y, z
+        reseated = reseat and seated
+        self._last_pose = (pose, measured, reseated)
+        if out is None:
+            return PoseSample(t_ns, frame, np.array((x, y, z)), np.array((qw, qx, qy, qz)), t_receive_s,
+                              measured, reseated)
+        out.t_source_ns, out.frame, out.t_receive_s, out.t_measured_s, out.reseated = (
+            t_ns, frame, t_receive_s, measured, reseated)
+        out.position[:] = (x, y, z)
+        out.quaternion[:] = (qw, qx, qy, qz)
+        return out
 
     def latency(self) -> dict[str, float]:
         """Over the recent poses: `jitter_*` is the delay beyond the stream's least delay (the

@@ -68,7 +68,6 @@ import numpy as np
 from estimation.estimator import StateEstimate
 from firmware_py.config import FailsafeAction, RuntimeConfig
 from firmware_py.landing import LANDED_ALTITUDE_M, LANDED_SPEED_MPS, Landing
-from sim import rotations
 from sim.vehicle import Vehicle
 from wire.messages import Command
 
@@ -297,6 +296,19 @@ def _readonly(values) -> np.ndarray:
     return out
 
 
+def _beyond(roll: float, pitch: float, limit: float) -> bool:
+    """|roll| or |pitch| beyond `limit`, or not a number."""
+    return abs(roll) > limit or abs(pitch) > limit or math.isnan(roll + pitch)
+
+
+def _tilt(qx: float, qy: float) -> float:
+    """`sim.rotations.tilt` of one unit quaternion, on floats: acos(1 − 2(qx² + qy²)) [rad]."""
+    c = 1.0 - 2.0 * (qx * qx + qy * qy)
+    if c != c:
+        return math.nan
+    return math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
+
+
 def _position(estimate: StateEstimate) -> tuple[float, float, float]:
     position = estimate.position
     return float(position[0]), float(position[1]), float(position[2])
@@ -383,11 +395,6 @@ class Supervisor:
     def _outside(self, estimate: StateEstimate) -> bool:
         return self.config.geofence.violation(*_position(estimate)) is not None
 
-    def _tilted(self, estimate: StateEstimate) -> bool:
-        roll, pitch = float(estimate.euler[0]), float(estimate.euler[1])
-        limit = self.config.attitude_limit_rad
-        return abs(roll) > limit or abs(pitch) > limit or math.isnan(roll + pitch)
-
     def conditions(self, now_s: float, estimate: StateEstimate, pose_age_s: float | None = None) -> Condition:
         """The tick's conditions now, the pose's and the clock's (what `update` steps on after
         the commands)."""
@@ -406,17 +413,21 @@ class Supervisor:
         return (conditions if refusal is None else conditions | _ARMING_BLOCKED), refusal
 
     def _pose_conditions(self, estimate: StateEstimate, age_s: float) -> int:
-        """POSE_FRESH, POSE_LOST, and on a fresh pose TILTED and OUTSIDE_GEOFENCE."""
+        """POSE_FRESH, POSE_LOST, and on a fresh pose TILTED, OUTSIDE_GEOFENCE, LANDED, TUMBLED
+        (the estimate's numbers read once, as floats)."""
         conditions = 0
-        if not estimate.valid or age_s > self.config.failsafe_timeout_s:
+        valid = estimate.valid
+        if not valid or age_s > self.config.failsafe_timeout_s:
             conditions |= _POSE_LOST
-        if estimate.valid and age_s <= self.pose_timeout_s:
+        if valid and age_s <= self.pose_timeout_s:
             conditions |= _POSE_FRESH
-            if self._tilted(estimate):
+            x, y, z = estimate.position.tolist()
+            roll, pitch, _ = estimate.euler.tolist()
+            if _beyond(roll, pitch, self.config.attitude_limit_rad):
                 conditions |= _TILTED
-            if self._outside(estimate):
+            if self.config.geofence.violation(x, y, z) is not None:
                 conditions |= _OUTSIDE_GEOFENCE
-            if self._landed(estimate):
+            if self._landed_at(z, estimate.velocity_ned):
                 conditions |= _LANDED
             if self._tumbled(estimate.t_s):
                 conditions |= _TUMBLED
@@ -429,13 +440,13 @@ class Supervisor:
         return ((tilted is not None and now_s - tilted >= tumble.tilt_s)
                 or (upside_down is not None and now_s - upside_down >= tumble.upside_down_s))
 
-    def _landed(self, estimate: StateEstimate) -> bool:
+    def _landed_at(self, z: float, velocity_ned: np.ndarray) -> bool:
         ground = self.ground_altitude_m
         if ground is None:
             return False
-        v = estimate.velocity_ned
-        speed_sq = float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2
-        low = -float(estimate.position[2]) <= ground + LANDED_ALTITUDE_M
+        vn, ve, vd = velocity_ned.tolist()
+        speed_sq = vn ** 2 + ve ** 2 + vd ** 2
+        low = -z <= ground + LANDED_ALTITUDE_M
         return low and speed_sq <= LANDED_SPEED_MPS ** 2
 
     def _clock_conditions(self, now_s: float) -> int:
@@ -531,7 +542,8 @@ class Supervisor:
             return
         if self._fresh_since_s is None:
             self._fresh_since_s = now_s
-        tilt = float(rotations.tilt(estimate.quaternion))
+        _, qx, qy, _ = estimate.quaternion.tolist()
+        tilt = _tilt(qx, qy)
         tumble = self.config.tumble
         self._tilt_rad = tilt
         if tilt > tumble.tilt_rad or tilt != tilt:

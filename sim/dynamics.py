@@ -148,11 +148,11 @@ def rigid_body_derivative(model: Model, x: list, acc: list) -> list:
     acc = [specific force u̇, v̇, ẇ from rotors and effects, angular acceleration ṗ, q̇, ṙ
     from torques, then motor-state derivatives if any].
     """
-    _, _, _, u, v, w, qw, qx, qy, qz, p, q, r = x[:13]
+    u, v, w, qw, qx, qy, qz, p, q, r = x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_entries(qw, qx, qy, qz)
     g = model.vehicle.gravity_mps2
     kx, ky, kz = model.gyro
-    return [
+    derivative = [
         r00 * u + r01 * v + r02 * w,
         r10 * u + r11 * v + r12 * w,
         r20 * u + r21 * v + r22 * w,
@@ -166,7 +166,10 @@ def rigid_body_derivative(model: Model, x: list, acc: list) -> list:
         kx * q * r + acc[3],
         ky * p * r + acc[4],
         kz * p * q + acc[5],
-    ] + acc[6:]
+    ]
+    if len(acc) > 6:
+        derivative += acc[6:]
+    return derivative
 
 
 def rotor_thrusts(model: Model, x: list, cmd: list, t: float, vbat) -> tuple[list, list]:
@@ -238,25 +241,28 @@ def _axpy(x: list, k: list, h: float) -> list:
 
 
 def _rk4(model: Model, x, cmd, h: float, t: float, vbat):
-    """One RK4 step over component rows, the quaternion renormalised after it."""
+    """One RK4 step over component rows, the quaternion renormalised after it (the applied
+    accelerations once for the step when no effect changes them within it)."""
+    half = 0.5 * h
     if model.stage_dependent:
-        def f(xs, ts):
-            return rigid_body_derivative(model, xs, applied_accelerations(model, xs, cmd, ts, vbat))
+        k1 = rigid_body_derivative(model, x, applied_accelerations(model, x, cmd, t, vbat))
+        x2 = _axpy(x, k1, half)
+        k2 = rigid_body_derivative(model, x2, applied_accelerations(model, x2, cmd, t + half, vbat))
+        x3 = _axpy(x, k2, half)
+        k3 = rigid_body_derivative(model, x3, applied_accelerations(model, x3, cmd, t + half, vbat))
+        x4 = _axpy(x, k3, h)
+        k4 = rigid_body_derivative(model, x4, applied_accelerations(model, x4, cmd, t + h, vbat))
     else:
         held = applied_accelerations(model, x, cmd, t, vbat)
-
-        def f(xs, ts):
-            return rigid_body_derivative(model, xs, held)
-    half = 0.5 * h
-    k1 = f(x, t)
-    k2 = f(_axpy(x, k1, half), t + half)
-    k3 = f(_axpy(x, k2, half), t + half)
-    k4 = f(_axpy(x, k3, h), t + h)
+        k1 = rigid_body_derivative(model, x, held)
+        k2 = rigid_body_derivative(model, _axpy(x, k1, half), held)
+        k3 = rigid_body_derivative(model, _axpy(x, k2, half), held)
+        k4 = rigid_body_derivative(model, _axpy(x, k3, h), held)
     sixth = h / 6.0
     x = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-    qw, qx, qy, qz = x[QUAT]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     inv = (qw * qw + qx * qx + qy * qy + qz * qz) ** -0.5
-    x[QUAT] = [qw * inv, qx * inv, qy * inv, qz * inv]
+    x[6], x[7], x[8], x[9] = qw * inv, qx * inv, qy * inv, qz * inv
     return x
 
 
@@ -324,7 +330,7 @@ def step_one(model: Model, x: list[float], command, dt: float, *, t: float = 0.0
         raise ValueError("step_one has no command history for motor_delay: use step")
     lo, hi = model.cmd_min, model.cmd_max
     cmd = [lo if c < lo else (hi if c > hi else float(c)) for c in command]
-    return _integrate(model, list(x), cmd, dt, t, substeps, vbat, True)
+    return _integrate(model, x, cmd, dt, t, substeps, vbat, True)
 
 
 def _integrate(model: Model, x, cmd_rows, duration, t, substeps: int, vbat, single: bool):
