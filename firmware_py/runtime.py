@@ -217,7 +217,7 @@ class Runtime:
         loop = self.loop
         row = loop.published
         estimate = loop.estimate
-        stats = loop.refresh_stats()
+        stats = loop.refresh_stats(stages=False)     # ten times a second: the tick's figures only
         total = stats.get("total", [float("nan")] * 2)
         supervisor = loop.supervisor
         ready, reason = self.ready()
