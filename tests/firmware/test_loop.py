@@ -15,7 +15,7 @@ from drivers import open_driver
 from estimation.estimator import PoseEstimator
 from firmware_py.config import default_config
 from firmware_py.logwriter import BackgroundLogWriter
-from firmware_py.loop import EST_COLS, LOG_COLUMNS, STAGES, FlightLoop
+from firmware_py.loop import EST_COLS, GROUND_HEARTBEAT, LOG_COLUMNS, STAGES, FlightLoop
 from firmware_py.pose import PoseValidator
 from firmware_py.runtime import PidController, PolicyController
 from firmware_py.scheduler import LockstepScheduler
@@ -154,7 +154,8 @@ def test_each_stage_s_cpu_and_wall_time_is_logged_and_the_stages_add_up_to_the_t
 def test_the_steady_state_tick_allocates_nothing_that_outlives_it(tmp_path):
     """1000 ticks of the policy flying leave no more memory blocks behind than before them (no
     per-tick object kept: the log row, its ring, the timings and the policy's inputs and
-    outputs are preallocated), and one tick's transient allocations stay small."""
+    outputs, the pose sample and the estimates are preallocated), and one tick's own transient
+    allocations (its input made before it) peak below 1.5 KB."""
     loop, link, sched, _, log = build(tmp_path, POSITION_POLICY, log_poll_s=60.0)  # the writer sleeps
     k = fly_policy(loop, link, sched, 200)
     assert loop.mode is Mode.FLYING
@@ -163,15 +164,21 @@ def test_the_steady_state_tick_allocates_nothing_that_outlives_it(tmp_path):
         k = fly_policy(loop, link, sched, 500, k)     # what a tick replaces is traced from here on
         before = len(tracemalloc.take_snapshot().traces)
         peaks = np.zeros(1000)
-        for i in range(1000):
+        for i in range(1000):                         # the tick alone: its input is made before
+            if k % 50 == 0:                           # the ground station's heartbeat, once a second
+                loop.extra_commands.append(GROUND_HEARTBEAT)
+            link.pose = (encode_pose(k * 20 * MS, k, (0.0, 0.0, -0.02), (1.0, 0.0, 0.0, 0.0)), k * 0.02)
+            sched.deliver(k * 20 * MS, k)
+            assert sched.wait()
             current = tracemalloc.get_traced_memory()[0]
             tracemalloc.reset_peak()
-            k = fly_policy(loop, link, sched, 1, k)
+            loop.tick()
             peaks[i] = tracemalloc.get_traced_memory()[1] - current
+            k += 1
         after = len(tracemalloc.take_snapshot().traces)
     finally:
         tracemalloc.stop()
     assert loop.mode is Mode.FLYING and loop.rows_logged >= 1700
     assert after - before <= 20, f"{after - before} blocks more after 1000 ticks"
-    assert np.median(peaks) <= 4096, f"a tick's transient allocations peak at {np.median(peaks):.0f} B"
+    assert np.median(peaks) <= 1536, f"a tick's transient allocations peak at {np.median(peaks):.0f} B"
     log.close()
