@@ -15,7 +15,8 @@ One background thread owns the connection; the control loop only hands over data
   queued for the supervisor, UNSUPPORTED or DENIED otherwise), and SET_POSITION_TARGET_LOCAL_NED
   in MAV_FRAME_LOCAL_NED with its position used, and a ground station's HEARTBEAT (MAV_TYPE_GCS:
   it is there, for the runtime's ground-silence rule). Messages for another system are ignored,
-  anything malformed counted. `poll()` and `take_heartbeat()` return what arrived since the last call, without I/O.
+  anything malformed counted. `poll()` and `take_heartbeat()` return what arrived since the last
+  call, without I/O.
 
 The link always speaks MAVLink 2: MAVLINK20 is set before pymavlink picks its dialect, and
 the connection never falls back to version 1 because of the first byte a peer sends.

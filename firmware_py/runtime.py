@@ -72,7 +72,7 @@ class PolicyController:
         self.policy = policy
         self.name = f"policy {policy.path}"
         self.observer = ObservationBuilder.from_metadata(policy.metadata, control_period_s)
-        from policy.loader import SingleStep     # onnxruntime only when a policy flies
+        from policy.loader import SingleStep  # onnxruntime only when a policy flies
 
         self.step = SingleStep(policy)
         """The graph bound to preallocated input, state and output arrays: no allocation a tick."""

@@ -25,7 +25,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sitl-campaign": ("tools.sitl_campaign_cmd", "fault campaign: SITL flights with faults drawn from seeds"),
     "mocap-bridge": ("tools.mocap_bridge_cmd", "republish a Vicon Tracker UDP stream as NED poses on Zenoh"),
     "discrepancy": ("tools.discrepancy_cmd", "name what the model gets wrong on measured flights"),
-    "adapt": ("tools.adapt_cmd", "measured flights → extended model → a retrained policy, old and new compared"),
+    "adapt": ("tools.adapt_cmd", "measured flights → extended model → a retrained policy, old and new "
+                                 "compared"),
     "import-log": ("tools.import_log_cmd", "import a NanoBench CSV or PX4 ULog as a flight log"),
     "keys": ("tools.keys_cmd", "make the TLS certificates and the MAVLink signing key that secure the links"),
     "view": ("tools.view_cmd", "one interactive HTML page of flight logs: 3D path, time plots, modes"),

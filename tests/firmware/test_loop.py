@@ -56,7 +56,8 @@ def build(tmp_path, policy: Path | None = None, log_poll_s: float = 0.1):
     link, sched = SlotLink(), LockstepScheduler(timeout_s=0.05)
     driver = open_driver("dry-run://?unit=rad_s&maxlen=16")
     log = BackgroundLogWriter(tmp_path, LOG_COLUMNS, {"test": True}, poll_period_s=log_poll_s)
-    controller = PidController(vehicle, 0.02) if policy is None else PolicyController(load_policy(policy), 0.02)
+    controller = (PidController(vehicle, 0.02) if policy is None
+                  else PolicyController(load_policy(policy), 0.02))
     loop = FlightLoop(scheduler=sched, link=link, validator=PoseValidator(config.mocap),
                       estimator=PoseEstimator(config.estimator), supervisor=Supervisor(config, vehicle, 0.02),
                       controller=controller, driver=driver, log=log,

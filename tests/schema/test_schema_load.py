@@ -97,7 +97,8 @@ def test_a_bad_value_is_a_config_error_naming_the_file_the_key_and_the_value(cha
 
 
 def test_an_unknown_key_names_the_nearest_allowed_ones():
-    with pytest.raises(ConfigError, match=r"marign_m = 1: unknown key \(allowed: .*\); did you mean 'margin_m'\?$"):
+    nearest = r"marign_m = 1: unknown key \(allowed: .*\); did you mean 'margin_m'\?$"
+    with pytest.raises(ConfigError, match=nearest):
         load(Outer, {"name": "n", "marign_m": 1}, "f.yaml")
     with pytest.raises(ConfigError) as info:
         load(Outer, {"name": "n", "zzz": 1}, "f.yaml")
