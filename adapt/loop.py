@@ -70,7 +70,9 @@ class AdaptOptions:
     init_from: str | None = None
     """Warm start from this checkpoint (training.run.RunOptions.init_from)."""
     spread: float = 2.0
-    """Each fitted parameter is drawn within ± spread · σ of its value."""
+    """Each fitted parameter is drawn within ± spread · σ of its value …"""
+    min_spread: float = 0.0
+    """… or within ± min_spread · |value| where that is wider."""
     episodes: int = 100
     """Hover evaluation episodes (SPEC §7: 100)."""
     trajectory: str = "all"
@@ -121,6 +123,8 @@ def check(options: AdaptOptions, out: str | Path) -> Checked:
     if not options.logs:
         raise ValueError("give at least one flight log")
     for name, value, ok, rule in (("--spread", options.spread, options.spread >= 0, "not negative"),
+                                  ("--min-spread", options.min_spread, options.min_spread >= 0,
+                                   "not negative"),
                                   ("--episodes", options.episodes, options.episodes >= 1, "positive")):
         if not ok:
             raise ValueError(f"{name} {value!r}: must be {rule}")
@@ -191,7 +195,7 @@ def adapt(options: AdaptOptions, out: str | Path, progress=silent) -> AdaptResul
 
     shutil.copyfile(written["vehicle"], out / VEHICLE_FILE)
     extended = load_vehicle(out / VEHICLE_FILE)
-    spreads = spreads_from_causes(found["causes"], extended, options.spread)
+    spreads = spreads_from_causes(found["causes"], extended, options.spread, options.min_spread)
     run_options = dataclasses.replace(checked.run_options, vehicle=str((out / VEHICLE_FILE).resolve()),
                                       extra={**checked.run_options.extra,
                                              "randomisation": randomisation(checked.run_options, spreads)})

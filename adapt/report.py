@@ -76,8 +76,9 @@ def summary(report: dict[str, Any]) -> str:
               "## Training", ""]
     r = report["randomisation"]
     if r["spreads"]:
-        lines += [f"Each episode draws every fitted parameter uniformly within ±{r['k']:g} σ of its value "
-                  "(within the effect's physical range):", "",
+        wider = f" (or ±{r['min_rel']:.0%} of it where wider)" if r.get("min_rel") else ""
+        lines += [f"Each episode draws every fitted parameter uniformly within ±{r['k']:g} σ of its value"
+                  f"{wider}, within the effect's physical range:", "",
                   "| parameter | fitted | σ | drawn from |", "|---|---|---|---|"]
         lines += [f"| `{s['parameter']}` | {s['value']:.4g} | {s['sigma']:.2g} | "
                   f"[{s['low']:.4g}, {s['high']:.4g}] |" for s in r["spreads"]]

@@ -1,7 +1,8 @@
 """The randomisation of a retraining, from the discrepancy report's causes (SPEC §11 v2).
 
 Every fitted parameter with a standard error is drawn per episode from the fitted value ±
-k·σ (`training.randomisation.spread_around`: within the effect's physical range); one
+k·σ, or ± a share of the value where that is wider (`min_rel`;
+`training.randomisation.spread_around`: within the effect's physical range); one
 without (held at a search bound, or at "no effect" because the flights did not excite it)
 stays at its fitted value, and is listed as held with the reason.
 """
@@ -31,6 +32,7 @@ class Spreads:
     """σ of each spread, in its order."""
     held: tuple[Held, ...]
     k: float
+    min_rel: float = 0.0
 
     def to_dict(self, vehicle: Vehicle) -> dict[str, Any]:
         """For report.json: each spread with its fitted value, σ and interval; the held ones."""
@@ -38,7 +40,7 @@ class Spreads:
             v = getattr(getattr(vehicle.effects, s.effect), s.param)
             return float(v if s.index is None else v[s.index])
 
-        return {"k": self.k,
+        return {"k": self.k, "min_rel": self.min_rel,
                 "spreads": [{"parameter": s.label, "value": value(s), "sigma": sigma, "low": s.low,
                              "high": s.high} for s, sigma in zip(self.spreads, self.sigmas)],
                 "held": [{"parameter": h.label, "value": h.value, "why": h.why} for h in self.held]}
@@ -51,7 +53,8 @@ def _elements(name: str, value: Any) -> list[tuple[str, int | None, Any]]:
     return [(name, None, value)]
 
 
-def spreads_from_causes(causes: list[dict[str, Any]], extended: Vehicle, k: float) -> Spreads:
+def spreads_from_causes(causes: list[dict[str, Any]], extended: Vehicle, k: float,
+                        min_rel: float = 0.0) -> Spreads:
     """The spreads of every cause's real-valued parameters (report.json `causes`), around the
     values `extended` carries."""
     if not (k >= 0):
@@ -70,6 +73,6 @@ def spreads_from_causes(causes: list[dict[str, Any]], extended: Vehicle, k: floa
                 elif sigma is None:
                     held.append(Held(label, float(v), "at a search bound: no standard error"))
                 else:
-                    spreads.append(spread_around(extended, effect, name, float(sigma), k, index))
+                    spreads.append(spread_around(extended, effect, name, float(sigma), k, index, min_rel))
                     sigmas.append(float(sigma))
-    return Spreads(tuple(spreads), tuple(sigmas), tuple(held), float(k))
+    return Spreads(tuple(spreads), tuple(sigmas), tuple(held), float(k), float(min_rel))

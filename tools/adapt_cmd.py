@@ -48,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spread", type=float, default=defaults.spread, metavar="K",
                         help="each fitted parameter is drawn within ± K standard errors of its value "
                              f"(default: {defaults.spread:g}; 0: trained at the fitted values)")
+    parser.add_argument("--min-spread", type=float, default=defaults.min_spread, metavar="REL",
+                        help="… or within ± REL·|value| where that is wider (a fit's standard error "
+                             f"counts only the noise; default: {defaults.min_spread:g})")
     parser.add_argument("--episodes", type=int, default=defaults.episodes, metavar="N",
                         help=f"hover evaluation episodes (default: {defaults.episodes})")
     parser.add_argument("--trajectory", default=defaults.trajectory, choices=["all", *TRAJECTORIES],
@@ -58,6 +61,8 @@ def options_of(args: argparse.Namespace) -> AdaptOptions:
     """The adaptation the command line asks for; ValueError for a bad number or a log given twice."""
     if not math.isfinite(args.spread) or args.spread < 0:
         raise ValueError(f"--spread {args.spread}: must be a number of standard errors, not negative")
+    if not math.isfinite(args.min_spread) or args.min_spread < 0:
+        raise ValueError(f"--min-spread {args.min_spread}: must be a share of the value, not negative")
     for flag, value in (("--steps", args.steps), ("--episodes", args.episodes)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} {value}: must be positive")
@@ -66,7 +71,8 @@ def options_of(args: argparse.Namespace) -> AdaptOptions:
     check_logs(args.logs, [])
     return AdaptOptions(logs=tuple(args.logs), vehicle=args.vehicle, task=args.task, policy=args.policy,
                         recipe=args.recipe, steps=args.steps, seed=args.seed, init_from=args.init_from,
-                        spread=args.spread, episodes=args.episodes, trajectory=args.trajectory)
+                        spread=args.spread, min_spread=args.min_spread, episodes=args.episodes,
+                        trajectory=args.trajectory)
 
 
 def run(args: argparse.Namespace) -> int:

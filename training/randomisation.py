@@ -69,8 +69,10 @@ def _valid(effect: str, params: dict) -> bool:
 
 
 def spread_around(vehicle: Vehicle, effect: str, param: str, sigma: float, k: float,
-                  index: int | None = None) -> ParameterSpread:
-    """The interval value ± k·σ around the value `vehicle` carries, within the parameter's
+                  index: int | None = None, min_rel: float = 0.0) -> ParameterSpread:
+    """The interval value ± max(k·σ, min_rel·|value|) around the value `vehicle` carries (a
+    fit's standard error counts only the noise, not what the model still gets wrong, so
+    `min_rel` can widen an interval the data claim to know too well), within the parameter's
     physical range (`sim.effects.bounds`) and its sign rule: a parameter that may not be
     negative stops at 0, and one that must be positive at half its value (a spread that
     wide says the flights hardly measured it)."""
@@ -78,14 +80,15 @@ def spread_around(vehicle: Vehicle, effect: str, param: str, sigma: float, k: fl
     if fitted is None:
         raise ValueError(f"{vehicle.source}: has no effect {effect!r} to spread around (it has "
                          f"{', '.join(vehicle.effects.names()) or 'none'})")
-    if not (math.isfinite(sigma) and sigma >= 0 and math.isfinite(k) and k >= 0):
-        raise ValueError(f"spread of {effect}.{param}: sigma {sigma!r} and k {k!r} must be finite, "
-                         "not negative")
+    if not all(math.isfinite(x) and x >= 0 for x in (sigma, k, min_rel)):
+        raise ValueError(f"spread of {effect}.{param}: sigma {sigma!r}, k {k!r} and min_rel {min_rel!r} "
+                         "must be finite, not negative")
     params = {key: (list(v) if isinstance(v, tuple) else v)
               for key, v in dataclasses.asdict(fitted).items() if v is not None}
     value = params[param] if index is None else params[param][index]
     lo_bound, hi_bound = bounds(CATALOGUE[effect], param)
-    low, high = max(value - k * sigma, lo_bound), min(value + k * sigma, hi_bound)
+    half = max(k * sigma, min_rel * abs(value))
+    low, high = max(value - half, lo_bound), min(value + half, hi_bound)
 
     def at(v):
         trial = dict(params)

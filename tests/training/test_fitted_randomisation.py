@@ -38,6 +38,8 @@ def test_a_spread_is_the_fitted_value_plus_minus_k_sigma_within_the_physical_ran
     delay = spread_around(vehicle, "motor_delay", "delay_s", 0.002, 2.0)
     assert (delay.low, delay.high) == pytest.approx((0.026, 0.034))
     assert spread_around(vehicle, "motor_delay", "delay_s", 0.05, 2.0).high == 0.1      # MOTOR_DELAY_MAX_S
+    wide = spread_around(vehicle, "motor_delay", "delay_s", 0.002, 2.0, min_rel=0.2)   # ±6 ms, not ±4
+    assert (wide.low, wide.high) == pytest.approx((0.024, 0.036))
     assert spread_around(vehicle, "drag", "d_xy", 0.3, 1.0).low == 0.0                # drag is not negative
     assert spread_around(vehicle, "motor_lag", "tau_s", 0.05, 2.0).low == pytest.approx(0.02)   # tau > 0
     gain = spread_around(vehicle, "motor_gains", "k", 0.05, 2.0, index=2)
