@@ -40,7 +40,7 @@ DEFAULT_SEGMENT_S = 4.0
 POSITION_SIGMA_M = 0.0005
 """The pose noise of `quad sitl`'s defaults, per axis [m]; `noise` multiplies it."""
 ATTITUDE_SIGMA_DEG = 0.2
-ROW_FIELDS = ("seed", "controller", "survived", "end_reason", "completed", "max_tilt_deg",
+ROW_FIELDS = ("seed", "controller", "survived", "end_reason", "completed", "flown_s", "max_tilt_deg",
               "max_impact_mps", "lost_at_s", "suspects", "max_error_m", "hold_error_m", "rejected_poses",
               "lockstep_timeouts", "kinds", "faults", "reason", "wall_s", "folder", "repeat")
 """The columns of DIR/campaign.csv, in order."""
@@ -185,6 +185,13 @@ def _number(value, digits: int = 4):
     return None if value is None or not math.isfinite(value) else round(float(value), digits)
 
 
+def flown_seconds(truth, report: dict) -> float:
+    """Trajectory seconds the simulator flew: short of the flight's length when SPEC §6's limits
+    (attitude or yaw beyond 90°, out of the 3 m box) stopped it."""
+    tau = truth["tau"]
+    return float(tau[-1]) + report["control_period_s"] if len(tau) and math.isfinite(tau[-1]) else 0.0
+
+
 def fly_one(spec: FlightSpec) -> dict:
     """Fly one spec (in a worker process); its row of the table."""
     config, plan, out = spec.config, spec.plan, Path(spec.folder)
@@ -194,14 +201,16 @@ def fly_one(spec: FlightSpec) -> dict:
     wall = time.monotonic()
     try:
         report = fly(sitl_options(config, spec.controller, out, plan, f"tcp/127.0.0.1:{spec.port}"))
-        judged = survival(read_log(out / "truth.csv"))
+        truth = read_log(out / "truth.csv")
+        judged = survival(truth)
     except (RuntimeError, OSError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         return row | {"survived": False, "end_reason": "error", "completed": False, "reason": first,
                       "wall_s": _number(time.monotonic() - wall, 2)}
     timeouts = (report.get("lockstep_waits_timed_out") or 0) + (report.get("answer_timeouts") or 0)
     row |= {"survived": judged["survived"], "end_reason": report["end_reason"],
-            "completed": report["completed"], "max_tilt_deg": _number(judged["max_tilt_deg"], 2),
+            "completed": report["completed"], "flown_s": _number(flown_seconds(truth, report), 2),
+            "max_tilt_deg": _number(judged["max_tilt_deg"], 2),
             "max_impact_mps": _number(judged["max_impact_mps"], 3),
             "lost_at_s": _number(judged["lost_at_s"], 2),
             "suspects": "" if judged["lost_at_s"] is None
@@ -284,15 +293,20 @@ def summary_markdown(rows: list[dict], config: CampaignConfig, scenario: Scenari
     names = [controller_name(c) for c in config.controllers]
     by = {name: [r for r in rows if r["controller"] == name] for name in names}
     seeds = sorted({r["seed"] for r in rows})
+    flight_s = flight_seconds(config, scenario)
     lines = [f"# Fault campaign: {len(seeds)} flights, seeds {seeds[0]}–{seeds[-1]}", "",
              f"Scenario {scenario.name} (segment {scenario.trajectory.segment_s:g} s, "
-             f"{flight_seconds(config, scenario):g} s flown), lockstep SITL; survived: tilt never above "
-             f"60° and no floor impact above 1 m/s once armed.", "",
-             "| controller | flights | survived | completed | not flown | worst tilt [deg] | "
-             "worst impact [m/s] | median last-second error [m] |", "|---|---|---|---|---|---|---|---|"]
+             f"{flight_s:g} s flown), lockstep SITL; survived: tilt never above 60° and no floor "
+             f"impact above 1 m/s once armed. Cut short: the simulator stopped a survivor at SPEC §6's "
+             f"limits (yaw beyond 90°, out of the 3 m box) before the end.", "",
+             "| controller | flights | survived | of them cut short | completed | not flown | "
+             "worst tilt [deg] | worst impact [m/s] | median last-second error [m] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, own in by.items():
+        short = sum(r["survived"] and r.get("flown_s") is not None and r["flown_s"] < flight_s - 0.05
+                    for r in own)
         lines.append(f"| {name} | {len(own)} | {_share(sum(r['survived'] for r in own), len(own))} | "
-                     f"{_share(sum(bool(r['completed']) for r in own), len(own))} | "
+                     f"{short} | {_share(sum(bool(r['completed']) for r in own), len(own))} | "
                      f"{sum(r['end_reason'] == 'error' for r in own)} | {_worst(own, 'max_tilt_deg')} | "
                      f"{_worst(own, 'max_impact_mps')} | {_median(own, 'hold_error_m')} |")
     lines += ["", "## Survival by fault kind", "",
