@@ -245,6 +245,10 @@ class MocapConfig:
     latency_s: float = param(0.0, **NON_NEGATIVE, unit="s",
                              doc="known fixed delay from exposure to the sender's timestamp, added to "
                                  "the prediction")
+    shared_clock_error_s: float = param(0.002, **NON_NEGATIVE, unit="s",
+                                        doc="with clock: shared, how far a source timestamp may lie "
+                                            "ahead of its arrival (clock synchronisation error); "
+                                            "later is future")
     clock: str = param("learn", choices=("learn", "shared"),
                        doc="'learn': the sender's clock is not ours, its offset is learnt as the least "
                            "delay (a constant transport delay is part of it); 'shared': the sender stamps "

@@ -12,7 +12,9 @@ Rules, in the order they are checked:
 - `duplicate`: the frame number or the timestamp of the last accepted pose again;
 - `stale`: the timestamp is behind the stream's clock estimate by more than `max_age_s`
   (a recording replayed later, a frame held back);
-- `future`: the timestamp is ahead of the stream's clock estimate by more than the tolerance;
+- `future`: the timestamp is ahead of the stream's clock estimate by more than the tolerance
+  (with `mocap.clock: shared`, ahead of its own arrival by more than the clock's
+  synchronisation error `shared_clock_error_s`: a spoof stamped ahead cannot pass);
 - `out_of_order`: an older frame number or timestamp than the last accepted pose;
 - `jump`: the position moved faster than `max_speed_mps` over the source time elapsed
   (plus a margin for noise).
@@ -213,6 +215,8 @@ class PoseValidator:
         offset = t_receive_s - (t_ns - self._t0_ns) * 1e-9
         if offset > self._offset_s + self.max_age_s:
             return STALE
+        if self._shared:              # nothing arrives before it was measured, on one clock
+            return FUTURE if offset < -self.config.shared_clock_error_s else None
         drift = CLOCK_DRIFT * max(t_receive_s - self._first_receive_s, 0.0)
         if offset < max(self._offset_s, self._first_offset_s - drift) - self.config.future_tolerance_s:
             return FUTURE

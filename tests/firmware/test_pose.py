@@ -246,6 +246,21 @@ def test_a_shared_clock_sees_a_constant_delay_that_a_learnt_offset_takes_for_the
     assert validator.update(pose(200, t0_ns=0), 1.0) is None and validator.rejected["future"] == 1
 
 
+def test_on_a_shared_clock_a_pose_stamped_ahead_of_its_arrival_is_rejected_and_the_stream_goes_on():
+    """A spoof stamped 0.3 s ahead (within the learnt clock's future tolerance) would make every
+    real frame after it look out of order; on a shared clock nothing arrives before it was stamped."""
+    validator = PoseValidator(MocapConfig(clock="shared"))
+    for k in range(10):
+        assert validator.update(pose(k, t0_ns=0), 0.01 * k + 0.004) is not None
+    spoof = pose(10, t0_ns=int(0.3e9))                              # frame 10, stamped 0.4 s
+    assert validator.update(spoof, 0.104) is None and validator.rejected["future"] == 1
+    accepted = [validator.update(pose(k, t0_ns=0), 0.01 * k + 0.004) for k in range(11, 30)]
+    assert all(s is not None for s in accepted) and validator.rejected_total == 1
+    ahead = PoseValidator(MocapConfig(clock="shared", shared_clock_error_s=0.002))
+    assert ahead.update(pose(0, t0_ns=0), -0.0015) is not None       # within the synchronisation error
+    assert ahead.update(pose(1, t0_ns=0), 0.0070) is None and ahead.rejected["future"] == 1
+
+
 @pytest.mark.parametrize("payload", [None, "pose", 68, [0] * 68, object(), np.zeros(68, np.uint8)])
 def test_a_payload_that_is_not_bytes_is_rejected_as_type(payload):
     validator = PoseValidator()
