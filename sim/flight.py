@@ -70,12 +70,19 @@ class Flight:
         return steady_state_errors(self.t, self.state[:, POS], self.trajectory)
 
 
+def broken_limit(state: np.ndarray) -> str | None:
+    """Which SPEC §6 limit the state [N, ≥13] breaks: "attitude" (an Euler angle beyond π/2),
+    "box" (|x| or |y| beyond 3 m, altitude above 3 m), or None."""
+    if (np.abs(rotations.to_euler(state[:, QUAT])) > ATTITUDE_LIMIT_RAD).any():
+        return "attitude"
+    if (np.abs(state[:, :2]) > GEOFENCE_XY_M).any() or (state[:, 2] < -CEILING_M).any():
+        return "box"
+    return None
+
+
 def out_of_limits(state: np.ndarray) -> bool:
     """SPEC §6 limits: attitude beyond π/2, |x| or |y| beyond 3 m, altitude above 3 m."""
-    euler = rotations.to_euler(state[:, QUAT])
-    return bool((np.abs(euler) > ATTITUDE_LIMIT_RAD).any()
-                or (np.abs(state[:, :2]) > GEOFENCE_XY_M).any()
-                or (state[:, 2] < -CEILING_M).any())
+    return broken_limit(state) is not None
 
 
 def measured_pose(model: Model, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -9,8 +9,9 @@ statistics and the supervisor's events.
 terminated it, the vehicle stayed within SPEC §6's limits, every waypoint whose
 steady-state window the flight reached was held within WAYPOINT_TOLERANCE_M, and the last
 second of the flight too (a hover shorter than its segment is judged on that). Otherwise
-`end_reason` says which (`arm_refused`, `terminated`, `tumbled`, `outside_limits`,
-`timed_out`: the time ran out before the waypoints were reached and held) and `reason`
+`end_reason` says which (`arm_refused`, `terminated`, `hit_floor`: met the floor faster than
+the campaign's survival limit, `tumbled`, `outside_limits`, `timed_out`: the time ran out
+before the waypoints were reached and held) and `reason`
 (also `end_detail`) says it in words, with the numbers.
 """
 
@@ -25,9 +26,10 @@ import numpy as np
 from firmware_py.loop import MODE_INDEX
 from firmware_py.supervisor import Mode
 from sim import rotations
-from sim.flight import ATTITUDE_LIMIT_RAD, CEILING_M, GEOFENCE_XY_M
+from sim.flight import ATTITUDE_LIMIT_RAD
 from sim.flightlog import read_log
 from sim.trajectories import steady_state_errors
+from sitl.campaign import SURVIVAL_IMPACT_MPS, survival
 from sitl.simulator import get_scenario
 
 
@@ -50,23 +52,22 @@ HOLD_WINDOW_S = 1.0
 def end_of_flight(*, armed: bool, refusal: str | None, terminated: dict | None, within_limits: bool,
                   max_tilt_rad: float | None, reached: bool, flown_s: float, length_s: float,
                   errors: np.ndarray, hold_error_m: float | None, waypoints,
-                  last_position=None) -> tuple[str, str | None]:
-    """(end_reason, reason in words or None when completed), first failing check first. A flight
-    that left SPEC §6's limits inside the box (`last_position`, NED) broke the attitude limit:
-    tumbled."""
+                  limit_broken: str | None = None, floor_impact_mps: float = 0.0) -> tuple[str, str | None]:
+    """(end_reason, reason in words or None when completed), first failing check first.
+    limit_broken: the SPEC §6 limit the simulator stopped the flight at ("attitude", "box");
+    floor_impact_mps: the fastest meeting with the floor once armed."""
     if not armed:
         return "arm_refused", f"never armed: {refusal or 'no arm accepted'}"
     if terminated is not None:
         return "terminated", f"terminated at t = {terminated['t']:.2f} s: {terminated['reason']}"
+    if floor_impact_mps > SURVIVAL_IMPACT_MPS:
+        return "hit_floor", (f"met the floor at {floor_impact_mps:.2f} m/s (more than "
+                             f"{SURVIVAL_IMPACT_MPS:g} m/s)")
     if not within_limits:
-        inside = last_position is not None and abs(last_position[0]) <= GEOFENCE_XY_M \
-            and abs(last_position[1]) <= GEOFENCE_XY_M and -last_position[2] <= CEILING_M
-        tilted = max_tilt_rad is not None and max_tilt_rad > ATTITUDE_LIMIT_RAD
-        if tilted or inside:
-            seen = "" if max_tilt_rad is None else f", {math.degrees(max_tilt_rad):.0f}° of tilt seen"
-            return "tumbled", (f"attitude beyond SPEC §6's {math.degrees(ATTITUDE_LIMIT_RAD):.0f}° "
-                               f"limit{seen}")
-        return "outside_limits", "left SPEC §6's box (|x|, |y| ≤ 3 m, altitude ≤ 3 m)"
+        if limit_broken == "box":
+            return "outside_limits", "left SPEC §6's box (|x|, |y| ≤ 3 m, altitude ≤ 3 m)"
+        seen = "" if max_tilt_rad is None else f", {math.degrees(max_tilt_rad):.0f}° of tilt seen"
+        return "tumbled", f"attitude beyond SPEC §6's {math.degrees(ATTITUDE_LIMIT_RAD):.0f}° limit{seen}"
     if not reached:
         return "timed_out", f"the flight ended after {flown_s:.2f} s of its {length_s:.2f} s"
     for i, error in enumerate(errors):
@@ -143,7 +144,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
         or (refusals[0] if refusals else None), terminated=terminated[0] if terminated else None,
         within_limits=bool(side["completed"]), max_tilt_rad=max_tilt, reached=reached, flown_s=flown_s,
         length_s=length, errors=errors, hold_error_m=hold_error, waypoints=scenario.trajectory.waypoints,
-        last_position=truth.position[-1] if len(truth) else None)
+        limit_broken=side.get("limit_broken"), floor_impact_mps=survival(truth)["max_impact_mps"])
     return {
         # a flight the runtime terminated (motors cut) lies on the floor "within limits": not completed
         "completed": end_reason == "completed",

@@ -45,7 +45,7 @@ import numpy as np
 from firmware_py.scheduler import FixedRateScheduler
 from firmware_py.zenoh_link import keys_tls, open_session
 from sim.dynamics import Model, step
-from sim.flight import MocapNoise, out_of_limits
+from sim.flight import MocapNoise, broken_limit
 from sim.flightlog import write_log
 from sim.state import POS, QUAT, RATE, VEL, initial_state
 from sim.trajectories import START_POSITION, TRAJECTORIES, Trajectory
@@ -223,6 +223,8 @@ class SitlWorld:
         self.command = np.zeros((1, 4))
         self.flight_start_s: float | None = None
         self.completed = True
+        self.limit_broken: str | None = None
+        """The SPEC §6 limit that ended the flight ("attitude", "box"), None while within them."""
 
     def model(self, weak: bool, gust: bool) -> Model:
         """The model with the weak motor and/or the gust switched in (built once each)."""
@@ -259,8 +261,9 @@ class SitlWorld:
         substeps = max(1, math.ceil(dt / self.physics_dt_s - 1e-9))
         self.state = step(model, self.state, self.command, dt, t=self.t, substeps=substeps)
         self.t += dt
-        if self.completed and out_of_limits(self.state):
-            self.completed = False
+        if self.completed:
+            self.limit_broken = broken_limit(self.state)
+            self.completed = self.limit_broken is None
 
     def capture(self) -> tuple[np.ndarray, np.ndarray] | None:
         """What the motion-capture system measures now: (position, quaternion) with noise, or
@@ -608,7 +611,7 @@ def serve(config: SimConfig) -> dict:
         "kind": "sitl-truth", "scenario": scenario.name, "description": scenario.description,
         "trajectory": scenario.trajectory.name, "segment_s": scenario.trajectory.segment_s,
         "waypoints": scenario.trajectory.waypoints, "faults": [dataclasses.asdict(f) for f in world.faults],
-        "lockstep": config.lockstep, "completed": world.completed,
+        "lockstep": config.lockstep, "completed": world.completed, "limit_broken": world.limit_broken,
         "arm_sent_t": ground.arm_sent_t, "flight_start_s": world.flight_start_s,
         "ready_seen": ground.ready_seen, "wall_s": time.monotonic() - wall,
         "vehicle_file": vehicle.source, "vehicle_sha256": vehicle.sha256(),

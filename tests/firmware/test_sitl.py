@@ -292,8 +292,11 @@ def end(**changes):
     ({"armed": False, "refusal": "policy: metadata vehicle_sha256 …"}, "arm_refused", "vehicle_sha256"),
     ({"terminated": {"t": 7.5, "reason": "attitude beyond the limit"}}, "terminated", "t = 7.50 s: attitude"),
     ({"within_limits": False, "max_tilt_rad": 2.0}, "tumbled", "limit, 115° of tilt seen"),
-    ({"within_limits": False, "last_position": (0.1, 0.0, -0.7)}, "tumbled", "attitude beyond SPEC §6's 90°"),
-    ({"within_limits": False, "last_position": (3.2, 0.0, -1.0)}, "outside_limits", "SPEC §6's box"),
+    ({"within_limits": False, "limit_broken": "attitude"}, "tumbled", "attitude beyond SPEC §6's 90°"),
+    ({"within_limits": False, "limit_broken": "box", "max_tilt_rad": 0.35}, "outside_limits",
+     "SPEC §6's box"),
+    ({"floor_impact_mps": 2.4}, "hit_floor", "met the floor at 2.40 m/s (more than 1 m/s)"),
+    ({"floor_impact_mps": 0.6}, "completed", None),
     ({"reached": False, "flown_s": 4.0}, "timed_out", "after 4.00 s of its 10.00 s"),
     ({"errors": np.array([1.0, np.nan])}, "timed_out", "waypoint 1 (0.0, 0.0, -1.0) not reached: "
                                                        "steady-state error 1.000 m"),

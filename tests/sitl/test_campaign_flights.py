@@ -17,7 +17,8 @@ from tools.cli import main
 MODELS = DEFAULT_POLICY.parent
 SLICE = ("--flights", "5", "--seed", "40", "--duration", "2", "--segment-s", "1", "--jobs", "2")
 """Five plans of 2 s with a waypoint change at 1 s (mid-transit dropouts can happen)."""
-END_REASONS = {"completed", "terminated", "tumbled", "outside_limits", "timed_out", "arm_refused"}
+END_REASONS = {"completed", "terminated", "hit_floor", "tumbled", "outside_limits", "timed_out",
+               "arm_refused"}
 SAME = ("survived", "end_reason", "completed", "max_tilt_deg", "max_impact_mps", "max_error_m",
         "hold_error_m", "rejected_poses", "kinds", "faults")
 """What a flight flown again from its seed must repeat."""
