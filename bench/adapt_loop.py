@@ -158,7 +158,8 @@ def main() -> int:
         sq = " ".join("-" if e is None else f"{100 * e:.1f}" for e in r["steady_state_error_m"]["square_z"])
         worst = [e for errs in r["steady_state_error_m"].values() for e in errs]
         shown = "-" if None in worst else f"{100 * max(worst):.1f}"
-        print(f"{who:>4} {sq:>36} {shown:>18} {r['survival']:>9.1%} {r['max_motor_std_rad_s']:>10.1f}")
+        std = "-" if r["max_motor_std_rad_s"] is None else f"{r['max_motor_std_rad_s']:.1f}"
+        print(f"{who:>4} {sq:>36} {shown:>18} {r['survival']:>9.1%} {std:>10}")
     print(f"target met (square_z ≤ 2 cm, survival ≥ 99 %): {record['target_met']}; "
           f"adapt {adapt_s:.0f} s, all {record['wall_s']:.0f} s")
     return 0
