@@ -15,7 +15,7 @@ from schema import ConfigError
 from tools.cli import build_parser, main
 from tools.train_cmd import options_of
 from training.configs import bundled_recipes, read_recipe
-from training.run import RunOptions, options_from_plain
+from training.run import RunOptions, options_from_plain, time_scale
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "policy" / "models"
@@ -54,6 +54,16 @@ def test_the_integral_input_recipe_is_the_command_of_results_md():
     command = next(line for line in text.splitlines()
                    if line.startswith("quad train position") and "relative+int_err" in line)
     assert RunOptions(**read_recipe(bundled_recipes()["position_integral"])) == from_command(command)
+
+
+def test_the_250_hz_position_recipe_is_the_bundled_one_at_4_ms_for_as_many_seconds():
+    fast = RunOptions(**read_recipe(bundled_recipes()["position_250hz"]))
+    slow = RunOptions(**read_recipe(bundled_recipes()["position"]))
+    assert fast.control_period_s == 0.004 and slow.control_period_s is None       # SPEC's 20 ms
+    scale = time_scale(fast)
+    assert scale == pytest.approx(5.0)
+    assert fast == replace(slow, control_period_s=0.004, steps=round(slow.steps * scale),
+                           checkpoint_every=round(slow.checkpoint_every * scale))
 
 
 def test_options_given_on_the_command_line_win_over_the_recipe_even_at_their_defaults():
