@@ -182,13 +182,13 @@ def test_the_tick_timer_counts_thread_cpu_time_apart_from_wall_time_and_marks_pr
     cpu, _ = timer.last_cpu()
     assert wall > 15 * MS and cpu < 5 * MS
     timer.begin()
-    end = time.perf_counter() + 0.02
-    while time.perf_counter() < end:
+    start = time.thread_time()
+    while time.thread_time() - start < 0.01:            # spin until this thread has run 10 ms
         pass
     timer.mark(0)
     wall = timer.end()
     cpu, _ = timer.last_cpu()
-    assert wall > 15 * MS and cpu > 0.3 * wall          # spinning runs (unless the machine is starved)
+    assert 9 * MS < cpu <= wall + 0.5 * MS              # however loaded the machine, and wall ≥ CPU
     stats = timer.percentiles((50.0,))
     assert set(stats) >= {"work", "total", "jitter", "cpu", "preempted_fraction"}
     assert 0.0 <= stats["preempted_fraction"][0] <= 1.0
