@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from discrepancy.candidates import Candidate
-from discrepancy.shooting import Problem, ShootingConfig, Windows, fit_nuisances
+from discrepancy.shooting import NUISANCES, Problem, ShootingConfig, Windows, fit_nuisances
 from sim.vehicle import Vehicle
 
 
@@ -80,19 +80,30 @@ def held_out(vehicle: Vehicle, candidate: Candidate | None, theta_groups: np.nda
     and drive the nuisance fit: a few plain flights instead of Jacobian flights.
     """
     pset = windows.group if candidate is not None else np.zeros(windows.count, dtype=int)
-    problem = Problem(vehicle, candidate, windows, pset, config)
     if reference is None:
+        problem = Problem(vehicle, candidate, windows, pset, config)
         nuis, r, jac = fit_nuisances(problem, theta_groups, iterations=config.heldout_iterations)
     else:
-        nuis, r, jac = fit_nuisances(problem, theta_groups, reference.nuisances,
-                                     iterations=config.heldout_iterations, jacobian=reference.jacobian)
         # Where the reference or this model is far from the noise level, the reference's
         # Jacobian is a poor guide (a large model error bends the trajectories): those
         # windows are fitted from scratch with their own, exactly as the reference was.
         # Not the better of the two: that would give the candidate two tries to the
         # reference's one, and far from the data the start-state fit has many minima.
-        sse, noise_level = (r ** 2).sum(axis=1), 6.0 * windows.mask.sum(axis=1)
-        far = np.flatnonzero((sse > 4.0 * noise_level) | (reference.sse > 4.0 * noise_level))
+        # Each window's fit is its own, so the windows where the reference is far skip
+        # the reference-driven pass, whose result would be replaced.
+        noise_level = 6.0 * windows.mask.sum(axis=1)
+        near = np.flatnonzero(reference.sse <= 4.0 * noise_level)
+        nuis = np.zeros((windows.count, NUISANCES))
+        r = np.zeros((windows.count, 6 * windows.steps))
+        jac = np.zeros((windows.count, 6 * windows.steps, NUISANCES))
+        if len(near):
+            sub = Problem(vehicle, candidate, windows.take(near), pset[near], config)
+            nuis[near], r[near], jac[near] = fit_nuisances(
+                sub, theta_groups, reference.nuisances[near], iterations=config.heldout_iterations,
+                jacobian=reference.jacobian[near])
+        own_far = np.zeros(windows.count, dtype=bool)
+        own_far[near] = (r[near] ** 2).sum(axis=1) > 4.0 * noise_level[near]
+        far = np.flatnonzero(own_far | (reference.sse > 4.0 * noise_level))
         if len(far):
             sub = Problem(vehicle, candidate, windows.take(far), pset[far], config)
             nuis[far], r[far], jac[far] = fit_nuisances(sub, theta_groups,

@@ -71,6 +71,14 @@ class Windows:
     def steps(self) -> int:
         return self.commands.shape[1]
 
+    def head(self, steps: int) -> Windows:
+        """The first `steps` ticks of every window (the same starts and histories)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in ("commands", "measured_pos", "measured_quat", "mask", "vbat"):
+            if values[name] is not None:
+                values[name] = values[name][:, :steps]
+        return Windows(**values)
+
     def take(self, idx: np.ndarray) -> Windows:
         """The windows at `idx` (repeats allowed), as a new Windows."""
         values = {}
@@ -248,12 +256,19 @@ class ShootingConfig:
     """Robust (soft-ℓ1) loss scale in noise units, for fitting parameters."""
     max_iterations: int = 10
     nuisance_iterations: int = 4
-    heldout_iterations: int = 40
-    """Cap of the start-state fits that score held-out windows: they run to convergence, because
-    a model far from the data (a real vehicle) needs tens of iterations, and an unconverged
-    nominal fit would make every candidate look better for the extra iterations alone."""
+    heldout_iterations: int = 20
+    """Cap of the start-state fits that score held-out windows over the whole window (after the
+    warm-up horizons when from scratch): they run to convergence, or close to it for a model far
+    from the data (a real vehicle), because an unconverged nominal fit would make every candidate
+    look better for the extra iterations alone."""
     cost_tolerance: float = 1e-4
     """Stop when an iteration lowers the cost by less than this fraction."""
+    warmup_horizons: tuple[float, ...] = (0.25, 0.5)
+    """A start-state fit from scratch is first fitted on these leading fractions of each window in
+    turn, each start the next one's: over a short horizon even a model far from the data flies
+    close to it, so the fit is nearly linear there, and the full window starts near its minimum."""
+    warmup_iterations: int = 10
+    """Iteration cap of each warm-up horizon."""
 
 
 def nuisance_scale(config: ShootingConfig) -> np.ndarray:
@@ -334,6 +349,21 @@ def fit_nuisances(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None =
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each window's nuisances by its own Levenberg–Marquardt (parameters held).
 
+    From scratch (no `nuis`, no `jacobian`) the fit first runs over the leading parts of
+    the windows (`ShootingConfig.warmup_horizons`), then over the whole windows for at
+    most `iterations`. Returns the nuisances [W, 12], each window's residuals [W, R] and
+    the Jacobian [W, R, 12].
+    """
+    if nuis is None and jacobian is None:
+        nuis = _warm_start(problem, theta)
+    return _levenberg_marquardt(problem, theta, nuis, iterations or problem.config.nuisance_iterations,
+                                jacobian)
+
+
+def _levenberg_marquardt(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None, iterations: int,
+                         jacobian: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`fit_nuisances` over the windows as they are, from `nuis` (zeros where None).
+
     Every iteration is one batched flight of the windows still converging: the Jacobian
     is taken at the trial point, and a window whose trial is worse keeps its previous
     point and Jacobian, more damped. A window has converged when an accepted step gains
@@ -341,8 +371,7 @@ def fit_nuisances(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None =
     a rejected step alone is not convergence (a model far from the data is often rejected
     once before it moves on). Given a `jacobian` (another model's, at nearby nuisances:
     the start-state sensitivity hardly depends on a small effect), it is kept throughout
-    and each iteration flies only the windows themselves. Returns the nuisances [W, 12],
-    each window's residuals [W, R] and the Jacobian [W, R, 12].
+    and each iteration flies only the windows themselves.
     """
     cfg = problem.config
     n_win = problem.windows.count
@@ -356,7 +385,7 @@ def fit_nuisances(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None =
     cost = 0.5 * np.sum(r * r, axis=1)
     eye = np.eye(NUISANCES)
     active = np.ones(n_win, dtype=bool)
-    for _ in range(iterations or cfg.nuisance_iterations):
+    for _ in range(iterations):
         idx = np.flatnonzero(active)
         if not len(idx):
             break
@@ -382,6 +411,19 @@ def fit_nuisances(problem: Problem, theta: np.ndarray, nuis: np.ndarray | None =
         active[idx[better & small]] = False
         active[idx[~better & (damping[idx] > 1e6)]] = False
     return nuis, r, jac_b
+
+
+def _warm_start(problem: Problem, theta: np.ndarray) -> np.ndarray | None:
+    """Nuisances fitted over the growing leading horizons of `warmup_horizons` (None without any)."""
+    cfg, steps = problem.config, problem.windows.steps
+    nuis = None
+    for fraction in cfg.warmup_horizons:
+        head = max(2, round(fraction * steps))
+        if head >= steps:
+            break
+        short = dataclasses.replace(problem, windows=problem.windows.head(head))
+        nuis = _levenberg_marquardt(short, theta, nuis, cfg.warmup_iterations, None)[0]
+    return nuis
 
 
 @dataclass
