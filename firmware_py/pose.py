@@ -45,12 +45,15 @@ predicts over it; `stale` and `future` then bound the delay itself.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from estimation.estimator import PoseSample
-from firmware_py.config import MocapConfig
 from wire.messages import POSE
+
+if TYPE_CHECKING:                 # firmware_py.config imports the Zenoh link, which checks poses here
+    from firmware_py.config import MocapConfig
 
 MAX_ABS_POSITION_M = 1000.0
 """No arena is larger: a coordinate beyond this is garbage, whatever the rate."""
@@ -84,23 +87,43 @@ def decode_pose(payload, t_receive_s: float = 0.0, quaternion_tolerance: float =
     return PoseSample(t_ns, frame, np.array((x, y, z)), np.array((qw, qx, qy, qz)), t_receive_s, t_receive_s)
 
 
+def content_reason(payload, quaternion_tolerance: float = 1e-3) -> str | None:
+    """The first of `decode_pose`'s checks that `payload` fails (TYPE, SIZE, NOT_FINITE, RANGE,
+    QUATERNION), or None: nothing built, nothing raised. The link runs it on every message
+    before one may take the pose slot, so a flood of garbage neither displaces a real pose
+    nor costs more than an unpack and a few comparisons (about 1 µs)."""
+    if not isinstance(payload, _BYTES):
+        return TYPE
+    if len(payload) != POSE.size:
+        return SIZE
+    _, _, x, y, z, qw, qx, qy, qz = POSE.unpack(payload)
+    # finite·0 is 0 and inf·0 or nan·0 is nan: one test for all seven, and it cannot overflow
+    if not math.isfinite(x * 0.0 + y * 0.0 + z * 0.0 + qw * 0.0 + qx * 0.0 + qy * 0.0 + qz * 0.0):
+        return NOT_FINITE
+    if abs(x) > MAX_ABS_POSITION_M or abs(y) > MAX_ABS_POSITION_M or abs(z) > MAX_ABS_POSITION_M:
+        return RANGE
+    if abs(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz) - 1.0) > quaternion_tolerance:
+        return QUATERNION
+    return None
+
+
+_BYTES = (bytes, bytearray, memoryview)
+
+
 def _decoded(payload, quaternion_tolerance: float) -> tuple:
     """`decode_pose`'s checks on plain numbers: (t_ns, frame, x, y, z, qw, qx, qy, qz), the
     quaternion normalised; raises PoseRejected."""
-    if not isinstance(payload, bytes | bytearray | memoryview):
+    reason = content_reason(payload, quaternion_tolerance)
+    if reason is TYPE:
         raise PoseRejected(TYPE, f"payload is {type(payload).__name__}, not bytes")
-    if len(payload) != POSE.size:
+    if reason is SIZE:
         raise PoseRejected(SIZE, f"{len(payload)} bytes, not {POSE.size}")
     t_ns, frame, x, y, z, qw, qx, qy, qz = POSE.unpack(payload)
-    if not math.isfinite(x + y + z + qw + qx + qy + qz):     # one test for all; a sum of finite
-        values = (x, y, z, qw, qx, qy, qz)                  # values may still overflow
-        if not all(math.isfinite(v) for v in values):
-            raise PoseRejected(NOT_FINITE, f"{values}")
-    if max(abs(x), abs(y), abs(z)) > MAX_ABS_POSITION_M:
-        raise PoseRejected(RANGE, f"position ({x}, {y}, {z}) m")
     norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    if abs(norm - 1.0) > quaternion_tolerance:
-        raise PoseRejected(QUATERNION, f"|q| = {norm}")
+    if reason is not None:
+        details = {NOT_FINITE: f"{(x, y, z, qw, qx, qy, qz)}", RANGE: f"position ({x}, {y}, {z}) m",
+                   QUATERNION: f"|q| = {norm}"}
+        raise PoseRejected(reason, details[reason])
     return t_ns, frame, x, y, z, qw / norm, qx / norm, qy / norm, qz / norm
 
 
@@ -123,7 +146,10 @@ class PoseValidator:
     def __init__(self, config: MocapConfig | None = None, max_age_s: float = MAX_AGE_S):
         if not max_age_s > 0:
             raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
-        self.config = config or MocapConfig()
+        if config is None:
+            from firmware_py.config import MocapConfig
+            config = MocapConfig()
+        self.config = config
         self.max_age_s = max_age_s
         self.rejected: dict[str, int] = dict.fromkeys(REASONS, 0)
         """Rejections by reason."""

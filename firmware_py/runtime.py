@@ -230,7 +230,8 @@ class Runtime:
             "rejected_messages": loop.validator.rejected_total + self.link.counters.rejected
             + loop.setpoints_rejected
             + (0 if self.mavlink is None else self.mavlink.counters.signature_rejected),
-            "rejected_poses": dict(loop.validator.rejected),
+            "rejected_poses": {reason: count + self.link.counters.poses_rejected_by_reason.get(reason, 0)
+                               for reason, count in loop.validator.rejected.items()},
             "ready": ready, "ready_reason": reason,
             "position": row[1:4].tolist(), "target": loop.target.tolist(),
             "motors_rad_s": row[8:12].tolist(), "controller": loop.controller.name,
@@ -405,7 +406,8 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
     session = open_session(config.zenoh)
     resources: list = [session]
     try:
-        link = ZenohLink(session, config.body, config.zenoh.key_prefix)
+        link = ZenohLink(session, config.body, config.zenoh.key_prefix,
+                         quaternion_tolerance=config.mocap.quaternion_tolerance)
         resources.insert(0, link)
         subscribers = []
         if config.lockstep:

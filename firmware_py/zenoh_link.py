@@ -5,8 +5,11 @@ slot and count, so the control loop never waits on the network:
 
 - `mocap/<body>/pose`: latest-value semantics (a channel of one). The callback stores the newest
   raw 68-byte payload with its receive time (`time.monotonic()`), counting a pose that is
-  replaced before the loop took it. Decoding and checking the contents (NaN, quaternion norm,
-  jumps, frame order) is `firmware_py.pose`'s job; payloads of the wrong size never reach it.
+  replaced before the loop took it. Only a payload that passes `firmware_py.pose.content_reason`
+  (a pose's size, finite, in range, a unit quaternion) may take the slot; the rest are
+  counted by reason and dropped, so a flood of garbage never displaces the real pose (nor, in
+  lockstep, stands in for the frame the loop waits for). Judging the stream (duplicates,
+  clocks, jumps, frame order) is `firmware_py.pose.PoseValidator`'s job.
 - `quad/<body>/command`: UTF-8 `arm`, `disarm` or `terminate` (surrounding whitespace ignored),
   queued in order as `wire.messages.Command`s, anything else rejected and counted.
 - `quad/<body>/setpoint`: `'<Q3d'` (timestamp [ns], x y z [m, NED]), the newest kept.
@@ -31,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_py.pose import NOT_FINITE, QUATERNION, RANGE, SIZE, content_reason
 from wire.messages import (
     MAX_COMMAND_BYTES,
     POSE,
@@ -41,6 +45,8 @@ from wire.messages import (
     spec_key,
 )
 
+CONTENT_REASONS = (SIZE, NOT_FINITE, RANGE, QUATERNION)
+"""Why the pose callback refuses a payload (`firmware_py.pose`'s reasons)."""
 STATUS_KEYS = ("mode", "t", "pose_age_s", "tick_p99_ms", "rejected_messages")
 
 
@@ -276,6 +282,9 @@ class LinkCounters:
     poses_overwritten: int = 0
     """Valid-size poses replaced by a newer one before the loop took them."""
     poses_rejected: int = 0
+    """Payloads that could be no pose (`poses_rejected_by_reason` says why): never in the slot."""
+    poses_rejected_by_reason: dict[str, int] = dataclasses.field(
+        default_factory=lambda: dict.fromkeys(CONTENT_REASONS, 0))
     commands_received: int = 0
     commands_rejected: int = 0
     commands_dropped: int = 0
@@ -295,13 +304,14 @@ class ZenohLink:
     """Subscribes the SPEC §9 inputs of one body and publishes its status, on a caller's session."""
 
     def __init__(self, session, body: str, key_prefix: str = "", command_limit: int = 32,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, quaternion_tolerance: float = 1e-3):
         import zenoh
 
         self.keys = {leaf: spec_key(kind, body, leaf, key_prefix) for kind, leaf in
                      (("mocap", "pose"), ("quad", "command"), ("quad", "setpoint"), ("quad", "status"))}
         self.counters = LinkCounters()
         self._clock = clock
+        self._quaternion_tolerance = quaternion_tolerance
         self._pose_lock = threading.Lock()
         self._pose: tuple[bytes, float] | None = None
         self._setpoint: Setpoint | None = None
@@ -327,10 +337,17 @@ class ZenohLink:
 
     def _on_pose(self, sample) -> None:
         t_receive = self._clock()
+        counters = self.counters
         if len(sample.payload) != POSE.size:     # checked before copying: huge payloads cost nothing
-            self.counters.poses_rejected += 1
+            counters.poses_rejected += 1
+            counters.poses_rejected_by_reason[SIZE] += 1
             return
         payload = sample.payload.to_bytes()
+        reason = content_reason(payload, self._quaternion_tolerance)
+        if reason is not None:
+            counters.poses_rejected += 1
+            counters.poses_rejected_by_reason[reason] += 1
+            return
         with self._pose_lock:
             if self._pose is not None:
                 self.counters.poses_overwritten += 1

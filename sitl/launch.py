@@ -14,9 +14,11 @@ the drone's under Zenoh's access control, and its MAVLink is signed towards a si
 station (sitl.signed_ground); report.json's `security` says what each side counted.
 
 `fly(options)` takes the options of `quad sitl` (an argparse namespace or any object with
-those attributes; `tools.sitl_cmd` defines them), and two that only programs give: `faults`
-(`sitl.simulator.Fault`s on top of the scenario's) and `endpoint` (the simulator's
-tcp/127.0.0.1:PORT; default a free port), as `sitl.campaign` does.
+those attributes; `tools.sitl_cmd` defines them), and three that only programs give: `faults`
+(`sitl.simulator.Fault`s on top of the scenario's), `endpoint` (the simulator's
+tcp/127.0.0.1:PORT; default a free port), as `sitl.campaign` does, and `listen` (endpoints
+the runtime listens on, as a drone on the arena's network does; default none), where
+`sitl.flood` reaches it.
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ def _runtime_yaml(args, out: Path, endpoint: str, secure: Secure | None = None) 
         raise ValueError(f"{source}: a runtime configuration is a mapping")
     body = base.get("body", "drone1")
     zenoh = dict(base.get("zenoh") or {})
-    zenoh.update(mode="peer", connect=[endpoint], listen=[])
+    zenoh.update(mode="peer", connect=[endpoint], listen=list(getattr(args, "listen", ())))
     mavlink = None
     if secure is not None:        # the drone's certificate, the simulator's two peers, signed MAVLink
         zenoh.update(connect=[secure.mocap_endpoint, secure.ground_endpoint],

@@ -58,3 +58,27 @@ def test_a_512_mib_put_leaves_the_runtime_flying_and_its_memory_put(tmp_path, ar
     finally:
         runtime.terminate()
         runtime.communicate(timeout=20)
+
+
+def test_a_pose_flood_from_an_unauthenticated_peer_leaves_the_sitl_flight_flying(tmp_path):
+    """Real-time SITL hover (PID); another process floods the pose key with random frames at
+    20 000/s for 2 s (bench/pose_flood.py runs 60 000/s): every frame reaches the runtime and
+    is refused by the link, none displaces the simulator's poses, the flight flies on."""
+    import argparse
+
+    from sitl.flood import flooded_flight
+    from tools.sitl_cmd import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--scenario", "hover", "--policy", "pid", "--duration", "5",
+                              "--out", str(tmp_path / "flight"), "--no-plots"])
+    figures = flooded_flight(args, rate_hz=20_000, seconds=2.0, settle_s=0.5)
+    assert figures["end_reason"] != "arm_refused", figures           # it flew at all
+    assert figures["rate_reached_hz"] > 5_000, figures                  # the machine keeps up
+    assert figures["modes_during"] == ["FLYING"] and figures["statuses_after"] > 0, figures
+    assert figures["mode_after"] == "FLYING" and not figures["terminated"], figures
+    assert figures["link_poses_rejected"] == figures["sent"], figures    # all arrived, all refused
+    assert figures["validator_rejected"] == 0, figures                  # no garbage got past the link
+    assert figures["pose_new_in_window"] > figures["ticks_in_window"] / 2, figures
+    assert figures["estimate_error_flood_max_m"] < 0.05, figures

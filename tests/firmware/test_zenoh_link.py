@@ -4,6 +4,7 @@ scouting (firmware_py.zenoh_link)."""
 from __future__ import annotations
 
 import json
+import math
 import queue
 import struct
 import time
@@ -122,6 +123,19 @@ def test_malformed_and_hostile_poses_are_counted_and_never_taken(sessions, link)
     routed(ground, link, key, pose(7), "poses_received")       # and the link still works
     assert POSE.unpack(link.take_pose()[0])[1] == 7
     assert link.counters.rejected == 4 and link.counters.callback_errors == 0
+
+
+def test_pose_sized_garbage_after_a_real_pose_never_displaces_it(sessions, link):
+    _, ground = sessions
+    key = link.keys["pose"]
+    routed(ground, link, key, pose(0), "poses_received")
+    assert link.take_pose() is not None
+    nan, far, squashed = (POSE.pack(9, 9, math.nan, 0, 0, 1, 0, 0, 0), POSE.pack(9, 9, 2e3, 0, 0, 1, 0, 0, 0),
+                          POSE.pack(9, 9, 0, 0, 0, 0.9, 0, 0, 0))
+    deliver(ground, key, (pose(3), nan, far, squashed, b"\x00" * 67) * 5)
+    wait_for(lambda: link.counters.poses_rejected == 20, "20 rejected poses")
+    assert POSE.unpack(link.take_pose()[0])[1] == 3              # the real pose, not the garbage after it
+    assert link.counters.poses_rejected_by_reason == {"size": 5, "not_finite": 5, "range": 5, "quaternion": 5}
 
 
 def test_commands_arrive_in_order_and_anything_else_is_rejected(sessions, link):
