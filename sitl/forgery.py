@@ -4,9 +4,11 @@ Each forger is a pure function of a random generator and what the real frame wou
 carried (its source time, frame number and the vehicle's pose) and returns the bytes that go
 out on `mocap/<body>/pose` in its place. A forged message that has a pose's size carries the
 real frame's number: in lockstep the runtime waits for the frame number announced with each
-tick (`sitl.simulator`), so the message in the slot is the one announced, whatever the thread
-timing. What the runtime must do with them: reject and count them (`firmware_py.pose`'s
-checks, the estimator's innovation gates) and fly on as through a lost frame.
+tick (`sitl.simulator`), so a spoof in the slot is the one announced, whatever the thread
+timing; a message the runtime's link refuses outright (`firmware_py.pose.content_reason`:
+garbage of any size) never takes the slot and is announced as no frame. What the runtime
+must do with them: reject and count them (the link's content checks, the validator's, the
+estimator's innovation gates) and fly on as through a lost frame.
 
 - garbage: random bytes of any length but a pose's, or a pose's length whose seven numbers
   are random bits (NaN, infinite, beyond the arena, a quaternion far from unit length);

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_py.pose import content_reason
 from firmware_py.scheduler import FixedRateScheduler
 from firmware_py.zenoh_link import keys_tls, open_session
 from sim.dynamics import Model, step
@@ -313,9 +314,9 @@ class MocapQueue:
         seen = world.capture()
         frame, self.frame = self.frame, self.frame + 1
         forged = world.forged(stamp_ns, frame, seen)
-        if forged is not None:          # a message of another size never takes the runtime's slot
+        if forged is not None:          # what the link refuses (no pose at all) never takes its slot
             self.pending.append((world.t + world.delivery_delay(), forged,
-                                 frame if len(forged) == POSE.size else -1))
+                                 frame if content_reason(forged) is None else -1))
             return False
         if seen is None:
             return False

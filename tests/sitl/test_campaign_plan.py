@@ -152,18 +152,20 @@ def test_a_loss_fault_loses_its_share_of_frames_only_while_it_lasts():
     assert 0.15 < inside.mean() < 0.45
 
 
-def test_forged_frames_replace_real_ones_and_only_pose_sized_ones_are_announced():
-    world = _world(Fault("garbage", 0.0, 10.0, value=1.0))
-    queue = MocapQueue()
-    for k in range(100):
-        world.t = k * 0.02
-        assert queue.measure(world, int(world.t * 1e9)) is False     # the real pose never went out
-    frames = [(len(payload), frame) for _, payload, frame in queue.pending]
-    assert len(frames) == 100
-    assert all(frame == -1 for size, frame in frames if size != POSE.size)
-    assert sorted(frame for size, frame in frames if size == POSE.size) == \
-        [frame for size, frame in frames if size == POSE.size]        # rising: the lockstep wait is exact
-    assert {size == POSE.size for size, _ in frames} == {True, False}
+def test_forged_frames_replace_real_ones_and_only_spoofs_are_announced():
+    for kind in ("garbage", "spoof"):
+        world = _world(Fault(kind, 0.0, 10.0, value=1.0))
+        queue = MocapQueue()
+        for k in range(100):
+            world.t = k * 0.02
+            assert queue.measure(world, int(world.t * 1e9)) is False     # the real pose never went out
+        frames = [(len(payload), frame) for _, payload, frame in queue.pending]
+        assert len(frames) == 100
+        if kind == "garbage":            # the runtime's link refuses it: no frame to wait for
+            assert all(frame == -1 for _, frame in frames)
+            assert {size == POSE.size for size, _ in frames} == {True, False}
+        else:                            # a well-formed pose takes the slot: its frame is announced
+            assert [frame for _, frame in frames] == list(range(100))     # rising: the lockstep wait is exact
 
 
 def test_a_gust_pushes_towards_its_heading():
