@@ -97,6 +97,13 @@ def tick_cpu(flight) -> dict:
             "preempted_fraction": _finite(np.mean(flight["preempted"] > 0.5))}
 
 
+def _rejected_poses(summary: dict) -> int | None:
+    """Poses refused by the runtime: by its link (no pose at all) and by its validator."""
+    validator = summary.get("pose", {}).get("rejected_total")
+    link = summary.get("link", {}).get("poses_rejected")
+    return None if validator is None and link is None else (validator or 0) + (link or 0)
+
+
 def build_report(out: Path, scenario, period_s: float) -> dict:
     """SPEC §14's report from the truth and the runtime's log."""
     truth = read_log(out / "truth.csv")
@@ -169,7 +176,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
         "events": events,
         "arm_refusal": summary.get("arm_refusal"),
         "target_trim_m": summary.get("target_trim_m"),
-        "rejected_poses": summary.get("pose", {}).get("rejected_total"),
+        "rejected_poses": _rejected_poses(summary),
         "dropped_frames": summary.get("pose", {}).get("dropped_frames"),
         "frames": side.get("frames"), "poses_sent": side.get("poses_sent"),
         "answer_timeouts": side.get("answer_timeouts"),
