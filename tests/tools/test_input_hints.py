@@ -10,8 +10,10 @@ import pytest
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-NANOBENCH = ROOT.parent / "shared" / "data" / "nanobench" / "B7_oval_medium_rep3.csv"
 CRAZYFLIE = str(ROOT / "sim" / "vehicles" / "crazyflie21.yaml")
+NANOBENCH_HEADER = ("t,px,py,pz,qx,qy,qz,qw,motor_motor_m1,motor_motor_m2,motor_motor_m3,motor_motor_m4,"
+                    "imu_gyro_x,imu_gyro_y,imu_gyro_z")
+"""A NanoBench recording's columns (Crazyflie + Vicon, ../shared/data/nanobench), as it writes them."""
 
 
 @pytest.fixture
@@ -21,9 +23,15 @@ def ulog(tmp_path) -> Path:
     return path
 
 
+def write_nanobench(path: Path) -> Path:
+    rows = [",".join(f"{0.01 * k + 0.001 * i:.4f}" for i in range(15)) for k in range(20)]
+    path.write_text("\n".join([NANOBENCH_HEADER, *rows]) + "\n")
+    return path
+
+
 @pytest.fixture
 def raw_nanobench(tmp_path) -> Path:
-    return Path(shutil.copy(NANOBENCH, tmp_path / "raw.csv"))
+    return write_nanobench(tmp_path / "raw.csv")
 
 
 @pytest.mark.parametrize("command", ["replay", "discrepancy"])
@@ -55,9 +63,12 @@ def test_a_plain_csv_that_is_no_log_gets_no_import_hint(tmp_path, capsys):
     ("notes.txt", "no file quadrl writes"),
 ])
 def test_export_policy_of_a_file_that_is_no_checkpoint_says_what_it_is(name, looks, tmp_path, capsys):
-    source = {"flight.csv": NANOBENCH, "position.onnx": ROOT / "policy" / "models" / "position.onnx",
-              "notes.txt": ROOT / "README.md"}[name]
-    path = Path(shutil.copy(source, tmp_path / name))
+    if name == "flight.csv":
+        path = write_nanobench(tmp_path / name)
+    else:
+        source = {"position.onnx": ROOT / "policy" / "models" / "position.onnx",
+                  "notes.txt": ROOT / "README.md"}
+        path = Path(shutil.copy(source[name], tmp_path / name))
     code = main(["export-policy", str(path), "--out", str(tmp_path / "actor.onnx")])
     err = capsys.readouterr().err
     assert code == 2 and f"{path}: not a training checkpoint" in err and looks in err
