@@ -10,6 +10,7 @@ in both directions (the runtime's own counts are in its flight summary).
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -52,7 +53,9 @@ class SignedGround:
         self._thread.start()
 
     def _run(self) -> None:
-        next_heartbeat = time.monotonic()
+        # a udpin connection learns where the runtime is from its first message: a heartbeat
+        # sent before that goes nowhere, so the beat starts when the runtime is first heard
+        next_heartbeat = math.inf
         while not self._stop.is_set():
             if time.monotonic() >= next_heartbeat:
                 self._conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -62,6 +65,8 @@ class SignedGround:
             message = self._conn.recv_match(blocking=True, timeout=0.05)
             if message is None:
                 continue
+            if next_heartbeat == math.inf:
+                next_heartbeat = time.monotonic()
             kind = message.get_type()
             if kind == "BAD_DATA":
                 self.counters.rejected += getattr(message, "reason", "") == "Invalid signature"
