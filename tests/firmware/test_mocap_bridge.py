@@ -4,6 +4,7 @@ subscriber that decodes SPEC §9 poses in NED (firmware_py.vicon.ViconBridge, to
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import queue
 import socket
@@ -62,6 +63,27 @@ class Sender:
                 continue
 
 
+@contextlib.contextmanager
+def serving(endpoint, **bridge_options):
+    """A ViconBridge on its own Zenoh session to `endpoint`, serving a loopback UDP socket in a
+    thread: yields (bridge, the socket's port); everything closed after."""
+    bridge_session = open_session({"mode": "peer", "connect": [endpoint]})
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    bridge = ViconBridge(bridge_session, {"cf1": "drone1"}, **bridge_options)
+    stop = threading.Event()
+    worker = threading.Thread(target=bridge.serve, args=(udp, stop), daemon=True)
+    worker.start()
+    try:
+        yield bridge, udp.getsockname()[1]
+    finally:
+        stop.set()
+        worker.join(timeout=5)
+        bridge.close()
+        bridge_session.close()
+        udp.close()
+
+
 def drain(received):
     time.sleep(0.1)
     while not received.empty():
@@ -71,16 +93,9 @@ def drain(received):
 def test_the_bridge_publishes_the_named_object_in_ned_and_counts_the_rest(ground):
     endpoint, session = ground
     subscriber, received = subscribe(session, "lab/mocap/drone1/pose")
-    bridge_session = open_session({"mode": "peer", "connect": [endpoint]})
-    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    udp.bind(("127.0.0.1", 0))
-    bridge = ViconBridge(bridge_session, {"cf1": "drone1"}, FrameConversion(), key_prefix="lab",
-                         clock_ns=lambda: 5_000_000_000)
-    stop = threading.Event()
-    worker = threading.Thread(target=bridge.serve, args=(udp, stop), daemon=True)
-    worker.start()
-    sender = Sender(udp.getsockname()[1])
-    try:
+    with serving(endpoint, conversion=FrameConversion(), key_prefix="lab",
+                 clock_ns=lambda: 5_000_000_000) as (bridge, port):
+        sender = Sender(port)
         level = [("cf1", (1000.0, 2000.0, 500.0), (0.0, 0.0, 0.0))]
         pose = sender.until_received(received, level)
         assert pose.position.tolist() == pytest.approx([1.0, -2.0, -0.5])
@@ -107,13 +122,7 @@ def test_the_bridge_publishes_the_named_object_in_ned_and_counts_the_rest(ground
         after = (bridge.counters.bad_packets, bridge.counters.occluded, bridge.counters.rejected)
         assert [a - b for a, b in zip(after, before)] == [4, 1, 1]
         assert bridge.counters.unknown_objects >= 1
-    finally:
-        stop.set()
-        worker.join(timeout=5)
-        bridge.close()
-        subscriber.undeclare()
-        bridge_session.close()
-        udp.close()
+    subscriber.undeclare()
 
 
 def test_quad_mocap_bridge_forwards_a_renamed_object_in_an_enu_arena_and_prints_counters(ground, capsys):
@@ -171,17 +180,10 @@ def test_bad_options_are_refused_naming_them(ground):
 def test_packets_from_another_sender_than_the_tracker_are_counted_and_dropped(ground):
     endpoint, session = ground
     subscriber, received = subscribe(session, "mocap/drone1/pose")
-    bridge_session = open_session({"mode": "peer", "connect": [endpoint]})
-    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    udp.bind(("127.0.0.1", 0))
-    bridge = ViconBridge(bridge_session, {"cf1": "drone1"}, tracker="127.0.0.1")
-    stop = threading.Event()
-    worker = threading.Thread(target=bridge.serve, args=(udp, stop), daemon=True)
-    worker.start()
-    tracker, spoofer = Sender(udp.getsockname()[1]), Sender(udp.getsockname()[1])
-    spoofer.sock.bind(("127.0.0.2", 0))                      # another host on the loopback network
     level = [("cf1", (1000.0, 0.0, 500.0), (0.0, 0.0, 0.0))]
-    try:
+    with serving(endpoint, tracker="127.0.0.1") as (bridge, port):
+        tracker, spoofer = Sender(port), Sender(port)
+        spoofer.sock.bind(("127.0.0.2", 0))                  # another host on the loopback network
         tracker.until_received(received, level)              # the route exists
         drain(received)
         packets = bridge.counters.packets
@@ -191,13 +193,7 @@ def test_packets_from_another_sender_than_the_tracker_are_counted_and_dropped(gr
         pose = decode_pose(received.get(timeout=5))
         assert pose.position.tolist() == pytest.approx([1.0, 0.0, -0.5]) and received.empty()
         assert bridge.counters.foreign_packets == 50 and bridge.counters.packets == packets + 1
-    finally:
-        stop.set()
-        worker.join(timeout=5)
-        bridge.close()
-        subscriber.undeclare()
-        bridge_session.close()
-        udp.close()
+    subscriber.undeclare()
 
 
 def test_with_keys_the_bridge_publishes_as_mocap_over_tls_to_the_runtimes_access_control(tmp_path):
