@@ -79,6 +79,9 @@ class Controller(Protocol):
 
     def reset(self) -> None: ...
 
+    def resume(self) -> None:
+        """A flight resumes after a failsafe landing that this controller did not fly."""
+
     def observe(self, estimate: StateEstimate, target: np.ndarray) -> None: ...
 
     def act(self) -> np.ndarray:
@@ -235,6 +238,8 @@ class FlightLoop:
         if not flying:
             self.omega[:] = 0.0
         if mode is not self.mode:
+            if self.mode is Mode.FAILSAFE and mode is Mode.FLYING:
+                self.controller.resume()
             self.mode, self._mode_index = mode, MODE_INDEX[mode]
 
     def _take_setpoint(self, position) -> None:

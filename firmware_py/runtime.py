@@ -86,6 +86,10 @@ class PolicyController:
         self.action[:] = 0.0
         self.step.reset()
 
+    def resume(self) -> None:
+        """Nothing to forget: the set-point trim holds the vehicle's own steady offset, which a
+        landing does not change."""
+
     def observe(self, estimate: StateEstimate, target: np.ndarray) -> None:
         self.observer.update(estimate, target, self.action, out=self.step.obs)
 
@@ -117,6 +121,11 @@ class PidController:
         self.action = np.zeros(4)
 
     def reset(self) -> None:
+        self.pid.reset()
+
+    def resume(self) -> None:
+        """The integrals start afresh: what they hold belongs to the flight the landing broke off
+        (mid-transit, say), and kept, it carries the returning vehicle past its set-point."""
         self.pid.reset()
 
     def observe(self, estimate: StateEstimate, target: np.ndarray) -> None:

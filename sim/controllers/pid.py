@@ -1,10 +1,11 @@
 """The cascaded PD position/attitude controller of thesis §3.5 and its allocation (eq. 3.19).
 
 Position PD (+ a small, clamped integral) → desired acceleration → desired thrust and
-attitude → attitude PD → desired torques → rotor thrusts by the inverse of the mixer
-→ motor commands by the actuator's inverse. Batched over a leading axis like the
-simulator; the gains are per unit inertia and per unit mass, so one set serves any
-vehicle, and they are derived for the control period (see `sim.controllers.gains`).
+attitude → attitude PD (+ an optional clamped integral against constant torques) → desired
+torques → rotor thrusts by the inverse of the mixer → motor commands by the actuator's
+inverse. Batched over a leading axis like the simulator; the gains are per unit inertia and
+per unit mass, so one set serves any vehicle, and they are derived for the control period
+(see `sim.controllers.gains`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,15 @@ class PIDConfig:
     """... or wherever the vehicle has settled (a force error holds it off the target)."""
     integral_limit_mps2: float = 2.0
     """Largest acceleration the integral may command."""
+    attitude_ki_ratio: float = 0.0
+    """Attitude integral gain per axis as ki = kp · ratio · ω_n [1/s³] (0: a pure PD, the thesis'
+    cascade). It cancels a constant body torque — a weak or unequal motor, an offset centre of
+    mass — that a PD only resists with a standing attitude error, which the position loop then
+    has to fight through its own slow integral."""
+    attitude_integral_zone_rad: float = 0.2
+    """Integrate an axis only while its error is below this, so manoeuvres do not wind it up."""
+    attitude_integral_limit_radps2: float = 20.0
+    """Largest angular acceleration the attitude integral may command."""
     max_tilt_rad: float = 0.5
     max_horizontal_acc_mps2: float = 4.0
     max_vertical_acc_mps2: float = 4.0
@@ -55,8 +65,11 @@ class PIDConfig:
         0.2° noise, 12 rad/s oscillates and falls, and the yaw derivative turns the noise of r
         into ±300 rad/s of motor chatter (yaw torque comes from thrust differences through
         cτ/ct ≈ 3 mm). At 6 and 1 rad/s square_z's steady-state errors stay within 5 mm offline
-        (sim dynamics, the runtime's estimator, σ 0.5 mm and 0.2°)."""
-        return cls(**{"period_s": period_s, "attitude_omega": 6.0, "yaw_omega": 1.0, **changes})
+        (sim dynamics, the runtime's estimator, σ 0.5 mm and 0.2°). The attitude integral is
+        on (ratio 0.25): a real vehicle's motors are never equal, and a weak one otherwise leaves
+        a standing tilt that holds the vehicle tens of centimetres off its target."""
+        return cls(**{"period_s": period_s, "attitude_omega": 6.0, "yaw_omega": 1.0,
+                      "attitude_ki_ratio": 0.25, **changes})
 
 
 @dataclass(frozen=True)
@@ -67,6 +80,7 @@ class Gains:
     pos_kd: float
     att_kp: np.ndarray
     att_kd: np.ndarray
+    att_ki: np.ndarray
 
     @classmethod
     def derive(cls, config: PIDConfig) -> Gains:
@@ -74,7 +88,11 @@ class Gains:
         pos_kp, pos_kd = discrete_pd_gains(t, config.position_omega, config.position_zeta)
         att_kp, att_kd = discrete_pd_gains(t, config.attitude_omega, config.attitude_zeta)
         yaw_kp, yaw_kd = discrete_pd_gains(t, config.yaw_omega, config.yaw_zeta)
-        return cls(pos_kp, pos_kd, np.array([att_kp, att_kp, yaw_kp]), np.array([att_kd, att_kd, yaw_kd]))
+        ratio = config.attitude_ki_ratio
+        att_ki = ratio * np.array([att_kp * config.attitude_omega, att_kp * config.attitude_omega,
+                                   yaw_kp * config.yaw_omega])
+        return cls(pos_kp, pos_kd, np.array([att_kp, att_kp, yaw_kp]), np.array([att_kd, att_kd, yaw_kd]),
+                   att_ki)
 
 
 def mixer_matrix(vehicle: Vehicle) -> np.ndarray:
@@ -116,9 +134,11 @@ class PIDController:
         self.allocation = np.linalg.inv(mixer_matrix(self.vehicle))
         self.inertia = np.array(self.vehicle.inertia_kgm2)
         self.integral: np.ndarray | None = None
+        self.attitude_integral: np.ndarray | None = None
 
     def reset(self) -> None:
         self.integral = None
+        self.attitude_integral = None
 
     def update(self, state: np.ndarray, target: np.ndarray, yaw_target: float = 0.0) -> np.ndarray:
         """Commands [N, 4] for states [N, ≥13] (sim.state layout) and targets [N, 3] NED."""
@@ -154,6 +174,23 @@ class PIDController:
         att_error[:, 2] = (att_error[:, 2] + np.pi) % (2 * np.pi) - np.pi
         rates = state[:, RATE]
         alpha = gains.att_kp * att_error - gains.att_kd * rates
+        if cfg.attitude_ki_ratio > 0.0:
+            alpha += self._attitude_integral(att_error, near)
         torque = self.inertia * alpha + np.cross(rates, self.inertia * rates)
         wrench = np.concatenate([thrust[:, None], torque], axis=1)
         return allocate(veh, self.allocation, wrench)
+
+    def _attitude_integral(self, att_error: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """The integral's angular acceleration [N, 3]. It integrates where the position integral
+        does (`near` [N, 1]: close to the target or settled), each axis inside its zone: in a
+        transit the attitude lags its changing set-point, and integrating that lag would
+        overshoot the attitude and delay the arrival."""
+        cfg, ki = self.config, self.gains.att_ki
+        if self.attitude_integral is None:
+            self.attitude_integral = np.zeros_like(att_error)
+        limit = cfg.attitude_integral_limit_radps2 / np.maximum(ki, 1e-12)
+        inside = near & (np.abs(att_error) < cfg.attitude_integral_zone_rad)
+        self.attitude_integral = np.where(
+            inside, np.clip(self.attitude_integral + att_error * cfg.period_s, -limit, limit),
+            self.attitude_integral)
+        return ki * self.attitude_integral

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from sim import rotations
-from sim.controllers.pid import PIDController, allocate, mixer_matrix
+from sim.controllers.pid import PIDConfig, PIDController, allocate, mixer_matrix
 from sim.dynamics import Model, step
 from sim.state import initial_state
-from sim.vehicle import bundled_vehicle, load_vehicle
+from sim.vehicle import bundled_vehicle, load_vehicle, parse_vehicle
 
 SEED = 20240612
 
@@ -140,3 +140,43 @@ def test_saturation_keeps_every_command_within_the_actuator_range(name, request)
     assert cmd.min() >= act.min and cmd.max() <= act.max
     # The batch really is extreme: both ends of the range are reached.
     assert (cmd == act.min).any() and (cmd == act.max).any()
+
+
+def hover_with_a_weak_motor(thesis, config: PIDConfig, seconds: float = 12.0) -> tuple[float, float]:
+    """(largest position error [m], error at the end [m]) of a hover on true states that starts
+    at the target with motor 1 at 80 %, unknown to the controller."""
+    weak = parse_vehicle(thesis.to_mapping() | {"effects": {"motor_gains": {"k": [0.8, 1.0, 1.0, 1.0]}}},
+                         "<weak motor>")
+    model = Model.from_vehicle(weak)
+    controller = PIDController(thesis, config)
+    target = np.array([[0.0, 0.0, -1.0]])
+    state, worst = level_state(), 0.0
+    for _ in range(int(seconds / config.period_s)):
+        state = step(model, state, controller.update(state, target), config.period_s)
+        worst = max(worst, float(np.linalg.norm(state[0, 0:3] - target[0])))
+    return worst, float(np.linalg.norm(state[0, 0:3] - target[0]))
+
+
+def test_the_attitude_integral_cancels_a_weak_motor_that_the_pd_leaves_standing(thesis):
+    pd_worst, pd_end = hover_with_a_weak_motor(thesis, PIDConfig.on_estimate(0.02, attitude_ki_ratio=0.0))
+    pid_worst, pid_end = hover_with_a_weak_motor(thesis, PIDConfig.on_estimate(0.02))
+    assert PIDConfig.on_estimate(0.02).attitude_ki_ratio > 0.0       # the runtime's tuning has it
+    # The PD resists the torque only with a standing tilt, which drives the vehicle away until
+    # the slow position integral catches up; the attitude integral cancels the torque itself.
+    assert pd_worst > 1.0 and pd_end > 0.3
+    assert pid_worst < 0.5 * pd_worst and pid_end < 0.1 * pd_end
+
+
+def test_the_attitude_integral_stays_within_its_limit_and_zone(thesis):
+    config = PIDConfig.on_estimate(0.02, attitude_integral_limit_radps2=2.0)
+    controller = PIDController(thesis, config)
+    state = initial_state(1, position=(0.0, 0.0, -1.0), euler=(0.1, 0.0, 0.0))
+    for _ in range(500):                     # a standing 0.1 rad roll error, inside the zone
+        controller.update(state, np.array([[0.0, 0.0, -1.0]]))
+    np.testing.assert_allclose(np.abs(controller.gains.att_ki * controller.attitude_integral)[0, 0], 2.0)
+    frozen = controller.attitude_integral.copy()
+    tilted = initial_state(1, position=(0.0, 0.0, -1.0), euler=(0.5, 0.0, 0.0))   # outside it
+    controller.update(tilted, np.array([[0.0, 0.0, -1.0]]))
+    np.testing.assert_array_equal(controller.attitude_integral[0, 0], frozen[0, 0])
+    controller.reset()
+    assert controller.attitude_integral is None

@@ -45,6 +45,7 @@ def fly(vehicle, config, *, seconds, targets, pose_lost=(), heard=lambda t: True
     pid = PidController(vehicle, PERIOD)
     omega = np.zeros(4)
     times, states, modes = [], [], []
+    previous = None
     for k in range(int(round(seconds / PERIOD))):
         t = k * PERIOD
         sample = None
@@ -54,6 +55,9 @@ def fly(vehicle, config, *, seconds, targets, pose_lost=(), heard=lambda t: True
         estimate = estimator.update(sample, t)
         decision = sup.update(t, estimate, [Command.ARM] if k == 0 else [], motors=omega,
                               ground_heard=heard(t))
+        if previous is Mode.FAILSAFE and decision.mode is Mode.FLYING:
+            pid.resume()                                     # as the flight loop does
+        previous = decision.mode
         if decision.run_policy:
             pid.observe(estimate, np.array(targets(t)))
             omega = pid.act()
@@ -111,7 +115,7 @@ def test_a_pose_back_in_the_landing_resumes_the_flight_and_the_vehicle_returns_t
     changes = [(tr.from_mode, tr.to_mode, tr.reason) for tr in sup.transitions][-2:]
     assert changes[0][:2] == (Mode.FLYING, Mode.FAILSAFE)
     assert changes[1] == (Mode.FAILSAFE, Mode.FLYING, "pose back for 0.5 s: flight resumed")
-    assert np.linalg.norm(states[-1, POS] - np.array(transit(t[-1]))) < 0.15      # measured 0.12 m
+    assert np.linalg.norm(states[-1, POS] - np.array(transit(t[-1]))) < 0.10      # measured 0.067 m
 
 
 def test_a_tumble_turns_the_motors_off_terminated_with_the_reason(vehicle):
