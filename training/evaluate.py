@@ -132,7 +132,8 @@ def task_config(setup: Setup, task: str, sensing: str = "ideal", **overrides: An
             kw[key] = env[key]
     kw["target_trim"] = TargetTrim() if "target_trim" in in_graph else setup.target_trim
     if sensing == "trained":
-        for key in ("noise", "estimated_velocities", "velocity_filter_tau_s", "runtime_estimator"):
+        for key in ("noise", "estimated_velocities", "velocity_filter_tau_s", "runtime_estimator",
+                    "estimator_prediction"):
             if key in env:
                 kw[key] = env[key]
     return TaskConfig.for_task(task, **kw, **overrides)

@@ -25,7 +25,8 @@ from sim import rotations
 from sim.dynamics import Model, full_state, step
 from sim.state import MOTOR, POS, QUAT, VEL, initial_state
 from sim.vehicle import Vehicle, bundled_vehicle, load_vehicle
-from training.measurement import Sensing
+from training.faults import EpisodeFaults
+from training.measurement import NOISE_BLOCK, Sensing
 from training.randomisation import ModelBank, compiled, delay_slots, sample_vehicle
 from training.rewards import base_action, reward
 from training.task_config import FloorContact, Task, TaskConfig
@@ -78,10 +79,19 @@ class Fleet:
         """The observation and its state (trim offset, integral), as the runtime builds them."""
         self.episode_return = np.zeros(n)
         self.rngs: list[Rngs | None] = [None] * n
+        predictor = self.vehicle if config.estimator_prediction == "vehicle" else None
         self.sensing = Sensing(n, config.noise, config.estimated_velocities, config.velocity_filter_tau_s,
                                self.dt, measure_position=not self.hover,
-                               runtime_estimator=config.runtime_estimator)
+                               runtime_estimator=config.runtime_estimator,
+                               extra_latency_max=config.faults.latency_ticks_max,
+                               prediction_vehicle=predictor)
         self._kinematics = self.sensing.kinematics()
+        self.faults = EpisodeFaults.none(n)
+        """Each vehicle's episode faults (training.faults) and gust in progress."""
+        self._fault_draws = np.zeros((n, NOISE_BLOCK, 5))
+        self._fault_used = np.full(n, NOISE_BLOCK)
+        self._fault_rngs: list[np.random.Generator | None] = [None] * n
+        self._mass = np.full(n, self.vehicle.mass_kg)
 
     def compile(self, vehicle: Vehicle) -> Model:
         """A vehicle's Model at the control period (a motor_delay needs it), with the fleet's
@@ -123,12 +133,34 @@ class Fleet:
                     self.bank.set(i, self.models[i])
             self.state[i] = self._initial_state(episode_rng, self.models[i])
             self.target[i] = self._draw_target(episode_rng)
+            if self.config.faults.enabled:
+                self._start_faults(i, episode_rng)
         self.tick[index] = 0
         self.prev_action[index] = 0.0
         self.observer.reset(index)
         self.episode_return[index] = 0.0
         self.sensing.reset(index, self.state[index], [self.rngs[i][1] for i in index])
         self._kinematics = self.sensing.kinematics()
+
+    def _start_faults(self, i: int, episode_rng: np.random.Generator) -> None:
+        """Vehicle i's episode faults, drawn from its episode stream; its per-tick fault draws
+        come from a stream of their own, spawned from it."""
+        self.draws[i] = {**self.draws[i], **self.faults.draw(i, self.config.faults, episode_rng)}
+        self.sensing.latency[i] = self.config.noise.latency_ticks + self.faults.latency_ticks[i]
+        self.sensing.noise_scale[i] = self.faults.noise_scale[i]
+        self._fault_rngs[i] = episode_rng.spawn(1)[0]
+        self._fault_used[i] = NOISE_BLOCK
+        self._mass[i] = self.models[i].vehicle.mass_kg
+
+    def _tick_faults(self) -> tuple[np.ndarray, np.ndarray]:
+        """This tick's lost poses [N] (bool) and gust velocities [N, 3] (world)."""
+        for i in np.flatnonzero(self._fault_used >= NOISE_BLOCK):
+            self._fault_draws[i] = self._fault_rngs[i].uniform(size=(NOISE_BLOCK, 5))
+            self._fault_used[i] = 0
+        u = self._fault_draws[np.arange(self.n), self._fault_used]
+        self._fault_used += 1
+        lost = u[:, 0] < self.faults.frame_loss
+        return lost, self.faults.gusts(self.config.faults, self._mass, self.dt, u[:, 1:])
 
     # --- ticks ------------------------------------------------------------------------------
 
@@ -156,7 +188,14 @@ class Fleet:
         c = self.config
         action = np.clip(np.asarray(action, dtype=float).reshape(self.n, 4), -1.0, 1.0)
         previous_position = self.state[:, POS].copy()
-        state = self._integrate(action_to_command(action, self.cmd_low, self.cmd_high))
+        command = action_to_command(action, self.cmd_low, self.cmd_high)
+        self.sensing.commands_sent(command)
+        state = self._integrate(command)
+        lost = None
+        if c.faults.enabled:
+            lost, gust = self._tick_faults()
+            if not self.hover:                 # the gust's push over this tick, in the body frame
+                state[:, VEL] += np.einsum("nji,nj->ni", rotations.rotation_matrix(state[:, QUAT]), gust)
         if self.hover:                                      # the rig holds the centre of mass
             state[:, POS] = c.hover_position_m
             state[:, VEL] = 0.0
@@ -176,7 +215,7 @@ class Fleet:
             due = (self.tick % c.target_period_steps == 0) & ~(terminated | truncated)
             for i in np.flatnonzero(due):
                 self.target[i] = self._draw_target(self.rngs[i][0])
-        self.sensing.update(state, euler)
+        self.sensing.update(state, euler, lost)
         self._kinematics = self.sensing.kinematics()
         self.observer.advance(self._kinematics[0], self.target)
         return r, terminated, truncated

@@ -5,7 +5,10 @@ kinematics an observation is built from:
 
 1. the pose is measured with Gaussian noise: position + N(0, σ_p) per axis, attitude
    rotated by a small body rotation vector N(0, σ_a) per axis;
-2. the measurement reaches the policy `latency_ticks` control periods late;
+2. the measurement reaches the policy `latency_ticks` control periods late, plus its episode's
+   fault latency (`training.faults`; the runtime estimator gets that one in the pose's stamp,
+   as the runtime learns it from the frame's source time), and a lost frame (a fault too)
+   never arrives: the last one that did stays in view, or the runtime estimator predicts;
 3. velocities and rates are either the true ones of that (delayed) tick, or — with
    `estimated_velocities` — finite differences of consecutive delayed poses smoothed by
    a first-order filter v̂ ← v̂ + α (v_diff − v̂), α = dt / (τ + dt). A stand-in for the
@@ -81,20 +84,30 @@ def rates_from_quaternions(q_prev: np.ndarray, q_next: np.ndarray, dt: float) ->
 class RuntimeEstimation:
     """One runtime `PoseEstimator` per vehicle; `kinematics` as `Sensing.kinematics` gives them."""
 
-    def __init__(self, n: int, dt: float):
-        from estimation.estimator import PoseEstimator, PoseSample
+    def __init__(self, n: int, dt: float, prediction_vehicle=None):
+        from estimation.estimator import EstimatorConfig, PoseEstimator, PoseSample
 
         self.dt = dt
-        self.estimators = [PoseEstimator() for _ in range(n)]
+        self.predicts_with_vehicle = prediction_vehicle is not None
+        self.config = EstimatorConfig(prediction="vehicle" if self.predicts_with_vehicle else "pose")
+        """The runtime estimator's tuning: the default, with `prediction: vehicle` when given one."""
+        self.estimators = [PoseEstimator(self.config, prediction_vehicle) for _ in range(n)]
         self.t = np.zeros(n)
         self.out = np.zeros((4, n, 3))          # position, body velocity, euler, body rates
         self._sample = PoseSample
 
-    def feed(self, i: int, pose: np.ndarray) -> None:
-        """Vehicle i's measured pose (x y z qw qx qy qz) of its current tick."""
+    def feed(self, i: int, pose: np.ndarray, latency_ticks: int = 0) -> None:
+        """Vehicle i's measured pose (x y z qw qx qy qz), arriving at its current tick and
+        measured `latency_ticks` control periods before it."""
         t = float(self.t[i])
-        sample = self._sample(0, 0, pose[:3], pose[3:7], t)
-        estimate = self.estimators[i].update(sample, t)
+        sample = self._sample(0, 0, pose[:3], pose[3:7], t, t - latency_ticks * self.dt)
+        self._publish(i, self.estimators[i].update(sample, t))
+
+    def predict(self, i: int) -> None:
+        """Vehicle i's tick without a pose: the estimator's prediction."""
+        self._publish(i, self.estimators[i].update(None, float(self.t[i])))
+
+    def _publish(self, i: int, estimate) -> None:
         out = self.out
         out[0, i], out[1, i] = estimate.position, estimate.velocity_body
         out[2, i], out[3, i] = estimate.euler, estimate.rates
@@ -106,27 +119,44 @@ class RuntimeEstimation:
             self.t[i] = (k - len(warmup) + 1) * self.dt
             self.feed(i, pose)
 
-    def update(self, poses: np.ndarray) -> None:
-        """Every vehicle's measured pose [N, 7] of the next tick."""
+    def commands_sent(self, command: np.ndarray) -> None:
+        """Each vehicle's motor command [N, 4] sent at its current tick."""
+        for i, estimator in enumerate(self.estimators):
+            estimator.command_sent(float(self.t[i]), command[i].tolist())
+
+    def update(self, poses: np.ndarray, latency_ticks: np.ndarray | None = None,
+               lost: np.ndarray | None = None) -> None:
+        """Every vehicle's pose [N, 7] arriving at the next tick, measured `latency_ticks` [N]
+        control periods before it (its stamp); a `lost` one [N] (bool) is not fed, and the
+        estimator predicts."""
         self.t += self.dt
         for i in range(len(poses)):
-            self.feed(i, poses[i])
+            if lost is not None and lost[i]:
+                self.predict(i)
+            else:
+                self.feed(i, poses[i], 0 if latency_ticks is None else int(latency_ticks[i]))
 
 
 class Sensing:
     """The measurement chain of N vehicles; `reset` some, `update` all once per tick."""
 
     def __init__(self, n: int, noise: ObservationNoise, estimated: bool, filter_tau_s: float,
-                 dt: float, measure_position: bool = True, runtime_estimator: bool = False):
+                 dt: float, measure_position: bool = True, runtime_estimator: bool = False,
+                 extra_latency_max: int = 0, prediction_vehicle=None):
         self.noise, self.estimated, self.dt = noise, estimated, dt
-        self.runtime = RuntimeEstimation(n, dt) if runtime_estimator else None
+        self.runtime = RuntimeEstimation(n, dt, prediction_vehicle) if runtime_estimator else None
         self.alpha = dt / (filter_tau_s + dt)
         self.sigma_pos = noise.position_sigma_m if measure_position else 0.0
         self.sigma_att = noise.attitude_sigma_rad
-        depth = noise.latency_ticks + 1
-        # each slot: measured position (3), quaternion (4), true u v w (3), true p q r (3), euler (3)
-        self.history = np.zeros((n, depth, 16))
+        depth = noise.latency_ticks + extra_latency_max + 1
+        # each slot: measured position (3), quaternion (4), true u v w (3), true p q r (3), euler (3),
+        # lost (1: the pose of that tick never arrived)
+        self.history = np.zeros((n, depth, 17))
         self.head = 0
+        self.latency = np.full(n, noise.latency_ticks, dtype=int)
+        """Each vehicle's latency [control periods]: the configured one plus its episode's fault."""
+        self.noise_scale = np.ones(n)
+        """Each vehicle's factor on the noise σ (its episode's fault)."""
         self.prev_pose = np.zeros((n, 7))
         self.vel_world_est = np.zeros((n, 3))
         self.rate_est = np.zeros((n, 3))
@@ -153,10 +183,13 @@ class Sensing:
         """
         pos, quat = state[:, POS], state[:, QUAT]
         if self.sigma_pos > 0 or self.sigma_att > 0:
-            pos, quat = perturb_pose(pos, quat, self._draw(index), self.sigma_pos, self.sigma_att)
+            scale = self.noise_scale[index, None]
+            pos, quat = perturb_pose(pos, quat, self._draw(index), self.sigma_pos * scale,
+                                     self.sigma_att * scale)
         if euler is None or self.sigma_att > 0:
             euler = rotations.to_euler(quat)
-        return np.concatenate([pos, quat, state[:, VEL], state[:, RATE], euler], axis=1)
+        return np.concatenate([pos, quat, state[:, VEL], state[:, RATE], euler,
+                               np.zeros((len(index), 1))], axis=1)
 
     def reset(self, index: np.ndarray, state: np.ndarray, rngs: list[np.random.Generator]) -> None:
         """Vehicles `index` start afresh at `state` [len(index), dim]; rngs: their noise streams."""
@@ -175,10 +208,16 @@ class Sensing:
             for j, i in enumerate(index):
                 self.runtime.reset(int(i), stacked[j])
 
-    def update(self, state: np.ndarray, euler: np.ndarray | None = None) -> None:
-        """Take this tick's measurement of every vehicle and advance the estimator."""
+    def update(self, state: np.ndarray, euler: np.ndarray | None = None,
+               lost: np.ndarray | None = None) -> None:
+        """Take this tick's measurement of every vehicle and advance the estimator; `lost` [N]
+        (bool): whose pose of this tick never arrives (the last one that did stays in view)."""
+        sample = self._measure(state, self._all, euler)
+        if lost is not None and lost.any():
+            sample[lost, :16] = self.history[lost, self.head, :16]
+            sample[lost, 16] = 1.0
         self.head = (self.head + 1) % self.history.shape[1]
-        self.history[:, self.head] = self._measure(state, self._all, euler)
+        self.history[:, self.head] = sample
         if self.estimated:
             pose = self.delayed()[:, :7].copy()
             vel_raw = (pose[:, :3] - self.prev_pose[:, :3]) / self.dt
@@ -187,11 +226,18 @@ class Sensing:
             self.rate_est += self.alpha * (rate_raw - self.rate_est)
             self.prev_pose = pose
         if self.runtime is not None:
-            self.runtime.update(self.delayed()[:, :7])
+            delayed = self.delayed()
+            stamped = self.latency - self.noise.latency_ticks       # the fault's latency is in the stamp
+            self.runtime.update(delayed[:, :7], stamped, delayed[:, 16] > 0.5)
+
+    def commands_sent(self, command: np.ndarray) -> None:
+        """The motor commands [N, 4] sent this tick (a vehicle-model prediction flies on them)."""
+        if self.runtime is not None and self.runtime.predicts_with_vehicle:
+            self.runtime.commands_sent(command)
 
     def delayed(self) -> np.ndarray:
-        """The measurement the policy gets now [N, 16] (the oldest in the latency buffer)."""
-        return self.history[:, (self.head + 1) % self.history.shape[1]]
+        """The measurement the policy gets now [N, 17]: each vehicle's of `latency` ticks ago."""
+        return self.history[self._all, (self.head - self.latency) % self.history.shape[1]]
 
     def kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(position, body velocity, euler, body rates) [N, 3] each, as the policy sees them."""

@@ -4,7 +4,9 @@ and a bank that lets a batch of differently drawn vehicles step in one `sim.dyna
 Draws are relative to the configured vehicle: mass × U(1 ± mass_rel) (mass is a vehicle
 field, not an effect), thrust gain k × U(1 ± thrust_gain_rel) (`thrust_gain`), each
 principal inertia × U(1 ± inertia_rel) (`inertia`), and a motor time constant
-U(tau_s_min, tau_s_max) (`motor_lag`; absolute, since the nominal vehicle has none).
+U(tau_s_min, tau_s_max) (`motor_lag`; absolute, since the nominal vehicle has none), and
+each motor's gain × U(lo, hi) and one motor's further × U(lo, hi) (`motor_gains`: unequal
+motors, a weak one).
 
 Around fitted values (`spreads`): each `ParameterSpread` draws one effect parameter the
 vehicle carries (e.g. `motor_delay.delay_s` found by `quad discrepancy`) uniformly within
@@ -139,6 +141,12 @@ class Randomisation:
     """Ixx, Iyy, Izz each scaled by its own U(1 − r, 1 + r) (effect `inertia`)."""
     motor_lag_tau_s: tuple[float, float] | None = None
     """Motor time constant drawn from U(lo, hi) [s] (effect `motor_lag`); None: as the vehicle."""
+    motor_gain_range: tuple[float, float] | None = None
+    """Each motor's thrust and torque scaled by its own U(lo, hi) (effect `motor_gains`, on top
+    of the vehicle's): unequal motors. None: as the vehicle."""
+    weak_motor_range: tuple[float, float] | None = None
+    """One motor, drawn at random, further scaled by U(lo, hi) (effect `motor_gains`): a weak
+    motor, a chipped propeller. None: none."""
     spreads: tuple[ParameterSpread, ...] = ()
     """Effect parameters drawn within their intervals (`spread_around`), before the rest."""
 
@@ -155,11 +163,20 @@ class Randomisation:
                 raise ValueError(f"randomisation.motor_lag_tau_s = {self.motor_lag_tau_s!r}: "
                                  "needs 0 < lo <= hi")
             object.__setattr__(self, "motor_lag_tau_s", (float(lo), float(hi)))
+        for name in ("motor_gain_range", "weak_motor_range"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            lo, hi = value
+            if not 0.0 < lo <= hi:
+                raise ValueError(f"randomisation.{name} = {value!r}: needs 0 < lo <= hi")
+            object.__setattr__(self, name, (float(lo), float(hi)))
 
     @property
     def enabled(self) -> bool:
         return bool(self.mass_rel or self.thrust_gain_rel or self.inertia_rel
-                    or self.motor_lag_tau_s is not None or self.spreads)
+                    or self.motor_lag_tau_s is not None or self.motor_gain_range is not None
+                    or self.weak_motor_range is not None or self.spreads)
 
     def longest_delay_s(self, base: Vehicle) -> float:
         """The longest motor delay a draw can give (0 without motor_delay)."""
@@ -191,6 +208,14 @@ def sample_vehicle(base: Vehicle, rand: Randomisation, rng: np.random.Generator)
         tau = float(rng.uniform(*rand.motor_lag_tau_s))
         effects = effects.with_effect("motor_lag", tau_s=tau)
         draws["motor_lag.tau_s"] = tau
+    if rand.motor_gain_range is not None or rand.weak_motor_range is not None:
+        k = np.ones(4) if effects.motor_gains is None else np.array(effects.motor_gains.k, dtype=float)
+        if rand.motor_gain_range is not None:
+            k *= rng.uniform(*rand.motor_gain_range, size=4)
+        if rand.weak_motor_range is not None:
+            k[rng.integers(4)] *= rng.uniform(*rand.weak_motor_range)
+        effects = effects.with_effect("motor_gains", k=tuple(float(v) for v in k))
+        draws.update({f"motor_gains.k[{i}]": float(v) for i, v in enumerate(k)})
     return dataclasses.replace(vehicle, effects=effects), draws
 
 

@@ -48,6 +48,12 @@ from policy.observation import LAYOUTS, TargetTrim
 from schema import NON_NEGATIVE, POSITIVE, ConfigError, Invalid, check_fields, load, param, to_plain
 from schema.cli import command_args
 from training import td3
+from training.faults import (
+    FAULTS_MASS_REL,
+    FAULTS_MOTOR_GAIN_RANGE,
+    FAULTS_WEAK_MOTOR_RANGE,
+    faults_for_period,
+)
 from training.measurement import ObservationNoise
 from training.monitor import RETURN_WINDOW, Monitor, Resumed, stop_on_interrupt
 from training.presets import PRESETS
@@ -225,6 +231,12 @@ class RunOptions:
                                       f"{','.join(RANDOMISED)} (default: all)")
     """True/"all" (RANDOMISE) or a comma-separated subset of RANDOMISED, e.g. mass,thrust_gain."""
     mocap_noise: bool = param(False, doc="motion-capture noise on the observed pose (σ 0.5 mm, 0.2°)")
+    train_faults: bool = param(False, flag="faults",
+                               doc="train through the faults of a real flight, drawn per episode "
+                                   "(training.faults): 0–150 ms of latency, up to 30 % lost frames, "
+                                   "motion-capture noise ×1–3 (implies --mocap-noise), 1–3 N gusts, "
+                                   "motors ±5 % and one up to 30 % weak, mass ±10 %")
+    """TaskConfig.faults (faults_for_period), with motor_gain_range and mass_rel in the randomisation."""
     estimated_velocities: bool = param(False, doc="observe velocities and rates differenced from the "
                                                   "poses, as the runtime does")
     runtime_estimator: bool = param(False, doc="observe what the flight runtime's own estimator makes of "
@@ -320,14 +332,23 @@ def task_config(options: RunOptions) -> TaskConfig:
                          target_period_steps=round(spec.target_period_steps * scale))
     if options.randomise:
         overrides["randomisation"] = randomisation(options.randomise)
+    if options.train_faults:
+        period = options.control_period_s or SPEC_PERIOD_S
+        overrides["faults"] = faults_for_period(period)
+        overrides["estimator_prediction"] = "vehicle"        # what carries a runtime across latency
+        base = overrides.get("randomisation", Randomisation())
+        overrides["randomisation"] = replace(base, motor_gain_range=FAULTS_MOTOR_GAIN_RANGE,
+                                             weak_motor_range=FAULTS_WEAK_MOTOR_RANGE,
+                                             mass_rel=max(base.mass_rel, FAULTS_MASS_REL))
     if options.target_z_m is not None:
         overrides["target_z_m"] = tuple(float(z) for z in options.target_z_m)
     if options.trim_in_training:
         overrides["target_trim"] = options.target_trim()
     if options.shaping_m:
         overrides["shaping_gamma"] = train_config(options).gamma
-    if options.mocap_noise or options.latency_ticks:
-        sigmas = (MOCAP_POSITION_SIGMA_M, MOCAP_ATTITUDE_SIGMA_RAD) if options.mocap_noise else (0.0, 0.0)
+    if options.mocap_noise or options.train_faults or options.latency_ticks:
+        noisy = options.mocap_noise or options.train_faults
+        sigmas = (MOCAP_POSITION_SIGMA_M, MOCAP_ATTITUDE_SIGMA_RAD) if noisy else (0.0, 0.0)
         overrides["noise"] = ObservationNoise(*sigmas, latency_ticks=options.latency_ticks)
     return TaskConfig.for_task(options.task, **{**overrides, **options.extra})
 
@@ -370,7 +391,7 @@ def task_metadata(config: TaskConfig, env) -> dict[str, Any]:
     if config.runtime_estimator:        # the tuning it learned on, for the runtime to compare
         from estimation.estimator import EstimatorConfig
 
-        out["estimator_config"] = to_plain(EstimatorConfig())
+        out["estimator_config"] = to_plain(EstimatorConfig(prediction=config.estimator_prediction))
     return out
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 from policy.observation import TargetTrim, layout
 from schema import NON_NEGATIVE, POSITIVE, check_fields, param, to_plain
+from training.faults import Faults
 from training.measurement import ObservationNoise
 from training.randomisation import Randomisation
 from training.rewards import Reward
@@ -76,12 +77,18 @@ class TaskConfig:
     floor: FloorContact = FloorContact.TERMINATE
     randomisation: Randomisation = field(default_factory=Randomisation)
     noise: ObservationNoise = field(default_factory=ObservationNoise)
+    faults: Faults = field(default_factory=Faults)
+    """Latency, lost frames, noise scale and gusts drawn per episode (training.faults; off)."""
     estimated_velocities: bool = False
     """Observe velocities and rates differenced from the (noisy, delayed) poses, filtered."""
     runtime_estimator: bool = False
     """Observe what the runtime's estimator (estimation.estimator, default tuning) makes of
     the (noisy, delayed) poses: position, attitude, velocities and rates (overrides
     estimated_velocities)."""
+    estimator_prediction: str = param("pose", choices=("pose", "vehicle"))
+    """With runtime_estimator: what carries the estimate between poses and across their latency
+    (`EstimatorConfig.prediction`): the poses alone, or the (nominal) vehicle model driven by the
+    commands sent, as a runtime configured `estimator: {prediction: vehicle}` does."""
     velocity_filter_tau_s: float = param(0.03, **NON_NEGATIVE, unit="s")
     """Time constant of that filter [s]."""
     integral_limit_m_s: float = param(2.0, **POSITIVE, unit="m s")
@@ -121,7 +128,7 @@ class TaskConfig:
                 except ValueError:
                     known = ", ".join(m.value for m in kind)
                     raise ValueError(f"{name} = {value!r}: must be one of {known}") from None
-        for name, kind in (("randomisation", Randomisation), ("noise", ObservationNoise)):
+        for name, kind in (("randomisation", Randomisation), ("noise", ObservationNoise), ("faults", Faults)):
             value = getattr(self, name)
             if isinstance(value, dict):
                 object.__setattr__(self, name, kind(**value))

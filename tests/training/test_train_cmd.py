@@ -159,7 +159,8 @@ def test_caps_weights_and_the_integral_limit_reach_both_configurations_and_the_c
     assert task["floor"] == "carry" and task["delta_limit_m"] == 0.5 and task["integral_radius_m"] == 0.2
     assert task["start_z_m"] == -1.0
     assert task["randomisation"] == {"mass_rel": 0.1, "thrust_gain_rel": 0.1, "inertia_rel": 0.0,
-                                     "motor_lag_tau_s": None, "spreads": []}
+                                     "motor_lag_tau_s": None, "motor_gain_range": None,
+                                     "weak_motor_range": None, "spreads": []}
     command = json.loads((tmp_path / "config.json").read_text())["command"]
     assert ("--learning-rate 0.0003 --caps-temporal 0.1 --caps-spatial 0.02 --integral-limit 0.3 "
             "--integral-radius 0.2 --delta-limit 0.5 "
