@@ -129,6 +129,10 @@ def check_inputs(args) -> Scenario:
     if not 0 <= args.drop < 1:
         raise ValueError(f"--drop is the fraction of frames lost, 0 <= FRACTION < 1; got {args.drop}")
     scenario = get_scenario(args.scenario, args.segment_s)
+    from sim.vehicle import load_vehicle
+    if load_vehicle(args.vehicle).effects.motor_delay is not None and not args.lockstep:
+        raise ValueError(f"--vehicle {args.vehicle}: its motor_delay keeps one command per control "
+                         "tick, so it flies in lockstep SITL only: add --lockstep")
     if args.policy != "pid":
         from policy.loader import load_policy
         task = load_policy(args.policy).metadata.task     # PolicyFileError naming a bad file

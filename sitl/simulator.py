@@ -45,7 +45,7 @@ import numpy as np
 from firmware_py.pose import content_reason
 from firmware_py.scheduler import FixedRateScheduler
 from firmware_py.zenoh_link import keys_tls, open_session
-from sim.dynamics import Model, step
+from sim.dynamics import Model, full_state, step
 from sim.flight import MocapNoise, broken_limit
 from sim.flightlog import write_log
 from sim.state import POS, QUAT, RATE, VEL, initial_state
@@ -205,21 +205,25 @@ class SitlWorld:
 
     def __init__(self, vehicle: Vehicle, scenario: Scenario, *, physics_dt_s: float,
                  noise: MocapNoise | None, latency_s: float = 0.0, drop_fraction: float = 0.0,
-                 extra_faults: tuple[Fault, ...] = (), seed: int = 0):
+                 extra_faults: tuple[Fault, ...] = (), seed: int = 0, control_period_s: float | None = None):
         if not 0.0 <= drop_fraction < 1.0:
             raise ValueError(f"drop_fraction must be in [0, 1), got {drop_fraction}")
         for fault in (*scenario.faults, *extra_faults):
             if fault.kind not in FAULT_KINDS:
                 raise ValueError(f"unknown fault {fault.kind!r} (known: {', '.join(FAULT_KINDS)})")
+        if vehicle.effects.motor_delay is not None and control_period_s is None:
+            raise ValueError(f"{vehicle.source}: motor_delay keeps one command per control tick, so it "
+                             "flies in lockstep SITL only (--lockstep)")
         self.vehicle, self.scenario = vehicle, scenario
+        self.control_period_s = control_period_s
+        """Lockstep: the period `advance` is always called with (a `motor_delay` steps by it)."""
         self.faults = (*scenario.faults, *extra_faults)
         self.physics_dt_s, self.noise = physics_dt_s, noise
         self.latency_s, self.drop_fraction = latency_s, drop_fraction
         self.rng = np.random.default_rng(seed)
         self._models: dict[tuple[bool, bool], Model] = {}
         nominal = self.model(False, False)
-        self.state = initial_state(1, position=START_POSITION,
-                                   motor=None if nominal.dim == 13 else nominal.cmd_min)
+        self.state = full_state(nominal, initial_state(1, position=START_POSITION)[:, :13], nominal.cmd_min)
         self.t = 0.0
         self.command = np.zeros((1, 4))
         self.flight_start_s: float | None = None
@@ -239,7 +243,8 @@ class SitlWorld:
                     effects = effects.with_effect("external_force",
                                                   fx_n=fault.value * math.cos(fault.heading_rad),
                                                   fy_n=fault.value * math.sin(fault.heading_rad))
-            self._models[key] = Model.from_vehicle(dataclasses.replace(self.vehicle, effects=effects))
+            period = self.control_period_s if effects.motor_delay is not None else None
+            self._models[key] = Model.from_vehicle(dataclasses.replace(self.vehicle, effects=effects), period)
         return self._models[key]
 
     def tau(self, t: float | None = None) -> float:
@@ -595,7 +600,8 @@ def serve(config: SimConfig) -> dict:
         MocapNoise(config.position_sigma_m, config.attitude_sigma_rad)
     world = SitlWorld(vehicle, scenario, physics_dt_s=config.physics_dt_s, noise=noise,
                       latency_s=config.latency_s, drop_fraction=config.drop_fraction,
-                      extra_faults=config.faults, seed=config.seed)
+                      extra_faults=config.faults, seed=config.seed,
+                      control_period_s=config.control_period_s if config.lockstep else None)
     net = SimNet(config)
     recorder = TruthRecorder()
     wall = time.monotonic()

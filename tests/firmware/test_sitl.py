@@ -44,6 +44,26 @@ def test_the_vehicle_rests_on_the_floor_disarmed_and_climbs_with_more_than_hover
     assert w.state[0, 2] < -0.1 and w.completed
 
 
+def test_a_vehicle_with_a_motor_delay_flies_lockstep_its_commands_acting_late():
+    delayed_vehicle = dataclasses.replace(VEHICLE, effects=VEHICLE.effects.with_effect("motor_delay",
+                                                                                       delay_s=0.05))
+    prompt, delayed = world(control_period_s=0.02), SitlWorld(
+        delayed_vehicle, get_scenario("hover"), physics_dt_s=0.002, noise=None, control_period_s=0.02)
+    for w in (prompt, delayed):
+        w.command[:] = VEHICLE.hover_command() * 1.3
+    start = prompt.state[0, 2]                     # a little above the floor
+    z = []
+    for _ in range(6):
+        for w in (prompt, delayed):
+            w.advance(0.02)
+        z.append((prompt.state[0, 2], delayed.state[0, 2]))
+    assert z[1][0] < start - 1e-3                  # at 40 ms the prompt vehicle climbs ...
+    assert z[1][1] > start + 1e-3                  # ... the delayed one still sinks at idle
+    assert z[5][1] < z[3][1] - 1e-4                # and climbs once its command arrives
+    with pytest.raises(ValueError, match="lockstep SITL only"):
+        SitlWorld(delayed_vehicle, get_scenario("hover"), physics_dt_s=0.002, noise=None)
+
+
 def test_faults_act_on_trajectory_time_which_starts_at_arming():
     w = world("weak_motor")
     assert w.tau() == -math.inf and w.target().tolist() == [0.0, 0.0, -1.0]
