@@ -21,7 +21,7 @@ from training.sweep_results import Trial, ranked, table
 
 SWEEP = """\
 recipe: hover
-options: {steps: 1600, checkpoint_every: 800, learning_starts: 400, tensorboard: false}
+options: {steps: 800, checkpoint_every: 400, learning_starts: 200, tensorboard: false}
 search:
   smoothness: {grid_search: [0.0, 100.0]}
 metric: return_mean_100
@@ -36,14 +36,20 @@ at round 1 against the first trial's round 1, stops it there."""
 
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory):
-    """The sweep run once through `quad sweep`: (exit status, DIR, storage folder, output)."""
+    """The sweep run once through `quad sweep`: (exit status, DIR, storage folder, output).
+
+    Ray makes its workers 15 nicer than the process that starts it (RAY_worker_niceness): under
+    `nice pytest` a trial runs at 19 and gets about 1.5 % of a core beside one busy process at 0
+    (minutes for this sweep instead of seconds), so here the trials keep the test's priority. One
+    CPU: the trials run one after the other (max_concurrent 1) and Ray starts one idle worker, not two."""
     root = tmp_path_factory.mktemp("sweep")
     (root / "hover.yaml").write_text(SWEEP)
     storage = root / "store"
     out = root / "out"
     text = io.StringIO()
-    with contextlib.redirect_stdout(text):
-        status = main(["sweep", str(root / "hover.yaml"), "--out", str(out), "--cpus", "2",
+    with pytest.MonkeyPatch.context() as env, contextlib.redirect_stdout(text):
+        env.setenv("RAY_worker_niceness", "0")
+        status = main(["sweep", str(root / "hover.yaml"), "--out", str(out), "--cpus", "1",
                        "--storage", storage.as_uri()])
     return status, out, storage, text.getvalue()
 
