@@ -208,6 +208,23 @@ class FailsafeConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """A policy flight that leaves this envelope is flown on by the PID (`firmware_py.recovery`)."""
+
+    enabled: bool = param(True, doc="hand a policy flight that leaves the envelope to the PID cascade")
+    tilt_rad: float = param(math.radians(30.0), **POSITIVE, high=math.pi, unit="rad",
+                            doc="a tilt beyond this leaves the envelope (the bundled position policy "
+                                "tilts up to 24° in square_z)")
+    stop_decel_mps2: float = param(2.0, **POSITIVE, unit="m/s²",
+                                   doc="sinking faster than braking at this could stop above the floor "
+                                       "(+ floor_margin_m) leaves the envelope")
+    floor_margin_m: float = param(0.3, **NON_NEGATIVE, unit="m",
+                                  doc="the height above the altitude armed at that such braking must keep")
+    sink_mps: float = param(0.5, **NON_NEGATIVE, unit="m/s",
+                            doc="slower sinking is never outside (noise on the floor, a gentle approach)")
+
+
+@dataclass(frozen=True)
 class TumbleConfig:
     """Tumble detection as the Crazyflie supervisor does it (isTumbledCheck in
     bitcraze/crazyflie-firmware src/modules/src/supervisor.c, defaults from
@@ -275,6 +292,7 @@ class RuntimeConfig:
                                       doc="after this without a pose, take the failsafe action")
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     tumble: TumbleConfig = field(default_factory=TumbleConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     ground_timeout_s: float | None = param(10.0, **POSITIVE, unit="s",
                                            doc="flying this long without a command, setpoint or heartbeat "
                                                "from the ground station lands (PX4's COM_DL_LOSS_T); "

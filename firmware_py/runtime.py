@@ -245,6 +245,7 @@ class Runtime:
             "position": row[1:4].tolist(), "target": loop.target.tolist(),
             "motors_rad_s": row[8:12].tolist(), "controller": loop.controller.name,
             "target_trim_m": getattr(loop.controller, "trim_offset", None),
+            "recovery": getattr(loop.controller, "recovery", None),
             "lockstep": self.config.lockstep, "log": str(self.log.path),
             "log_dropped_rows": self.log.dropped_rows,
             "last_transition": None if not self.events else _plain_transition(self.events[-1]),
@@ -315,6 +316,7 @@ class Runtime:
             "lockstep_waits_timed_out": loop.lockstep_waits_timed_out,
             "lockstep_triggers_overwritten": getattr(loop.scheduler, "overwritten", 0),
             "target_trim_m": getattr(loop.controller, "trim_offset", None),
+            "recovery": getattr(loop.controller, "recovery", None),
         }
 
     def close(self) -> None:
@@ -409,6 +411,11 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
             policy = load_policy(config.policy)
             period = config.control_period_s or policy.control_period_s
             controller = PolicyController(policy, period)
+            if config.recovery.enabled:
+                from firmware_py.recovery import RecoveringController
+
+                controller = RecoveringController(controller, PidController(vehicle, period),
+                                                  config.recovery)
         except PolicyMetadataError as exc:
             raise ConfigError(config.source, "policy", str(config.policy), str(exc)) from None
         refusal = policy.metadata.mismatch(vehicle, config.control_period_s)

@@ -176,6 +176,7 @@ def build_report(out: Path, scenario, period_s: float) -> dict:
         "events": events,
         "arm_refusal": summary.get("arm_refusal"),
         "target_trim_m": summary.get("target_trim_m"),
+        "recovery": summary.get("recovery"),
         "rejected_poses": _rejected_poses(summary),
         "dropped_frames": summary.get("pose", {}).get("dropped_frames"),
         "frames": side.get("frames"), "poses_sent": side.get("poses_sent"),
