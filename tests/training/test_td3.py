@@ -342,9 +342,10 @@ def test_each_preset_runs_a_short_training_on_pendulum(config):
     env = (gym.make("Pendulum-v1") if n == 1 else
            gym.make_vec("Pendulum-v1", num_envs=n, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}))
-    # Pendulum has no mirror images: the fast preset's symmetric actor is a quadcopter's
-    result = train(replace(config, total_steps=600, learning_starts=400, mirror_symmetry=False), env)
-    assert result.env_steps >= 600 and result.state.n_updates > 0
+    # Pendulum has no mirror images: the fast preset's symmetric actor is a quadcopter's. Twenty
+    # steps past the random ones: each preset's update (the thesis' 400-300 nets, one per step) runs
+    result = train(replace(config, total_steps=420, learning_starts=400, mirror_symmetry=False), env)
+    assert result.env_steps >= 420 and result.state.n_updates > 0
     assert result.state.actor.action_scale.tolist() == [2.0]       # Pendulum's ±2 N m, in the actor
     assert np.isfinite(result.step_rewards).all()
 
