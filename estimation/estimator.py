@@ -369,6 +369,15 @@ class PoseEstimator:
         """Measurement time of the last pose taken (None before the first)."""
         return None if self.state is None else self.state.t
 
+    def model_residual(self) -> tuple[float, float, float] | None:
+        """The angular acceleration [rad/s², body] the vehicle model missed at the last pose (what
+        the filter superposes on it: a weak motor's torque, an offset centre of mass, over the
+        inertia); None with the pose-only prediction or before a pose."""
+        if self.model is None or self.state is None:
+            return None
+        bx, by, bz = self.state.ang_acc
+        return (bx, by, bz)
+
     def command_sent(self, t_s: float, command) -> None:
         """The motor command (four floats, the actuator's unit) sent at t_s; the vehicle
         prediction integrates through it, the pose prediction ignores it."""

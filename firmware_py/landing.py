@@ -26,6 +26,8 @@ off (Condition.TOUCHDOWN). With a fresh pose the supervisor's own LANDED does it
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from estimation.estimator import StateEstimate
@@ -78,6 +80,12 @@ class Landing:
         self.resting_since_s: float | None = None
         self._fresh: StateEstimate | None = None
         self._velocity_set = np.array([[0.0, 0.0, config.descent_rate_mps]])
+        self.residual = None
+        """Called when the prediction starts: the angular acceleration [rad/s², body] the flight's
+        estimator found its vehicle model missing (`PoseEstimator.model_residual`), or None. The
+        prediction carries it on as a constant torque: without it a weak motor, which the fresh
+        poses showed, would be forgotten the moment they stop."""
+        self._nominal = self.model
 
     def set_ground(self, altitude_m: float) -> None:
         """The floor is at altitude_m (h = −z): where the vehicle was armed."""
@@ -102,6 +110,11 @@ class Landing:
             self.belief_t_s = now_s
 
     def _seat(self, estimate: StateEstimate) -> None:
+        self.model = self._nominal
+        missed = None if self.residual is None else self.residual()
+        if missed is not None and any(missed):
+            own = self.model.bias_acc or (0.0, 0.0, 0.0)
+            self.model = dataclasses.replace(self.model, bias_acc=tuple(a + b for a, b in zip(own, missed)))
         rigid = np.zeros((1, 13))
         rigid[0, POS] = estimate.position
         rigid[0, 2] -= self.ground_z_m

@@ -447,6 +447,8 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
             mavlink = MavlinkLink(config.mavlink, signing_key=config.mavlink_signing_key)
             resources.insert(0, mavlink)
         supervisor = Supervisor(config, vehicle, period, arm_refusal=refusal)
+        estimator = PoseEstimator(config.estimator, vehicle)
+        supervisor.landing.residual = estimator.model_residual
         sidecar = {"kind": "runtime", "vehicle": vehicle.to_mapping(), "vehicle_file": vehicle.source,
                    "vehicle_sha256": vehicle.sha256(), "policy_file": str(config.policy),
                    "policy": metadata or PID, "controller": controller.name, "control_period_s": period,
@@ -459,7 +461,7 @@ def build_runtime(config: RuntimeConfig) -> Runtime:
             resource.close()
         raise
     loop = FlightLoop(scheduler=scheduler, link=link, validator=PoseValidator(config.mocap),
-                      estimator=PoseEstimator(config.estimator, vehicle), supervisor=supervisor,
+                      estimator=estimator, supervisor=supervisor,
                       controller=controller, driver=driver, log=writer, setpoint=config.setpoint,
                       geofence=config.geofence, lockstep=config.lockstep, pinger=notify.WatchdogPinger())
     runtime = Runtime(config, vehicle, period, loop, session, link, driver, writer, mavlink, metadata,

@@ -22,7 +22,7 @@ from firmware_py.supervisor import Mode, Supervisor
 from sim import rotations
 from sim.dynamics import Model, step
 from sim.state import POS, QUAT, initial_state
-from sim.vehicle import bundled_vehicle, load_vehicle
+from sim.vehicle import bundled_vehicle, load_vehicle, parse_vehicle
 from wire.messages import Command
 
 PERIOD = 0.02
@@ -34,14 +34,17 @@ def vehicle():
 
 
 def fly(vehicle, config, *, seconds, targets, pose_lost=(), heard=lambda t: True, true_vehicle=None,
-        start=(0.0, 0.0, 0.0), seed=0):
+        start=(0.0, 0.0, 0.0), seed=0, residual=True):
     """A flight in process: arm at t = 0, PID on the estimate, poses missing within `pose_lost`
-    intervals; returns (supervisor, time [s], true states [T, 13], modes)."""
+    intervals; returns (supervisor, time [s], true states [T, 13], modes). `residual`: the landing
+    carries on the estimator's model residual (`PoseEstimator.model_residual`), as the runtime."""
     rng = np.random.default_rng(seed)
     model = Model.from_vehicle(true_vehicle or vehicle, PERIOD)
     state = initial_state(1, position=start)
     estimator = PoseEstimator(config.estimator, vehicle)
     sup = Supervisor(config, vehicle, PERIOD)
+    if residual:                                              # as the runtime wires them
+        sup.landing.residual = estimator.model_residual
     pid = PidController(vehicle, PERIOD)
     omega = np.zeros(4)
     times, states, modes = [], [], []
@@ -103,6 +106,26 @@ def test_a_long_pose_loss_mid_transit_lands_level_and_ends_disarmed_upright_on_t
     sink = states[lost, 5]               # body w ≈ the sink rate while level: 0.7 m/s believed, the
     assert sink.max() < 1.3              # 5 % of weight the model does not know adds 0.5 m/s
     assert np.linalg.norm(states[-1, :2] - states[lost][0, :2]) < 1.5         # drift of a blind landing
+
+
+def test_a_blind_landing_carries_on_the_torque_of_a_weak_motor_that_the_poses_showed(vehicle):
+    """Motor 1 at 86 %, unknown to the vehicle file; the pose goes for good in a hover. The
+    estimator's vehicle model has been missing the weak motor's torque, which the filter
+    carries as a residual angular acceleration: the landing's prediction takes it on, and the
+    vehicle comes down without turning over. Without it the prediction forgets the torque the
+    moment the poses stop and the landing rolls the vehicle over."""
+    weak = parse_vehicle(vehicle.to_mapping() | {"effects": {"motor_gains": {"k": [0.86, 1.0, 1.0, 1.0]}}},
+                         "<weak motor>")
+    config = default_config(failsafe={"action": "land", "resume_after_s": None},
+                            estimator={"prediction": "vehicle"})
+    hover = lambda t: (0.0, 0.0, -1.0)                        # noqa: E731
+    for seed in (0, 1):
+        tilts = {}
+        for residual in (True, False):
+            sup, t, states, modes = fly(vehicle, config, seconds=11.0, targets=hover, pose_lost=[(8.0, 99.0)],
+                                        true_vehicle=weak, seed=seed, residual=residual)
+            tilts[residual] = math.degrees(rotations.tilt(states[t >= 8.0, QUAT]).max())
+        assert tilts[True] < 80.0 < 100.0 < tilts[False], (seed, tilts)
 
 
 def test_a_pose_back_in_the_landing_resumes_the_flight_and_the_vehicle_returns_to_its_set_point(vehicle):
