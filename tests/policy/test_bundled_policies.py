@@ -46,6 +46,19 @@ def test_the_250_hz_hover_policy_runs_at_4_ms_and_recovers_as_the_50_hz_one_does
     assert report["success_rate"] >= 0.95 and report["rise_time_s"] <= 1.0
 
 
+def test_the_crazyflie_hover_policy_flies_its_own_vehicle_at_100_hz_and_recovers_within_a_second():
+    """crazyflie_hover.onnx: quad train --config training/configs/crazyflie_hover.yaml (the
+    nominal Crazyflie 2.1, PWM duty commands); SPEC §7's 100 episodes gave 100 % and 0.27 s."""
+    setup = open_setup("hover", MODELS / "crazyflie_hover.onnx", bundled_vehicle("crazyflie21"))
+    meta = setup.policy.metadata
+    assert meta.vehicle_sha256 == load_vehicle(bundled_vehicle("crazyflie21")).sha256()
+    assert (meta.action_low_rad_s, meta.action_high_rad_s) == (0.0, 65535.0)
+    assert meta.control_period_s == pytest.approx(0.01) and setup.vehicle_matches
+    report = hover_report(run_hover(setup, episodes=40, seed=1000))
+    assert report["success_rate"] >= 0.99 and report["never_settled"] == 0
+    assert report["rise_time_s"] <= 1.0
+
+
 SPEC15_NAMES = "x,y,z,u,v,w,phi,theta,psi,p,q,r,dx,dy,dz"
 
 
