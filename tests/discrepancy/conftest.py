@@ -1,11 +1,16 @@
-"""Fixtures of the discrepancy tests: the thesis vehicle and synthetic logs with a hidden effect."""
+"""Fixtures of the discrepancy tests: the thesis vehicle, synthetic logs with a hidden effect, and
+their analyses, each run once per session."""
 
 from __future__ import annotations
 
+import copy
 import json
+from pathlib import Path
 
 import pytest
 
+import tools.discrepancy_cmd
+from discrepancy.analysis import AnalysisConfig, analyse
 from discrepancy.synthetic import hidden, write_synthetic_log
 from sim.flightlog import read_log
 from sim.vehicle import bundled_vehicle, load_vehicle
@@ -35,3 +40,37 @@ def synthetic_log(tmp_path_factory, nominal):
         return cache[key]
 
     return make
+
+
+@pytest.fixture(scope="session")
+def analysed(nominal):
+    """`analysed(logs, vehicle=nominal, config=None, progress=...)` -> Analysis: the real
+    `analyse`, run once per (log files, vehicle, config) in the session (an analysis is
+    deterministic, ~10 s each). Every caller gets its own deep copy, so what one test sets on it
+    (a test-flight score, the learned residual) no other sees; its progress messages are replayed
+    to each caller's `progress`. `config` None is the default AnalysisConfig."""
+    cache = {}
+
+    def run(logs, vehicle=nominal, config=None, progress=lambda message: None):
+        config = AnalysisConfig() if config is None else config
+        files = tuple((str(Path(log.path).resolve()), Path(log.path).stat().st_mtime_ns) for log in logs)
+        key = (files, vehicle.sha256(), repr(config))
+        if key not in cache:
+            messages = []
+            cache[key] = (analyse(logs, vehicle, config, progress=messages.append), messages)
+        result, messages = cache[key]
+        for message in messages:
+            progress(message)
+        return copy.deepcopy(result)
+
+    run.cache = cache
+    return run
+
+
+@pytest.fixture(scope="module")
+def cli_analysed(analysed):
+    """`quad discrepancy` (tools.discrepancy_cmd) with its `analyse` shared with `analysed` while a
+    module's fixtures and tests run: the command itself, its checks and files all run."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(tools.discrepancy_cmd, "analyse", analysed)
+        yield

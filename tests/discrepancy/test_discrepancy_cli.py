@@ -25,7 +25,7 @@ def quad_discrepancy(*argv: str) -> int:
 
 
 @pytest.fixture(scope="module")
-def written(synthetic_log, tmp_path_factory):
+def written(synthetic_log, tmp_path_factory, cli_analysed):
     log = synthetic_log("motor_lag", {"tau_s": 0.06}, "square_z_30s")
     out = tmp_path_factory.mktemp("out")
     assert quad_discrepancy(str(log.path), "--vehicle", THESIS, "--out", str(out)) == 0

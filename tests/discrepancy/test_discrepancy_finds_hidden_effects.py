@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import pytest
 
-from discrepancy.analysis import analyse
-
 CASES = {
     "none": (None, {}, "square_z_30s"),
     "drag": ("drag", {"d_xy": 1.0}, "square_z_30s"),                     # 0.39 N s/m per kg
@@ -32,9 +30,10 @@ CASES = {
 
 
 @pytest.fixture(scope="module")
-def analyses(synthetic_log, nominal):
-    """Every case analysed once: name -> Analysis."""
-    return {name: analyse([synthetic_log(effect, params, plan)], nominal)
+def analyses(synthetic_log, analysed):
+    """Every case analysed once: name -> Analysis (motor_lag's is also quad discrepancy's in
+    test_discrepancy_cli and test_discrepancy_holdout)."""
+    return {name: analysed([synthetic_log(effect, params, plan)])
             for name, (effect, params, plan) in CASES.items()}
 
 

@@ -30,6 +30,7 @@ def quad_discrepancy(*argv: str) -> int:
     return run(parser.parse_args(list(argv)))
 
 
+@pytest.mark.usefixtures("cli_analysed")
 def test_a_test_flight_is_scored_by_the_extended_vehicle_fitted_without_it(synthetic_log, tmp_path):
     fitted = synthetic_log("motor_lag", {"tau_s": 0.06}, "square_z_30s", seed=1)
     test = synthetic_log("motor_lag", {"tau_s": 0.06}, "square_z_30s", seed=2)
