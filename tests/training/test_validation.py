@@ -110,7 +110,12 @@ def test_until_target_needs_validation():
         RunOptions(task="hover", until_target=True)
 
 
-def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp_path):
+def test_validate_keeps_the_best_checkpoint_and_does_not_change_the_training(tmp_path, monkeypatch):
+    """Each checkpoint flies two validation trajectories of one waypoint, not the six of four
+    (80 s each) of Validation(): which checkpoint is kept, and that validating leaves the
+    training as it was, do not depend on how many flights score it."""
+    few, validate_position_ = Validation(trajectories=2, waypoints=1), validation.validate_position
+    monkeypatch.setattr(validation, "validate_position", lambda path: validate_position_(path, few))
     base = dict(task="position", preset="fast", steps=2000, learning_starts=500, checkpoint_every=1000,
                 progress=False)
     plain = run_training(RunOptions(**base), tmp_path / "plain")
