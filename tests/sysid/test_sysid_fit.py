@@ -73,7 +73,8 @@ def test_mass_and_thrust_coefficient_in_vertical_flight_are_reported_not_identif
     vertical = Trajectory("up_down", ((0.0, 0.0, -1.0), (0.0, 0.0, -1.6)), segment_s=5.0)
     log = flown_log(tmp_path, truth, trajectory=vertical, start=(0.0, 0.0, -0.5))
     start = dataclasses.replace(truth, mass_kg=1.1 * truth.mass_kg)
-    result = fit([log], start, ["mass", "thrust_coeff"])
+    # 10 % off needs no warm-up on short windows (they are for a start far off, as tenfold inertia)
+    result = fit([log], start, ["mass", "thrust_coeff"], FitConfig(warmup_windows_s=()))
     for p in result.parameters:
         assert not p.identifiable
         assert "correlated with" in p.note
