@@ -5,8 +5,11 @@ Crazyflie 2.1 vehicle and times `discrepancy.analysis.analyse` on it (no plots, 
 median of --runs runs; prints the seconds, the cause and the candidates it scored. On a
 shared machine, run it twice with nothing else running (the load average is printed).
 
+`--no-swap` leaves out the swap step (`discrepancy.swap`), to measure what it costs.
+
 example:
   python bench/discrepancy_nanobench_time.py --runs 1
+  python bench/discrepancy_nanobench_time.py --runs 1 --no-swap
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from discrepancy.analysis import analyse
+from discrepancy.analysis import AnalysisConfig, analyse
+from discrepancy.swap import SwapConfig
 from sim.flightlog import read_log
 from sim.importers.nanobench import import_nanobench
 from sim.vehicle import bundled_vehicle, load_vehicle
@@ -33,7 +37,9 @@ def main() -> None:
     parser.add_argument("--flight", default=str(DATA / "B7_oval_medium_rep3.csv"), help="NanoBench CSV")
     parser.add_argument("--runs", type=int, default=1, help="timed runs (median reported)")
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--no-swap", action="store_true", help="without the swap step (nothing to pair)")
     args = parser.parse_args()
+    config = AnalysisConfig(swap=SwapConfig(pool=0)) if args.no_swap else AnalysisConfig()
     vehicle = load_vehicle(bundled_vehicle("crazyflie21"))
     with tempfile.TemporaryDirectory() as folder:
         path = import_nanobench(args.flight, vehicle=vehicle).write(Path(folder) / "flight.csv")
@@ -41,7 +47,7 @@ def main() -> None:
         times, result = [], None
         for _ in range(args.runs):
             clock = time.perf_counter()
-            result = analyse([read_log(path)], vehicle)
+            result = analyse([read_log(path)], vehicle, config)
             times.append(time.perf_counter() - clock)
     seconds = statistics.median(times)
     duration = float(log.t[-1] - log.t[0])
@@ -51,8 +57,11 @@ def main() -> None:
     at_bound = getattr(result.winner, "at_bound", None)
     print(f"{'cause':<12}{result.cause:>8}   {result.winner.params if result.winner else {}}"
           + (f"  at bound: {', '.join(at_bound)}" if at_bound else ""))
+    print(f"{'causes':<12}{', '.join(result.cause_names) or 'none':>8}   swaps taken: "
+          + (", ".join(f"{t.replaced} -> {t.label}" for t in result.swaps if t.accepted) or "none"))
     if args.json:
-        Path(args.json).write_text(json.dumps({"seconds": seconds, "cause": result.cause}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"seconds": seconds, "cause": result.cause,
+                                               "causes": result.cause_names}, indent=2) + "\n")
 
 
 if __name__ == "__main__":

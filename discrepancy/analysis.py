@@ -10,7 +10,10 @@
    cause is named, or `none`; confusions are listed.
 5. Forward selection (`causes`): further effects are added one at a time while the next one
    improves the held-out prediction of the model with the earlier ones significantly.
-6. The named causes are refitted jointly on all windows: the parameters that are reported
+6. The swap step (`swap`): each named cause is tried replaced by a pair (or one) of other
+   effects; a swap that predicts significantly better (or as well with fewer parameters) is
+   taken and forward selection goes on from there.
+7. The named causes are refitted jointly on all windows: the parameters that are reported
    and written.
 """
 
@@ -22,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from discrepancy.candidates import candidates, with_vbat_range
-from discrepancy.causes import CandidateResult, Cause, next_cause, refit_jointly, standard_errors
+from discrepancy.causes import CandidateResult, Cause, forward_selection, refit_jointly, standard_errors
 from discrepancy.equation import EquationConfig
 from discrepancy.fitting import EquationStage, equation_stage, output_stage
 from discrepancy.holdout import HoldoutResult
@@ -31,6 +34,7 @@ from discrepancy.progress import bar
 from discrepancy.residuals import Kinematics, SmoothingConfig, kinematics
 from discrepancy.selection import HeldOut, SelectionConfig, confused_with, held_out, judge, significant
 from discrepancy.shooting import Block, ShootingConfig, Windows, cut_windows, flight_blocks
+from discrepancy.swap import SwapConfig, SwapTrial, swap_step
 from discrepancy.tracks import Track, TrackConfig, make_tracks
 from sim.dynamics import Model
 from sim.effects import NO_EFFECT
@@ -63,6 +67,8 @@ class AnalysisConfig:
     refine_next: int = 2
     """At each later step, how many effects (best by joint equation error) are refined by
     output error and scored."""
+    swap: SwapConfig = field(default_factory=SwapConfig)
+    """The swap step after forward selection (`swap`)."""
 
 
 @dataclass
@@ -92,6 +98,8 @@ class Analysis:
     """Every forward step's scored effects after the first (best first)."""
     learned: LearnedResidual | None = None
     """The ridge residual beside the causes, once computed (`report.learned`)."""
+    swaps: list[SwapTrial] = field(default_factory=list)
+    """Every swap tried after forward selection (`accepted` marks those taken)."""
 
     @property
     def final(self) -> HeldOut:
@@ -169,32 +177,28 @@ def analyse(logs: list[FlightLog], vehicle: Vehicle, config: AnalysisConfig = An
 
     passing = [r for r in results if significant(r.verdict, config.selection)]
     winner = passing[0] if passing else None
-    extended, confused, notes, causes, steps = vehicle, [], [], [], []
+    extended, confused, notes, causes, steps, swaps = vehicle, [], [], [], [], []
     if winner is not None:
         confused = confused_with((winner.candidate.effect, winner.held),
                                  [(r.candidate.effect, r.held, r.verdict) for r in results],
                                  config.selection)
         named, confusions = [winner], [confused]
         fit = (vehicle, data, blocks, groups, fit_windows, score_windows)
-        while len(named) < config.max_causes:
-            progress(f"looking for cause {len(named) + 1} beside {named[-1].candidate.label}")
-            best, scored = next_cause(named[-1], families, named[-1].held, nominal, fit, config, progress)
-            steps.append(scored)
-            if best is None:
-                progress("no further effect improves the held-out prediction significantly")
-                break
-            named.append(best)
-            confusions.append(confused_with((best.added.effect, best.held),
-                                            [(r.added.effect, r.held, r.verdict) for r in scored],
-                                            config.selection))
-        causes, extended, notes = refit_jointly(named, nominal, confusions, vehicle, fit_windows,
-                                                score_windows, config, progress)
+        steps = forward_selection(named, confusions, families, nominal, fit, config, progress)
+        swapped = swap_step(named, confusions, results, steps, families, nominal, fit, config, progress)
+        steps, swaps = steps + swapped.steps, swapped.trials
+        causes, extended, notes = refit_jointly(swapped.chain, nominal, swapped.confusions, vehicle,
+                                                fit_windows, score_windows, config, progress)
+        for c in causes:
+            c.replaced = swapped.replaced.get(c.effect, [])
+        winner = next(r for r in results if r.candidate.effect == causes[0].effect)
         first = causes[0]
+        confused = first.confused
         winner.params, winner.at_bound = first.params, first.at_bound
         winner.standard_errors = first.standard_errors
     return Analysis(vehicle, logs, tracks, kins, blocks, score_windows, nominal, results,
                     winner.candidate.effect if winner else NO_EFFECT, winner, confused, extended,
-                    time.perf_counter() - clock, config, notes, causes=causes, steps=steps)
+                    time.perf_counter() - clock, config, notes, causes=causes, steps=steps, swaps=swaps)
 
 
 __all__ = ["Analysis", "AnalysisConfig", "CandidateResult", "Cause", "analyse", "standard_errors"]

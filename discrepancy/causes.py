@@ -12,6 +12,7 @@ reported and written.
 
 Each named cause keeps its own evidence: the cumulative held-out gain with it and the
 earlier ones, its increment, and the effects that explained its step about as well.
+Forward selection is greedy; `swap` tries each named cause replaced by others once it stops.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from discrepancy.candidates import Candidate, bound_limited, combine, parts_of
 from discrepancy.fitting import EquationStage, equation_stage, fit_all_data, output_stage
 from discrepancy.progress import bar, silent
-from discrepancy.selection import HeldOut, Verdict, held_out, judge, significant
+from discrepancy.selection import HeldOut, Verdict, confused_with, held_out, judge, significant
 from discrepancy.shooting import Windows
 
 
@@ -76,6 +77,8 @@ class Cause:
     confused: list[str]
     """Effects that explained its step's held-out data about as well."""
     result: CandidateResult
+    replaced: list[str] = field(default_factory=list)
+    """The named effect(s) this cause came in for at a swap step (`swap`); empty if named directly."""
 
     @property
     def proxy(self) -> bool:
@@ -115,16 +118,36 @@ def standard_errors(candidate: Candidate, information_inverse: np.ndarray, varia
     return {n: None if i in held else float(e) for i, (n, e) in enumerate(zip(names, se))}
 
 
+def score_addition(named: CandidateResult, stage: EquationStage, fit: tuple, config,
+                   progress=silent) -> CandidateResult:
+    """`stage`'s combination (the named effects, then one or more others) refined by output error
+    and scored on the held-out windows against `named`'s model.
+
+    The named effects start from their output-error fits, the added ones from the
+    combination's equation-error fit; the verdict is the addition's (its parameters counted).
+    fit = (vehicle, data, blocks, groups, fit_windows, score_windows).
+    """
+    vehicle, _, _, groups, fit_windows, score_windows = fit
+    combo, p_named = stage.candidate, named.theta_groups.shape[1]
+    theta0 = np.concatenate([named.theta_groups, stage.theta[:, p_named:]], axis=1)
+    theta = output_stage(combo, vehicle, fit_windows, groups, theta0, config.shooting,
+                         progress=progress).theta
+    held = held_out(vehicle, combo, theta, score_windows, config.shooting, reference=named.held)
+    verdict = judge(named.held, held, len(combo.params) - p_named)
+    last = parts_of(combo)[-1]
+    return CandidateResult(combo, stage, theta, True, held, verdict,
+                           last.report_params(theta.mean(axis=0)[len(combo.params) - len(last.params):]))
+
+
 def next_cause(named: CandidateResult, families: list[EquationStage], current: HeldOut, nominal: HeldOut,
                fit: tuple, config, progress=silent) -> tuple[CandidateResult | None, list[CandidateResult]]:
     """One forward step: the best effect to add to `named` (None if none adds significantly), and
     every effect scored at this step, best first.
 
-    fit = (vehicle, data, blocks, groups, fit_windows, score_windows).
+    fit = (vehicle, data, blocks, groups, fit_windows, score_windows); `current` is `named.held`.
     """
     vehicle, data, blocks, groups, fit_windows, score_windows = fit
     have = {p.effect for p in parts_of(named.candidate)}
-    p_named = len(named.candidate.params)
     stages = []
     remaining = [s for s in families if s.candidate.effect not in have]
     for i, s in enumerate(remaining):
@@ -136,22 +159,37 @@ def next_cause(named: CandidateResult, families: list[EquationStage], current: H
     results = []
     chosen = [st for st in stages if st.score < alone][:config.refine_next]
     for rank, st in enumerate(chosen):
-        combo = st.candidate
-        theta0 = np.concatenate([named.theta_groups, st.theta[:, p_named:]], axis=1)
-        progress(f"next cause, held-out score {bar(rank, len(chosen))}: {combo.label} "
+        progress(f"next cause, held-out score {bar(rank, len(chosen))}: {st.candidate.label} "
                  "(output-error fit first)")
-        theta = output_stage(combo, vehicle, fit_windows, groups, theta0, config.shooting,
-                             progress=progress).theta
-        held = held_out(vehicle, combo, theta, score_windows, config.shooting, reference=current)
-        verdict = judge(current, held, len(combo.params) - p_named)
-        results.append(CandidateResult(combo, st, theta, True, held, verdict,
-                                       parts_of(combo)[-1].report_params(theta.mean(axis=0)[p_named:])))
-        total = judge(nominal, held, len(combo.params)).gain
-        progress(f"{combo.label}: adds gain {verdict.gain:.4f} on the named effects (total {total:.4f}), "
-                 f"score {verdict.score:.1f}, z {verdict.z:.1f}")
+        result = score_addition(named, st, fit, config, progress)
+        results.append(result)
+        total = judge(nominal, result.held, len(st.candidate.params)).gain
+        progress(f"{st.candidate.label}: adds gain {result.verdict.gain:.4f} on the named effects "
+                 f"(total {total:.4f}), score {result.verdict.score:.1f}, z {result.verdict.z:.1f}")
     results.sort(key=lambda r: r.verdict.score)
     passing = [r for r in results if significant(r.verdict, config.selection)]
     return (passing[0] if passing else None), results
+
+
+def forward_selection(named: list[CandidateResult], confusions: list[list[str]],
+                      families: list[EquationStage], nominal: HeldOut, fit: tuple, config,
+                      progress=silent) -> list[list[CandidateResult]]:
+    """Effects added to `named` (and their look-alikes to `confusions`, both in place) one at a time
+    while the next one improves the held-out prediction significantly, at most `max_causes` in
+    all; returns every step's scored effects (best first)."""
+    steps = []
+    while len(named) < config.max_causes:
+        progress(f"looking for cause {len(named) + 1} beside {named[-1].candidate.label}")
+        best, scored = next_cause(named[-1], families, named[-1].held, nominal, fit, config, progress)
+        steps.append(scored)
+        if best is None:
+            progress("no further effect improves the held-out prediction significantly")
+            break
+        named.append(best)
+        confusions.append(confused_with((best.added.effect, best.held),
+                                        [(r.added.effect, r.held, r.verdict) for r in scored],
+                                        config.selection))
+    return steps
 
 
 def drop_idle_parameters(steps: list[CandidateResult], nominal: HeldOut, vehicle, windows: Windows, config,
@@ -226,5 +264,5 @@ def refit_jointly(steps: list[CandidateResult], nominal: HeldOut, confusions: li
     return causes, joint.validated(vehicle, theta), notes
 
 
-__all__ = ["Cause", "CandidateResult", "drop_idle_parameters", "next_cause", "refit_jointly",
-           "standard_error_vector", "standard_errors"]
+__all__ = ["Cause", "CandidateResult", "drop_idle_parameters", "forward_selection", "next_cause",
+           "refit_jointly", "score_addition", "standard_error_vector", "standard_errors"]

@@ -88,7 +88,20 @@ def _cause_entry(cause) -> dict:
     return {"effect": cause.effect, "params": cause.params, "gain": cause.gain,
             "at_bound": list(cause.at_bound), "proxy": cause.proxy, "gain_increment": cause.gain_increment,
             "standard_errors": cause.standard_errors, "consistency_z": cause.verdict.z,
-            "confused_with": cause.confused}
+            "confused_with": cause.confused, "replaced": list(cause.replaced)}
+
+
+def _swap_entry(trial) -> dict:
+    """One named cause tried replaced (`swap.SwapTrial`): the best replacement's verdict against
+    the named model, whether it was taken, the look-alike, and every replacement scored."""
+    def option(o) -> dict:
+        return {"by": list(o.effects), "gain": o.verdict.gain, "score": o.verdict.score,
+                "consistency_z": o.verdict.z, "passes": o.passes, "look_alike": o.look_alike}
+    v = trial.verdict
+    return {"replaced": trial.replaced, "by": list(trial.replacement), "gain": v.gain if v else None,
+            "score": v.score if v else None, "consistency_z": v.z if v else None, "passes": trial.passes,
+            "accepted": trial.accepted, "look_alike": trial.look_alike.label if trial.look_alike else None,
+            "note": trial.note, "tried": [option(o) for o in trial.options]}
 
 
 def report(analysis: Analysis) -> dict:
@@ -108,6 +121,7 @@ def report(analysis: Analysis) -> dict:
         "candidates": [{"effect": r.candidate.effect, "params": r.params, "gain": r.verdict.gain,
                         "score": r.verdict.score} for r in a.results],
         "causes": [_cause_entry(c) for c in a.causes],
+        "swaps": [_swap_entry(t) for t in a.swaps],
         "at_bound": list(w.at_bound) if w else [],
         "proxy": w.proxy if w else False,
         "unexplained": 1.0 - gain,
@@ -218,13 +232,18 @@ def summary(analysis: Analysis) -> str:
     lines += ["", f"With {'all of them' if several else 'it'} the error is "
               f"{ext['pos_rmse_m'] * 1000:.2f} mm and {math.degrees(ext['att_rmse_rad']):.3f}°: "
               f"a gain of {a.gain:.1%}.", "",
-              "## Why the tool believes it", "",
-              f"Every effect was fitted without the data it is scored on. `{a.cause}` has the best penalised "
-              f"held-out score ({w.verdict.score:.0f}; 0 is the nominal model, lower is better), "
-              "improves the "
-              f"windows consistently (z = {w.verdict.z:.1f}) and was "
-              + ("confirmed by output error (open-loop prediction), not only by regression on the "
-                 "differentiated poses." if w.refined else "scored by output error.")]
+              "## Why the tool believes it", ""]
+    if a.causes[0].replaced:
+        lines.append(f"Every effect was fitted without the data it is scored on. `{a.cause}` alone has a "
+                     f"penalised held-out score of {w.verdict.score:.0f} (0 is the nominal model, lower is "
+                     f"better) and improves the windows consistently (z = {w.verdict.z:.1f}); it came in at "
+                     "the swap step (below).")
+    else:
+        lines.append(f"Every effect was fitted without the data it is scored on. `{a.cause}` has the best "
+                     f"penalised held-out score ({w.verdict.score:.0f}; 0 is the nominal model, lower is "
+                     f"better), improves the windows consistently (z = {w.verdict.z:.1f}) and was "
+                     + ("confirmed by output error (open-loop prediction), not only by regression on the "
+                        "differentiated poses." if w.refined else "scored by output error."))
     for c in a.causes[1:]:
         lines.append(f"`{c.effect}` was added to the effects before it because it improves their "
                      f"held-out prediction significantly (gain {c.verdict.gain:.1%} of what they leave, "
@@ -236,6 +255,7 @@ def summary(analysis: Analysis) -> str:
         lines.append("No further effect improved the prediction significantly"
                      + (f" (the best, `{best.added.effect}`, by {best.verdict.gain:.1%} of what is left)."
                         if best else "."))
+    lines += _swap_lines(a)
     lines.append("")
     others = [r for r in a.results if r is not w][:3]
     if others:
@@ -272,6 +292,39 @@ def summary(analysis: Analysis) -> str:
               + "; ".join(f"`{c.effect}: {{{_params_text(c.params)}}}`" for c in a.causes)
               + (f"; the file marks the bound-limited values of {_names(bounded)}." if bounded else ".")]
     return "\n".join(lines + _left_lines(a) + _holdout_lines(a)) + "\n"
+
+
+def _swap_lines(analysis: Analysis) -> list[str]:
+    """The swap step in words: what was taken back and why, or that no swap did better."""
+    if not analysis.swaps:
+        return []
+    lines = [""]
+    for t in (t for t in analysis.swaps if t.accepted):
+        v, p = t.verdict, len(t.result.candidate.params)
+        them = "them" if len(t.replacement) > 1 else "it"
+        how = (f"better (gain {v.gain:+.1%} of what `{t.replaced}` left" if t.best.extra_params >= 0
+               else f"as well with fewer parameters (gain {v.gain:+.1%}")
+        lines.append(f"Swap step: `{t.replaced}` was taken back, {_names(list(t.replacement))} in its place. "
+                     f"The swapped model predicts the held-out windows {how}, penalised score {v.score:.0f}, "
+                     f"z = {v.z:.1f}; {p} parameters against {p - t.best.extra_params}); forward selection "
+                     f"had named `{t.replaced}` because it imitates {them}.")
+    last = max(t.round for t in analysis.swaps)
+    final = [t for t in analysis.swaps if t.round == last and not t.accepted]
+    tried = ", ".join(f"`{t.replaced}` by `{t.label}` (gain {t.verdict.gain:+.1%}, "
+                      f"score {t.verdict.score:.0f}{'; ' + t.note if t.note else ''})"
+                      for t in final if t.options)
+    if tried:
+        lines.append("Each named cause was also tried replaced by pairs (or one) of the other effects that "
+                     f"explained part of the data; the best replacements, {tried}, do not do significantly "
+                     "better, so the causes stand.")
+    for t in (t for t in final if not t.options):
+        lines.append(f"`{t.replaced}` was also tried replaced: {t.note}.")
+    alike = [(t.replaced, t.look_alike.label) for t in final if t.look_alike is not None]
+    if alike:
+        lines.append("Look-alikes: " + "; ".join(f"`{named}` and `{other}` predict the held-out windows "
+                                               "about equally well" for named, other in alike)
+                     + " — the data cannot tell them apart (listed under `confused_with`).")
+    return lines
 
 
 def _left_lines(analysis: Analysis) -> list[str]:

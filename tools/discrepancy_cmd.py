@@ -11,7 +11,9 @@ or whole logs when several are given. The cause is the effect with the best pena
 held-out score whose gain passes --min-gain, else `none`; effects that explain the data
 about as well are reported as confused with it. Further effects are added one at a time
 (forward selection) while the next one improves the held-out prediction of the model with
-the earlier ones significantly; all named effects are then refitted together. What they
+the earlier ones significantly; then each named effect is tried replaced by pairs (or one) of
+the others, and a replacement that predicts significantly better is taken (the swap step,
+`swaps` in the report); all named effects are then refitted together. What they
 leave is reported per axis (`unexplained`), beside a ridge regression on state and
 commands that is not a physical cause. Samples below --floor-clearance rest on
 the floor and are left out; lost frames are gaps, never interpolated. A --test flight is
@@ -136,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{'cause' if i == 0 else 'and'}: {c.effect} {c.params}, held-out gain {c.gain:.1%} "
               f"({c.gain_increment:+.1%})"
               + (f" — {', '.join(c.at_bound)} at the search bound: a proxy, not a measurement"
-                 if c.proxy else ""))
+                 if c.proxy else "")
+              + (f" (in place of {', '.join(c.replaced)})" if c.replaced else ""))
     if analysis.causes:
         print(f"unexplained: {1 - analysis.gain:.1%} of the nominal held-out error")
     if analysis.confused:

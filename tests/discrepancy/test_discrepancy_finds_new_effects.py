@@ -59,3 +59,16 @@ def test_a_misaligned_frame_is_reported_as_confused_with_a_push_at_constant_head
     alike (both a sideways force the attitude does not explain): listed, not hidden."""
     result = analyses["mocap_misalignment"]
     assert result.cause == "mocap_misalignment" and "external_force" in result.confused
+
+
+@pytest.mark.parametrize("name", ["motor_gains", "torque_bias"])
+def test_a_single_effect_is_tried_replaced_by_pairs_and_kept(analyses, name):
+    """The swap step (discrepancy/swap.py) tries the named effect replaced by pairs of the others
+    that explained part of the flight (unequal motors by a thrust gain with a torque); none
+    predicts significantly better, so none is taken. (On the delay and the misaligned frame
+    fewer than two other effects explain anything: there is no pair to try.)"""
+    result = analyses[name]
+    assert [t.replaced for t in result.swaps] == [name]
+    trial = result.swaps[0]
+    assert len(trial.replacement) == 2 and not trial.passes and not trial.accepted
+    assert result.causes[0].replaced == []
