@@ -65,11 +65,10 @@ class PIDConfig:
         0.2° noise, 12 rad/s oscillates and falls, and the yaw derivative turns the noise of r
         into ±300 rad/s of motor chatter (yaw torque comes from thrust differences through
         cτ/ct ≈ 3 mm). At 6 and 1 rad/s square_z's steady-state errors stay within 5 mm offline
-        (sim dynamics, the runtime's estimator, σ 0.5 mm and 0.2°). The attitude integral is
-        on (ratio 0.25): a real vehicle's motors are never equal, and a weak one otherwise leaves
-        a standing tilt that holds the vehicle tens of centimetres off its target."""
-        return cls(**{"period_s": period_s, "attitude_omega": 6.0, "yaw_omega": 1.0,
-                      "attitude_ki_ratio": 0.25, **changes})
+        (sim dynamics, the runtime's estimator, σ 0.5 mm and 0.2°). The attitude integral stays
+        off: with it (ratio 0.25) a weak motor is cancelled, but on the nominal vehicle the
+        square's waypoints settle 2.9 cm off instead of 0.3 cm (true states, 10 s a waypoint)."""
+        return cls(**{"period_s": period_s, "attitude_omega": 6.0, "yaw_omega": 1.0, **changes})
 
 
 @dataclass(frozen=True)

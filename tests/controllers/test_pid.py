@@ -158,9 +158,9 @@ def hover_with_a_weak_motor(thesis, config: PIDConfig, seconds: float = 12.0) ->
 
 
 def test_the_attitude_integral_cancels_a_weak_motor_that_the_pd_leaves_standing(thesis):
-    pd_worst, pd_end = hover_with_a_weak_motor(thesis, PIDConfig.on_estimate(0.02, attitude_ki_ratio=0.0))
-    pid_worst, pid_end = hover_with_a_weak_motor(thesis, PIDConfig.on_estimate(0.02))
-    assert PIDConfig.on_estimate(0.02).attitude_ki_ratio > 0.0       # the runtime's tuning has it
+    pd_worst, pd_end = hover_with_a_weak_motor(thesis, PIDConfig.on_estimate(0.02))
+    pid_worst, pid_end = hover_with_a_weak_motor(thesis, PIDConfig.on_estimate(0.02, attitude_ki_ratio=0.25))
+    assert PIDConfig.on_estimate(0.02).attitude_ki_ratio == 0.0      # off in the runtime's tuning
     # The PD resists the torque only with a standing tilt, which drives the vehicle away until
     # the slow position integral catches up; the attitude integral cancels the torque itself.
     assert pd_worst > 1.0 and pd_end > 0.3
@@ -168,7 +168,7 @@ def test_the_attitude_integral_cancels_a_weak_motor_that_the_pd_leaves_standing(
 
 
 def test_the_attitude_integral_stays_within_its_limit_and_zone(thesis):
-    config = PIDConfig.on_estimate(0.02, attitude_integral_limit_radps2=2.0)
+    config = PIDConfig.on_estimate(0.02, attitude_ki_ratio=0.25, attitude_integral_limit_radps2=2.0)
     controller = PIDController(thesis, config)
     state = initial_state(1, position=(0.0, 0.0, -1.0), euler=(0.1, 0.0, 0.0))
     for _ in range(500):                     # a standing 0.1 rad roll error, inside the zone

@@ -138,7 +138,7 @@ def test_a_pose_back_in_the_landing_resumes_the_flight_and_the_vehicle_returns_t
     changes = [(tr.from_mode, tr.to_mode, tr.reason) for tr in sup.transitions][-2:]
     assert changes[0][:2] == (Mode.FLYING, Mode.FAILSAFE)
     assert changes[1] == (Mode.FAILSAFE, Mode.FLYING, "pose back for 0.5 s: flight resumed")
-    assert np.linalg.norm(states[-1, POS] - np.array(transit(t[-1]))) < 0.10      # measured 0.067 m
+    assert np.linalg.norm(states[-1, POS] - np.array(transit(t[-1]))) < 0.10      # measured 0.065 m
 
 
 def test_a_tumble_turns_the_motors_off_terminated_with_the_reason(vehicle):
