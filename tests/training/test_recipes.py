@@ -19,7 +19,7 @@ from training.run import RunOptions, options_from_plain, time_scale
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "policy" / "models"
-BUNDLED = ("hover", "hover_250hz", "position")
+BUNDLED = ("hover", "hover_250hz", "position", "crazyflie_hover")
 
 
 def parsed(argv: list[str]) -> RunOptions:
