@@ -503,6 +503,9 @@ def fit(logs: list[FlightLog], vehicle: Vehicle, free: list[str],
     se = np.sqrt(np.maximum(np.diag(cov_par), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.nan_to_num(cov_par / np.outer(se, se), nan=0.0)
+    # a standard error of 0 (a singular information matrix: the data cannot tell the parameters
+    # apart) divides by zero; such a pair is as correlated as can be, ±1, not ±1.8e308
+    corr = np.clip(corr, -1.0, 1.0)
     np.fill_diagonal(corr, 1.0)
 
     estimates, final = [], vehicle

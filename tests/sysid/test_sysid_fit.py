@@ -78,7 +78,7 @@ def test_mass_and_thrust_coefficient_in_vertical_flight_are_reported_not_identif
     for p in result.parameters:
         assert not p.identifiable
         assert "correlated with" in p.note
-    assert abs(result.correlation[0, 1]) > 0.98
+    assert 0.98 < abs(result.correlation[0, 1]) <= 1.0           # a correlation, not ±1.8e308
     # neither is changed in the fitted vehicle: the data only fix their ratio
     assert result.vehicle.mass_kg == start.mass_kg
     assert result.vehicle.actuator.thrust_coeff == start.actuator.thrust_coeff
