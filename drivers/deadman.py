@@ -148,6 +148,12 @@ class Deadman:
             self.process.wait(timeout=timeout_s)
 
 
+RESTOP_AFTER_S = (0.03, 0.1)
+"""Pauses before stopping the outputs again once the runtime has ended: its last writes, still
+in its socket to pigpiod when it died, reach the daemon after the deadman's first stop and would
+otherwise leave the motors at their last pulse."""
+
+
 # --- the child -----------------------------------------------------------------------------
 
 def _connect(where: str) -> socket.socket:
@@ -235,6 +241,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         failed = failed or bool(failures)
         why, armed = _watch(args.fd, args.stall_s, armed=False)     # until it writes again
     failures = _stop(sock, requests, files)
+    for pause in RESTOP_AFTER_S:     # what the dead runtime had queued at pigpiod may land after it
+        time.sleep(pause)
+        failures += _stop(sock, requests, files)
     if armed or failures:
         _report(args.parent, why, args.name, failures)
     return 1 if failed or failures else 0
