@@ -102,6 +102,7 @@ class Landing:
             return
         if not self.predicted:
             self._seat(self._fresh)
+            self.model = self._with_residual()
             self.predicted = True
         dt = now_s - self.belief_t_s
         if dt > 0.0:
@@ -109,19 +110,22 @@ class Landing:
             self.state = step(self.model, self.state, np.asarray(command, dtype=float).reshape(1, 4), dt)
             self.belief_t_s = now_s
 
-    def _seat(self, estimate: StateEstimate) -> None:
-        self.model = self._nominal
+    def _with_residual(self):
+        """The model a prediction steps: the vehicle's, plus the residual as a constant torque."""
         missed = None if self.residual is None else self.residual()
-        if missed is not None and any(missed):
-            own = self.model.bias_acc or (0.0, 0.0, 0.0)
-            self.model = dataclasses.replace(self.model, bias_acc=tuple(a + b for a, b in zip(own, missed)))
+        if missed is None or not any(missed):
+            return self._nominal
+        own = self._nominal.bias_acc or (0.0, 0.0, 0.0)
+        return dataclasses.replace(self._nominal, bias_acc=tuple(a + b for a, b in zip(own, missed)))
+
+    def _seat(self, estimate: StateEstimate) -> None:
         rigid = np.zeros((1, 13))
         rigid[0, POS] = estimate.position
         rigid[0, 2] -= self.ground_z_m
         rigid[0, VEL] = estimate.velocity_body
         rigid[0, QUAT] = estimate.quaternion
         rigid[0, RATE] = estimate.rates
-        self.state = full_state(self.model, rigid, self.command.reshape(1, 4))
+        self.state = full_state(self._nominal, rigid, self.command.reshape(1, 4))
 
     def belief(self) -> np.ndarray | None:
         """The believed state [1, dim] (z from the floor), or None before any pose."""
